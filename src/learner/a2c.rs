@@ -1,0 +1,50 @@
+//! Synchronous advantage actor-critic (A2C): one learner steps a batch of environments for
+//! `t_max` steps, then takes one RMSProp step on the n-step actor-critic loss of that unroll.
+
+use std::time::Instant;
+
+use anyhow::{Result, bail};
+
+use super::agent::Agent;
+use super::optimize::{clipped_gradients, rollout_loss};
+use super::rollout::{Actor, Episode, Rollout};
+use super::trainer::{Progress, StageSpec};
+
+pub fn train(agent: &mut Agent, actor: &mut Actor, stage: &StageSpec, on_update: &mut dyn FnMut(&Progress) -> bool) -> Result<()> {
+    let mut rollout = Rollout::default();
+    let mut returns = Vec::new();
+    let mut episodes: Vec<Episode> = Vec::new();
+    let start_step = agent.global_step;
+    let started = Instant::now();
+    while agent.global_step - start_step < stage.steps {
+        let fraction = (agent.global_step - start_step) as f64 / stage.steps as f64;
+        actor.env.set_mask_probability(stage.mask_probability(fraction));
+
+        // 1. act: t_max steps of every environment with the current policy
+        let acting = agent.acting_model();
+        episodes.clear();
+        actor.collect(&acting, agent.config.t_max, &mut rollout, &mut episodes, &mut agent.global_step);
+
+        // 2. learn: n-step returns, actor-critic loss, clipped gradients, RMSProp
+        let (loss, mut stats) = rollout_loss(&agent.model, &rollout, &agent.config, agent.obs_shape, &agent.train_device, &mut returns);
+        if !stats.policy_loss.is_finite() || !stats.value_loss.is_finite() {
+            bail!("the loss became {} at step {}", stats.policy_loss + stats.value_loss, agent.global_step);
+        }
+        let (grads, norm) = clipped_gradients(loss, &agent.model, agent.config.max_grad_norm);
+        stats.grad_norm = norm;
+        agent.model = agent.optimizer.step(agent.config.learning_rate, agent.model.clone(), grads);
+        agent.updates += 1;
+
+        let progress = Progress {
+            global_step: agent.global_step,
+            stage_step: agent.global_step - start_step,
+            episodes: &episodes,
+            stats,
+            steps_per_second: (agent.global_step - start_step) as f64 / started.elapsed().as_secs_f64(),
+        };
+        if !on_update(&progress) {
+            break;
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,85 @@
+//! Saving and loading the learner: burn records of the network and of RMSProp's statistics,
+//! plus a small manifest that says which network they belong to.
+
+use std::fs;
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+use burn::module::Module;
+use burn::prelude::Device;
+use serde::{Deserialize, Serialize};
+
+use super::agent::Agent;
+use super::config::{LearnerConfig, NetworkConfig};
+use super::model::ActorCritic;
+
+const MODEL: &str = "model.bpk";
+const OPTIMIZER: &str = "optimizer.bpk";
+const META: &str = "checkpoint.json";
+
+#[derive(Serialize, Deserialize, PartialEq, Debug)]
+struct Meta {
+    obs_shape: [usize; 3],
+    memory: usize,
+    network: NetworkConfig,
+    global_step: u64,
+    updates: u64,
+}
+
+fn meta_of(config: &LearnerConfig, obs_shape: [usize; 3]) -> Meta {
+    Meta { obs_shape, memory: config.memory, network: config.network.clone(), global_step: 0, updates: 0 }
+}
+
+/// Writes the checkpoint into `dir` atomically: a sibling temporary folder, then a rename, so a
+/// killed process leaves either the old checkpoint or the new one.
+pub fn save(agent: &Agent, dir: &Path) -> Result<()> {
+    let tmp = dir.with_extension("tmp");
+    if tmp.exists() {
+        fs::remove_dir_all(&tmp)?;
+    }
+    fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+    agent.model.clone().save_file(tmp.join(MODEL)).map_err(|e| anyhow::anyhow!("saving the network: {e:?}"))?;
+    agent.optimizer.save(tmp.join(OPTIMIZER)).map_err(|e| anyhow::anyhow!("saving the optimiser: {e:?}"))?;
+    let meta = Meta { global_step: agent.global_step, updates: agent.updates, ..meta_of(&agent.config, agent.obs_shape) };
+    fs::write(tmp.join(META), serde_json::to_vec_pretty(&meta)?)?;
+    if dir.exists() {
+        fs::remove_dir_all(dir)?;
+    }
+    fs::rename(&tmp, dir).with_context(|| format!("moving the checkpoint into {}", dir.display()))?;
+    Ok(())
+}
+
+/// Loads a checkpoint into a learner of `config` and `obs_shape`; a checkpoint of another
+/// network shape is refused with an error that says which.
+pub fn load(dir: &Path, config: LearnerConfig, obs_shape: [usize; 3], device: Device) -> Result<Agent> {
+    let meta_path = dir.join(META);
+    let text = fs::read_to_string(&meta_path).with_context(|| format!("reading {}", meta_path.display()))?;
+    let meta: Meta = serde_json::from_str(&text).with_context(|| format!("{} is not a checkpoint manifest", meta_path.display()))?;
+    let wanted = meta_of(&config, obs_shape);
+    if (meta.obs_shape, meta.memory, &meta.network) != (wanted.obs_shape, wanted.memory, &wanted.network) {
+        bail!(
+            "checkpoint {} holds a network for observations {:?}, memory {}, {:?}; this run needs observations {:?}, memory {}, {:?}",
+            dir.display(),
+            meta.obs_shape,
+            meta.memory,
+            meta.network,
+            wanted.obs_shape,
+            wanted.memory,
+            wanted.network
+        );
+    }
+    let mut agent = Agent::new(config, obs_shape, device, 0);
+    agent.model = load_model(dir, agent.model)?;
+    let optimizer = std::mem::replace(&mut agent.optimizer, super::optimize::rmsprop(&agent.config));
+    agent.optimizer = optimizer
+        .load(dir.join(OPTIMIZER))
+        .map_err(|e| anyhow::anyhow!("{}: unreadable optimiser state: {e:?}", dir.join(OPTIMIZER).display()))?;
+    agent.global_step = meta.global_step;
+    agent.updates = meta.updates;
+    Ok(agent)
+}
+
+fn load_model(dir: &Path, model: ActorCritic) -> Result<ActorCritic> {
+    let path = dir.join(MODEL);
+    model.try_load_file(&path).map_err(|e| anyhow::anyhow!("{}: cannot load the network: {e:?}", path.display()))
+}

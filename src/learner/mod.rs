@@ -1,0 +1,21 @@
+//! The learner: an actor-critic network on burn, trained with A2C or A3C.
+//!
+//! Read top to bottom: `config` (hyper-parameters) -> `model` (network) -> `rollout` (acting)
+//! -> `losses` and `optimize` (the update) -> `a2c` / `a3c` (the loops) -> `trainer` (a stage).
+
+pub mod a2c;
+pub mod a3c;
+pub mod agent;
+pub mod backend;
+pub mod checkpoint;
+pub mod config;
+pub mod losses;
+pub mod model;
+pub mod optimize;
+pub mod rollout;
+pub mod trainer;
+
+pub use agent::Agent;
+pub use backend::Backend;
+pub use config::{Algorithm, LearnerConfig, NetworkConfig};
+pub use trainer::{Progress, StageSpec, train_stage};

@@ -1,0 +1,108 @@
+//! The update: loss over an unroll, global gradient-norm clipping, RMSProp step.
+
+use burn::module::{Module, ModuleVisitor, Param};
+use burn::optim::{GradientsParams, ModuleOptimizer, RmsPropConfig};
+use burn::prelude::*;
+
+use super::config::LearnerConfig;
+use super::losses::{actor_critic_terms, n_step_returns};
+use super::model::ActorCritic;
+use super::rollout::{Rollout, obs_tensor, reset_finished};
+
+/// RMSProp as in A3C: smoothing `alpha`, no momentum.
+pub fn rmsprop(config: &LearnerConfig) -> ModuleOptimizer {
+    RmsPropConfig::new()
+        .with_alpha(config.rmsprop_alpha)
+        .with_epsilon(config.rmsprop_epsilon)
+        .with_momentum(0.0)
+        .init()
+}
+
+/// Scalars of one update, for logs.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct UpdateStats {
+    pub policy_loss: f32,
+    pub value_loss: f32,
+    pub entropy: f32,
+    pub grad_norm: f32,
+}
+
+/// The loss of `rollout` under `model` (on the autodiff device) and its scalars.
+pub fn rollout_loss(model: &ActorCritic, rollout: &Rollout, config: &LearnerConfig, obs_shape: [usize; 3], device: &Device, returns: &mut Vec<f32>) -> (Tensor<1>, UpdateStats) {
+    let (t_max, batch) = (rollout.steps, rollout.batch);
+    let n = t_max * batch;
+    n_step_returns(&rollout.rewards, &rollout.dones, &rollout.bootstrap, config.gamma, returns);
+    let features = model.features(obs_tensor(&rollout.observations, n, obs_shape, device));
+    let x = match rollout.initial_state.clone() {
+        None => features,
+        Some(initial) => {
+            // Replay the LSTM over the unroll, resetting where an episode ended one step before.
+            let width = features.dims()[1];
+            let features = features.reshape([t_max, batch, width]);
+            let mut state = Some(LstmState { hidden: initial.hidden.detach(), cell: initial.cell.detach() });
+            let mut hidden = Vec::with_capacity(t_max);
+            for t in 0..t_max {
+                if t > 0 {
+                    state = reset_finished(state, &rollout.dones[(t - 1) * batch..t * batch], device);
+                }
+                let x_t = features.clone().slice([t..t + 1]).reshape([batch, width]);
+                let (h, next) = model.recur(x_t, state);
+                hidden.push(h);
+                state = next;
+            }
+            Tensor::cat(hidden, 0)
+        }
+    };
+    let (logits, values) = model.heads(x);
+    let actions = Tensor::<1, Int>::from_data(TensorData::new(rollout.actions.clone(), [n]), device);
+    let returns = Tensor::<1>::from_data(TensorData::new(returns.clone(), [n]), device);
+    let terms = actor_critic_terms(logits, values, actions, returns);
+    let stats = UpdateStats {
+        policy_loss: terms.policy.clone().into_scalar::<f32>(),
+        value_loss: terms.value.clone().into_scalar::<f32>(),
+        entropy: terms.entropy.clone().into_scalar::<f32>(),
+        grad_norm: 0.0,
+    };
+    (terms.total(config.value_loss_coef, config.beta), stats)
+}
+
+use super::model::LstmState;
+
+/// Gradients of `loss` with respect to `model`, clipped to a global L2 norm of `max_norm` (as
+/// in A3C; burn's own clipping is per tensor). Returns the norm before clipping.
+pub fn clipped_gradients(loss: Tensor<1>, model: &ActorCritic, max_norm: f32) -> (GradientsParams, f32) {
+    let mut grads = GradientsParams::from_grads(loss.backward(), model);
+    let mut squares = SumOfSquares { grads: &grads, total: 0.0 };
+    model.visit(&mut squares);
+    let norm = squares.total.sqrt() as f32;
+    if norm > max_norm {
+        model.visit(&mut Scale { grads: &mut grads, factor: max_norm / (norm + 1e-6) });
+    }
+    (grads, norm)
+}
+
+struct SumOfSquares<'a> {
+    grads: &'a GradientsParams,
+    total: f64,
+}
+
+impl ModuleVisitor for SumOfSquares<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        if let Some(g) = self.grads.get::<D>(param.id) {
+            self.total += f64::from(g.square().sum().into_scalar::<f32>());
+        }
+    }
+}
+
+struct Scale<'a> {
+    grads: &'a mut GradientsParams,
+    factor: f32,
+}
+
+impl ModuleVisitor for Scale<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        if let Some(g) = self.grads.remove::<D>(param.id) {
+            self.grads.register(param.id, g.mul_scalar(self.factor));
+        }
+    }
+}

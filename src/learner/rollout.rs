@@ -1,0 +1,117 @@
+//! Acting: step a batch of environments for `t_max` steps with the current policy and keep
+//! what the update needs. Buffers are reused across unrolls.
+
+use burn::prelude::*;
+use burn::tensor::activation::softmax;
+
+use super::model::{ActorCritic, LstmState};
+use crate::world::{ACTIONS, BatchEnv, EpisodeResult, Rng};
+
+/// One unroll of `t_max` steps over `batch` environments, stored time-major.
+#[derive(Default)]
+pub struct Rollout {
+    pub batch: usize,
+    pub steps: usize,
+    pub observations: Vec<f32>,
+    pub actions: Vec<i64>,
+    pub rewards: Vec<f32>,
+    pub dones: Vec<bool>,
+    /// LSTM state before the first step (already reset where an episode had just ended).
+    pub initial_state: Option<LstmState>,
+    /// Value of the state after the last step, for bootstrapping.
+    pub bootstrap: Vec<f32>,
+}
+
+/// A finished episode with the training step it ended on.
+#[derive(Clone, Copy, Debug)]
+pub struct Episode {
+    pub global_step: u64,
+    pub result: EpisodeResult,
+}
+
+/// Environments, the recurrent state carried across unrolls, and the action-sampling stream.
+pub struct Actor {
+    pub env: BatchEnv,
+    pub state: Option<LstmState>,
+    rng: Rng,
+    actions: Vec<usize>,
+    device: Device,
+}
+
+pub fn obs_tensor(observations: &[f32], n: usize, shape: [usize; 3], device: &Device) -> Tensor<4> {
+    let [p, h, w] = shape;
+    Tensor::from_data(TensorData::new(observations.to_vec(), [n, p, h, w]), device)
+}
+
+/// Sets rows of the LSTM state to zero where `dones` is true (a new episode starts there).
+pub fn reset_finished(state: Option<LstmState>, dones: &[bool], device: &Device) -> Option<LstmState> {
+    let state = state?;
+    if !dones.iter().any(|&d| d) {
+        return Some(state);
+    }
+    let keep: Vec<f32> = dones.iter().map(|&d| if d { 0.0 } else { 1.0 }).collect();
+    let keep = Tensor::<1>::from_floats(keep.as_slice(), device).unsqueeze_dim::<2>(1);
+    Some(LstmState { hidden: state.hidden * keep.clone(), cell: state.cell * keep })
+}
+
+impl Actor {
+    /// `model` gives the initial LSTM state; `device` is the plain (non-autodiff) device.
+    pub fn new(env: BatchEnv, model: &ActorCritic, rng: Rng, device: &Device) -> Self {
+        let n = env.len();
+        Self { state: model.zero_state(n, device), env, rng, actions: vec![0; n], device: device.clone() }
+    }
+
+    /// Policy and value of the current observations; advances the LSTM state.
+    fn policy(&mut self, model: &ActorCritic) -> (Vec<f32>, Vec<f32>) {
+        let n = self.env.len();
+        let obs = obs_tensor(self.env.observations(), n, self.env.obs_shape(), &self.device);
+        let (x, state) = model.recur(model.features(obs), self.state.take());
+        self.state = state;
+        let (logits, value) = model.heads(x);
+        let probs = softmax(logits, 1).into_data().to_vec::<f32>().expect("f32 probabilities");
+        (probs, value.into_data().to_vec::<f32>().expect("f32 values"))
+    }
+
+    /// Steps the environments `t_max` times with `model` (a validation copy) into `rollout`,
+    /// pushing finished episodes to `episodes`; `global_step` counts environment steps.
+    pub fn collect(&mut self, model: &ActorCritic, t_max: usize, rollout: &mut Rollout, episodes: &mut Vec<Episode>, global_step: &mut u64) {
+        let n = self.env.len();
+        rollout.batch = n;
+        rollout.steps = t_max;
+        rollout.observations.clear();
+        rollout.actions.clear();
+        rollout.rewards.clear();
+        rollout.dones.clear();
+        rollout.initial_state = self.state.clone();
+        for _ in 0..t_max {
+            rollout.observations.extend_from_slice(self.env.observations());
+            let (probs, _) = self.policy(model);
+            for (b, action) in self.actions.iter_mut().enumerate() {
+                *action = sample(&probs[b * ACTIONS..(b + 1) * ACTIONS], self.rng.unit() as f32);
+            }
+            self.env.step(&self.actions);
+            *global_step += n as u64;
+            rollout.actions.extend(self.actions.iter().map(|&a| a as i64));
+            rollout.rewards.extend_from_slice(self.env.rewards());
+            rollout.dones.extend_from_slice(self.env.dones());
+            episodes.extend(self.env.finished().iter().map(|&result| Episode { global_step: *global_step, result }));
+            self.state = reset_finished(self.state.take(), self.env.dones(), &self.device);
+        }
+        // The bootstrap forward must not advance the carried state.
+        let saved = self.state.clone();
+        rollout.bootstrap = self.policy(model).1;
+        self.state = saved;
+    }
+}
+
+/// Inverse-CDF sampling from `probs` with a uniform `u`.
+pub fn sample(probs: &[f32], u: f32) -> usize {
+    let mut acc = 0.0;
+    for (a, &p) in probs.iter().enumerate() {
+        acc += p;
+        if u < acc {
+            return a;
+        }
+    }
+    probs.len() - 1
+}

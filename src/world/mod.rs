@@ -1,0 +1,16 @@
+//! The world of the paper: a multi-room gridworld, a teacher that knows the goal, and the
+//! learner's observation planes. Pure: no ML dependency.
+
+pub mod batch;
+pub mod config;
+pub mod env;
+pub mod layout;
+pub mod observation;
+pub mod reference;
+pub mod render;
+pub mod rng;
+
+pub use batch::{BatchEnv, EpisodeResult};
+pub use config::{Channels, TeacherConfig, TeacherGoal, TeacherStart, View, WorldConfig};
+pub use layout::{ACTIONS, Layout, Level};
+pub use rng::Rng;
