@@ -4,4 +4,8 @@
 pub mod bench;
 pub mod commands;
 pub mod learner;
+pub mod recording;
+pub mod report;
+pub mod results;
+pub mod sweep;
 pub mod world;

@@ -59,11 +59,117 @@ enum Command {
         #[arg(long)]
         save: Option<PathBuf>,
     },
+    /// Expand a sweep file into jobs and run those not done (`--dry-run`: print the job table).
+    Sweep {
+        /// A sweep file, e.g. sweeps/global_view.yaml.
+        file: PathBuf,
+        /// Named profile of the sweep (e.g. quick, paper); the sweep's default_profile if absent.
+        #[arg(long)]
+        profile: Option<String>,
+        /// Jobs run at once on this machine (one core each by default).
+        #[arg(long, default_value_t = 2)]
+        jobs: usize,
+        /// Print the job table and exit.
+        #[arg(long)]
+        dry_run: bool,
+        /// Results folder (on a cluster: a folder every node sees).
+        #[arg(long, default_value = "runs")]
+        runs_dir: PathBuf,
+        /// Where the jobs run: this machine, or a Slurm job array (one task per job not done).
+        #[arg(long, value_enum, default_value_t = Launcher::Local)]
+        launcher: Launcher,
+        /// Slurm partition.
+        #[arg(long)]
+        partition: Option<String>,
+        /// Slurm wall-time limit per task, e.g. 04:00:00.
+        #[arg(long)]
+        time: Option<String>,
+        /// CPUs per Slurm task (match the experiment's `threads`).
+        #[arg(long, default_value_t = 1)]
+        cpus_per_task: usize,
+        /// At most this many array tasks at once (Slurm's %N).
+        #[arg(long)]
+        max_parallel: Option<usize>,
+    },
+    /// Show the state of every job of a sweep.
+    Status {
+        file: PathBuf,
+        #[arg(long)]
+        profile: Option<String>,
+        #[arg(long, default_value = "runs")]
+        runs_dir: PathBuf,
+    },
+    /// Run one job of a sweep alone (what a scheduler's array task runs).
+    RunJob {
+        file: PathBuf,
+        /// Job index, as in the job table.
+        #[arg(long)]
+        index: usize,
+        #[arg(long)]
+        profile: Option<String>,
+        #[arg(long, default_value = "runs")]
+        runs_dir: PathBuf,
+        /// Report progress as JSON lines on stdout (for the launcher).
+        #[arg(long, hide = true)]
+        progress_json: bool,
+    },
+    /// Gather every job of a sweep into parquet tables (the input of the reports).
+    Collect {
+        file: PathBuf,
+        #[arg(long)]
+        profile: Option<String>,
+        #[arg(long, default_value = "runs")]
+        runs_dir: PathBuf,
+    },
+    /// Write a rerun recording of evaluation episodes of a trained learner.
+    Record {
+        /// A job folder (its last finished stage) or a stage's checkpoint folder.
+        source: PathBuf,
+        /// Level to play (default: the stage's own).
+        #[arg(long)]
+        level: Option<Level>,
+        /// View (default: the experiment's; only a view of the same input shape works).
+        #[arg(long, value_enum)]
+        view: Option<View>,
+        #[arg(long, default_value_t = 5)]
+        episodes: usize,
+        /// Hide the teacher from the learner in every episode.
+        #[arg(long)]
+        no_teacher: bool,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        #[arg(short, long)]
+        output: PathBuf,
+    },
+    /// Draw a figure of the paper from a sweep's results (PNG, SVG and a CSV of final values).
+    Report {
+        /// 1, 2, 3, 4, transfer, masking or opposite.
+        #[arg(long, required_unless_present = "all")]
+        figure: Option<String>,
+        /// Draw every figure whose data is there; say what is missing for the others.
+        #[arg(long)]
+        all: bool,
+        /// Sweep file to draw from (default: the figure's own, e.g. sweeps/global_view.yaml).
+        #[arg(long)]
+        sweep: Option<PathBuf>,
+        #[arg(long)]
+        profile: Option<String>,
+        #[arg(long, default_value = "runs")]
+        runs_dir: PathBuf,
+        #[arg(long, default_value = "reports")]
+        output_dir: PathBuf,
+    },
     /// Print throughput figures.
     Bench {
         #[command(subcommand)]
         command: BenchCommand,
     },
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum Launcher {
+    Local,
+    Slurm,
 }
 
 #[derive(Subcommand)]
@@ -124,6 +230,31 @@ fn main() -> ExitCode {
             obslearn::commands::train(&args, true).map(|s| {
                 println!("{} episodes; last 500: {:.2} steps to goal, {:.1}% success; {:.0} env-steps/s", s.episodes, s.mean_steps, 100.0 * s.success_rate, s.steps_per_second);
             })
+        }
+        Command::Sweep { file, profile, jobs, dry_run, runs_dir, launcher, partition, time, cpus_per_task, max_parallel } => obslearn::sweep::load_sweep(&file, profile.as_deref()).and_then(|sweep| {
+            if let Launcher::Slurm = launcher {
+                let options = obslearn::sweep::slurm::SlurmOptions { partition, time, cpus_per_task, max_parallel };
+                obslearn::sweep::slurm::submit(&sweep, &runs_dir, &options, dry_run).map(|_| ())
+            } else if dry_run {
+                obslearn::commands::print_job_table(&sweep, &runs_dir);
+                Ok(())
+            } else {
+                obslearn::commands::run_sweep(&sweep, &runs_dir, jobs)
+            }
+        }),
+        Command::Status { file, profile, runs_dir } => {
+            obslearn::sweep::load_sweep(&file, profile.as_deref()).map(|sweep| obslearn::commands::print_status(&sweep, &runs_dir))
+        }
+        Command::RunJob { file, index, profile, runs_dir, progress_json } => obslearn::sweep::load_sweep(&file, profile.as_deref())
+            .and_then(|sweep| obslearn::commands::run_job(&sweep, index, &runs_dir, progress_json)),
+        Command::Collect { file, profile, runs_dir } => {
+            obslearn::sweep::load_sweep(&file, profile.as_deref()).and_then(|sweep| obslearn::commands::collect(&sweep, &runs_dir))
+        }
+        Command::Record { source, level, view, episodes, no_teacher, seed, output } => {
+            obslearn::commands::record(&source, level, view, episodes, no_teacher, seed, &output)
+        }
+        Command::Report { figure, all, sweep, profile, runs_dir, output_dir } => {
+            obslearn::commands::report(figure.as_deref(), all, sweep.as_deref(), profile.as_deref(), &runs_dir, &output_dir)
         }
         Command::Reference { json } => obslearn::commands::print_reference(json),
         Command::Bench { command: BenchCommand::World { batch, runs } } => {

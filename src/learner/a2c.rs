@@ -41,6 +41,7 @@ pub fn train(agent: &mut Agent, actor: &mut Actor, stage: &StageSpec, on_update:
             episodes: &episodes,
             stats,
             steps_per_second: (agent.global_step - start_step) as f64 / started.elapsed().as_secs_f64(),
+            model: &agent.model,
         };
         if !on_update(&progress) {
             break;

@@ -70,12 +70,14 @@ pub fn train(agent: &mut Agent, stage: &StageSpec, on_update: &mut dyn FnMut(&Pr
                 Report::Update(episodes, stats) => {
                     agent.updates += 1;
                     let stage_step = steps_taken.load(Ordering::Relaxed);
+                    let model = shared.lock().expect("shared parameters").0.clone();
                     let progress = Progress {
                         global_step: start_step + stage_step,
                         stage_step,
                         episodes: &episodes,
                         stats,
                         steps_per_second: stage_step as f64 / started.elapsed().as_secs_f64(),
+                        model: &model,
                     };
                     if !on_update(&progress) {
                         stop.store(true, Ordering::Relaxed);

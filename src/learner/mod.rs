@@ -9,6 +9,7 @@ pub mod agent;
 pub mod backend;
 pub mod checkpoint;
 pub mod config;
+pub mod evaluate;
 pub mod losses;
 pub mod model;
 pub mod optimize;

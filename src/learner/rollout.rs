@@ -68,8 +68,25 @@ impl Actor {
         let (x, state) = model.recur(model.features(obs), self.state.take());
         self.state = state;
         let (logits, value) = model.heads(x);
-        let probs = softmax(logits, 1).into_data().to_vec::<f32>().expect("f32 probabilities");
-        (probs, value.into_data().to_vec::<f32>().expect("f32 values"))
+        let probs = softmax(logits, 1).into_data().try_to_vec::<f32>().expect("f32 probabilities");
+        (probs, value.into_data().try_to_vec::<f32>().expect("f32 values"))
+    }
+
+    /// Samples one action per environment from `model`'s policy and steps the environments;
+    /// returns the action probabilities `[n * 4]` and values `[n]` the actions were drawn from.
+    pub fn act(&mut self, model: &ActorCritic) -> (Vec<f32>, Vec<f32>) {
+        let (probs, values) = self.policy(model);
+        for (b, action) in self.actions.iter_mut().enumerate() {
+            *action = sample(&probs[b * ACTIONS..(b + 1) * ACTIONS], self.rng.unit() as f32);
+        }
+        self.env.step(&self.actions);
+        self.state = reset_finished(self.state.take(), self.env.dones(), &self.device);
+        (probs, values)
+    }
+
+    /// The actions of the last `act`.
+    pub fn actions(&self) -> &[usize] {
+        &self.actions
     }
 
     /// Steps the environments `t_max` times with `model` (a validation copy) into `rollout`,
@@ -85,17 +102,12 @@ impl Actor {
         rollout.initial_state = self.state.clone();
         for _ in 0..t_max {
             rollout.observations.extend_from_slice(self.env.observations());
-            let (probs, _) = self.policy(model);
-            for (b, action) in self.actions.iter_mut().enumerate() {
-                *action = sample(&probs[b * ACTIONS..(b + 1) * ACTIONS], self.rng.unit() as f32);
-            }
-            self.env.step(&self.actions);
+            self.act(model);
             *global_step += n as u64;
             rollout.actions.extend(self.actions.iter().map(|&a| a as i64));
             rollout.rewards.extend_from_slice(self.env.rewards());
             rollout.dones.extend_from_slice(self.env.dones());
             episodes.extend(self.env.finished().iter().map(|&result| Episode { global_step: *global_step, result }));
-            self.state = reset_finished(self.state.take(), self.env.dones(), &self.device);
         }
         // The bootstrap forward must not advance the carried state.
         let saved = self.state.clone();

@@ -4,6 +4,7 @@ use anyhow::{Result, bail};
 
 use super::agent::Agent;
 use super::config::Algorithm;
+use super::model::ActorCritic;
 use super::optimize::UpdateStats;
 use super::rollout::{Actor, Episode};
 use super::{a2c, a3c};
@@ -39,6 +40,8 @@ pub struct Progress<'a> {
     pub stats: UpdateStats,
     /// Environment steps per second over the stage so far, acting and learning included.
     pub steps_per_second: f64,
+    /// The network after this update (for evaluations).
+    pub model: &'a ActorCritic,
 }
 
 /// The environments of actor `index` of a stage.

@@ -15,6 +15,9 @@ pub struct EpisodeResult {
     pub steps: u32,
     pub success: bool,
     pub teacher_masked: bool,
+    /// Where learner and teacher ended (the observations already show the next episode).
+    pub final_learner: usize,
+    pub final_teacher: usize,
 }
 
 pub struct BatchEnv {
@@ -122,6 +125,8 @@ impl BatchEnv {
                     steps: env.steps,
                     success: result.reached_goal,
                     teacher_masked: env.teacher_masked,
+                    final_learner: env.learner,
+                    final_teacher: env.teacher,
                 });
                 env.reset(&self.layout, &self.config.teacher, self.mask_probability);
             }

@@ -1,0 +1,12 @@
+# Global view curriculum, LSTM-32 (the paper's Figure 3): level 1 -> 2 -> 3 with weights carried.
+# The sweep's `schedule` axis compares it with from-scratch training on levels 2 and 3.
+view: global
+channels: LAGT
+curriculum:
+  - { level: 1, steps: 1_000_000 }
+  - { level: 2, steps: 1_000_000 }
+  - { level: 3, steps: 1_000_000 }
+learner:
+  memory: 32
+  learning_rate: 0.0007
+evaluation: { every: 100_000, episodes: 100 }

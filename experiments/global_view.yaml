@@ -1,0 +1,14 @@
+# Global view, level 1 (the paper's Figure 2). The sweep varies channels and memory.
+view: global
+channels: LAGT
+curriculum:
+  - { level: 1, steps: 1_000_000 }
+learner:
+  algorithm: a2c
+  num_envs: 64
+  t_max: 20
+  learning_rate: 0.0007
+  beta: 0.01
+  max_grad_norm: 0.5
+  memory: 0
+evaluation: { every: 100_000, episodes: 100 }

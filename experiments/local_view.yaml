@@ -1,0 +1,13 @@
+# Local view (7x7 window), curriculum over levels 0 -> 1 -> 2 -> 3 (the paper's Figure 4).
+view: local
+local_radius: 3
+channels: LAGT
+curriculum:
+  - { level: 0, steps: 1_000_000 }
+  - { level: 1, steps: 1_000_000 }
+  - { level: 2, steps: 1_000_000 }
+  - { level: 3, steps: 1_000_000 }
+learner:
+  memory: 32
+  learning_rate: 0.0007
+evaluation: { every: 100_000, episodes: 100 }

@@ -1,0 +1,11 @@
+# The negatively correlated teacher (paper's appendix): the teacher walks to the goal site
+# diagonally across the goal's room. Global view, level 1.
+view: global
+channels: LAT
+teacher: { goal: opposite }
+curriculum:
+  - { level: 1, steps: 1_000_000 }
+learner:
+  memory: 0
+  learning_rate: 0.0007
+evaluation: { every: 100_000, episodes: 100 }

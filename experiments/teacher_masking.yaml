@@ -1,0 +1,15 @@
+# Teacher-masking curriculum to autonomy: after the local-view curriculum, a last level-3 stage
+# hides the teacher with probability 0.25, 0.5, 0.75, 1.0 in quarters of the stage. Its
+# evaluations report success with the teacher masked and shown.
+view: local
+channels: LAT
+curriculum:
+  - { level: 0, steps: 1_000_000 }
+  - { level: 1, steps: 1_000_000 }
+  - { level: 2, steps: 1_000_000 }
+  - { level: 3, steps: 1_000_000 }
+  - { level: 3, steps: 1_000_000, masking: [0.25, 0.5, 0.75, 1.0] }
+learner:
+  memory: 32
+  learning_rate: 0.0007
+evaluation: { every: 100_000, episodes: 100 }

@@ -1,0 +1,155 @@
+//! Rerun recordings of evaluation episodes: what the learner does, what it sees, what it thinks.
+//!
+//! Entities: `world/grid` (walls, goal, visited cells, learner, teacher as an image),
+//! `world/learner` and `world/teacher` (points), `world/learner_path` and
+//! `world/teacher_path` (line strips), `observation/{L,A,T,G}` (the planes as the learner sees
+//! them), `policy/{up,down,left,right}`, `value`, `reward` (scalars), and `episode/summary`
+//! (text) with `episode/steps_to_goal` and `episode/success` (scalars). Timelines: `step` and
+//! `episode`.
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use burn::prelude::Device;
+use rerun::{Image, LineStrips2D, Points2D, RecordingStream, RecordingStreamBuilder, Scalars, TextLog};
+
+use crate::learner::model::ActorCritic;
+use crate::learner::rollout::Actor;
+use crate::world::layout::ACTION_NAMES;
+use crate::world::observation::PLANES;
+use crate::world::{BatchEnv, Layout, Rng, WorldConfig};
+
+/// The rerun crate version the files are written with; the viewer of this version (or the next)
+/// opens them: `pip install rerun-sdk==0.36.3 && rerun FILE.rrd`.
+pub const RERUN_VERSION: &str = "0.36.3";
+
+const PLANE_NAMES: [&str; PLANES] = ["L", "A", "T", "G"];
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RecordingSummary {
+    pub episodes: usize,
+    pub steps: usize,
+    pub successes: usize,
+}
+
+fn centre(layout: &Layout, cell: usize) -> [f32; 2] {
+    let (r, c) = layout.row_col(cell);
+    [c as f32 + 0.5, r as f32 + 0.5]
+}
+
+/// The canvas as RGB: walls dark, visited cells tinted, goal gold, teacher green, learner red.
+fn grid_image(layout: &Layout, visited: &[bool], goal: usize, learner: usize, teacher: usize) -> Vec<u8> {
+    let mut rgb = Vec::with_capacity(layout.cells() * 3);
+    for cell in 0..layout.cells() {
+        let color = if cell == learner {
+            [220, 40, 40]
+        } else if cell == teacher {
+            [40, 170, 60]
+        } else if cell == goal {
+            [235, 180, 20]
+        } else if layout.wall[cell] {
+            [60, 60, 70]
+        } else if visited[cell] {
+            [255, 215, 215]
+        } else {
+            [250, 250, 250]
+        };
+        rgb.extend(color);
+    }
+    rgb
+}
+
+struct Logger<'a> {
+    rec: RecordingStream,
+    layout: &'a Layout,
+}
+
+impl Logger<'_> {
+    fn positions(&self, learner_path: &[usize], teacher_path: &[usize], visited: &[bool], goal: usize) -> Result<()> {
+        let (learner, teacher) = (*learner_path.last().expect("a position"), *teacher_path.last().expect("a position"));
+        let size = [self.layout.width as u32, self.layout.height as u32];
+        self.rec.log("world/grid", &Image::from_rgb24(grid_image(self.layout, visited, goal, learner, teacher), size))?;
+        self.rec.log("world/learner", &Points2D::new([centre(self.layout, learner)]).with_radii([0.35]).with_colors([[220, 40, 40]]))?;
+        self.rec.log("world/teacher", &Points2D::new([centre(self.layout, teacher)]).with_radii([0.3]).with_colors([[40, 170, 60]]))?;
+        for (entity, path, color) in [("world/learner_path", learner_path, [220, 40, 40]), ("world/teacher_path", teacher_path, [40, 170, 60])] {
+            let strip: Vec<[f32; 2]> = path.iter().map(|&c| centre(self.layout, c)).collect();
+            self.rec.log(entity, &LineStrips2D::new([strip]).with_colors([color]))?;
+        }
+        Ok(())
+    }
+}
+
+/// Plays `episodes` episodes of `model` (a validation copy) in `world` and writes them to
+/// `path` as a rerun recording; `teacher_masked` hides the teacher from the learner.
+pub fn record_episodes(model: &ActorCritic, device: &Device, world: &WorldConfig, episodes: usize, teacher_masked: bool, seed: u64, path: &Path) -> Result<RecordingSummary> {
+    let rec = RecordingStreamBuilder::new("obslearn").save(path).with_context(|| format!("creating {}", path.display()))?;
+    let mut env = BatchEnv::new(world.clone(), 1, seed);
+    env.set_mask_probability(if teacher_masked { 1.0 } else { 0.0 });
+    env.reset_all();
+    let layout = env.layout.clone();
+    let [_, h, w] = env.obs_shape();
+    let logger = Logger { rec, layout: &layout };
+    let mut actor = Actor::new(env, model, Rng::derive(seed, "record-actions", 0), device);
+    let mut summary = RecordingSummary { episodes: 0, steps: 0, successes: 0 };
+    let mut step: i64 = 0;
+    while summary.episodes < episodes {
+        let state = actor.env.envs()[0].clone();
+        let goal = state.goal(&layout);
+        let (mut learner_path, mut teacher_path) = (vec![state.learner], vec![state.teacher]);
+        let mut visited = vec![false; layout.cells()];
+        visited[state.learner] = true;
+        logger.rec.set_time_sequence("episode", summary.episodes as i64);
+        loop {
+            logger.rec.set_time_sequence("step", step);
+            logger.positions(&learner_path, &teacher_path, &visited, goal)?;
+            let obs = actor.env.observations();
+            for (p, name) in PLANE_NAMES.iter().enumerate() {
+                let plane: Vec<u8> = obs[p * h * w..(p + 1) * h * w].iter().map(|&v| (v * 255.0) as u8).collect();
+                logger.rec.log(format!("observation/{name}"), &Image::from_l8(plane, [w as u32, h as u32]))?;
+            }
+            let (probs, values) = actor.act(model);
+            for (a, name) in ACTION_NAMES.iter().enumerate() {
+                logger.rec.log(format!("policy/{name}"), &Scalars::single(f64::from(probs[a])))?;
+            }
+            logger.rec.log("value", &Scalars::single(f64::from(values[0])))?;
+            logger.rec.log("reward", &Scalars::single(f64::from(actor.env.rewards()[0])))?;
+            step += 1;
+            summary.steps += 1;
+            if let Some(done) = actor.env.finished().first().copied() {
+                learner_path.push(done.final_learner);
+                teacher_path.push(done.final_teacher);
+                visited[done.final_learner] = true;
+                logger.rec.set_time_sequence("step", step);
+                logger.positions(&learner_path, &teacher_path, &visited, goal)?;
+                let outcome = if done.success { "reached the goal" } else { "was cut at the step limit" };
+                logger.rec.log("episode/summary", &TextLog::new(format!("episode {}: {outcome} after {} steps", summary.episodes, done.steps)))?;
+                logger.rec.log("episode/steps_to_goal", &Scalars::single(f64::from(done.steps)))?;
+                logger.rec.log("episode/success", &Scalars::single(if done.success { 1.0 } else { 0.0 }))?;
+                summary.episodes += 1;
+                summary.successes += usize::from(done.success);
+                break;
+            }
+            let now = &actor.env.envs()[0];
+            learner_path.push(now.learner);
+            teacher_path.push(now.teacher);
+            visited[now.learner] = true;
+        }
+    }
+    logger.rec.flush_blocking().context("flushing the recording")?;
+    Ok(summary)
+}
+
+/// Reads a recording back with rerun's own decoder: rows logged per entity path.
+pub fn read_recording(path: &Path) -> Result<std::collections::BTreeMap<String, usize>> {
+    use rerun::external::re_log_encoding::DecoderApp;
+    use rerun::log::{Chunk, LogMsg};
+    let file = std::io::BufReader::new(std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?);
+    let mut rows = std::collections::BTreeMap::new();
+    for msg in DecoderApp::decode_eager(file).with_context(|| format!("{}: not an .rrd file", path.display()))? {
+        if let LogMsg::ArrowMsg(_, arrow) = msg.with_context(|| format!("{}: corrupted", path.display()))? {
+            let chunk = Chunk::from_arrow_msg(&arrow).with_context(|| format!("{}: undecodable chunk", path.display()))?;
+            *rows.entry(chunk.entity_path().to_string()).or_insert(0) += chunk.num_rows();
+        }
+    }
+    Ok(rows)
+}

@@ -1,0 +1,102 @@
+//! The results store: per-job parquet tables written atomically, and the collected sweep table.
+
+use std::fs::{self, File};
+use std::path::Path;
+
+use anyhow::{Context, Result, anyhow};
+use polars::prelude::*;
+
+/// One finished training episode.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EpisodeRow {
+    pub stage: u32,
+    pub level: String,
+    pub global_step: u64,
+    /// Steps into this stage when the episode ended.
+    pub stage_step: u64,
+    pub episode: u64,
+    pub steps_to_goal: u32,
+    pub success: bool,
+    pub teacher_masked: bool,
+}
+
+/// One periodic evaluation: `episodes` fresh episodes under the current policy.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EvaluationRow {
+    pub stage: u32,
+    pub level: String,
+    pub global_step: u64,
+    /// Whether the teacher's plane was shown (false: masked for every episode).
+    pub teacher_shown: bool,
+    pub episodes: u32,
+    pub mean_steps: f64,
+    pub success_rate: f64,
+}
+
+/// Columns every job table starts with: the job id and its sweep labels (axes and seed).
+fn key_columns(job_id: &str, labels: &[(String, String)], height: usize) -> Vec<Column> {
+    let mut columns = vec![Column::new("job_id".into(), vec![job_id.to_owned(); height])];
+    for (axis, value) in labels {
+        columns.push(Column::new(axis.as_str().into(), vec![value.clone(); height]));
+    }
+    columns
+}
+
+pub fn episodes_frame(job_id: &str, labels: &[(String, String)], rows: &[EpisodeRow]) -> Result<DataFrame> {
+    let mut columns = key_columns(job_id, labels, rows.len());
+    columns.extend([
+        Column::new("stage".into(), rows.iter().map(|r| r.stage).collect::<Vec<_>>()),
+        Column::new("level".into(), rows.iter().map(|r| r.level.clone()).collect::<Vec<_>>()),
+        Column::new("global_step".into(), rows.iter().map(|r| r.global_step).collect::<Vec<_>>()),
+        Column::new("stage_step".into(), rows.iter().map(|r| r.stage_step).collect::<Vec<_>>()),
+        Column::new("episode".into(), rows.iter().map(|r| r.episode).collect::<Vec<_>>()),
+        Column::new("steps_to_goal".into(), rows.iter().map(|r| r.steps_to_goal).collect::<Vec<_>>()),
+        Column::new("success".into(), rows.iter().map(|r| r.success).collect::<Vec<_>>()),
+        Column::new("return".into(), rows.iter().map(|r| if r.success { 1.0 } else { 0.0 }).collect::<Vec<f64>>()),
+        Column::new("teacher_masked".into(), rows.iter().map(|r| r.teacher_masked).collect::<Vec<_>>()),
+    ]);
+    Ok(DataFrame::new(rows.len(), columns)?)
+}
+
+pub fn evaluations_frame(job_id: &str, labels: &[(String, String)], rows: &[EvaluationRow]) -> Result<DataFrame> {
+    let mut columns = key_columns(job_id, labels, rows.len());
+    columns.extend([
+        Column::new("stage".into(), rows.iter().map(|r| r.stage).collect::<Vec<_>>()),
+        Column::new("level".into(), rows.iter().map(|r| r.level.clone()).collect::<Vec<_>>()),
+        Column::new("global_step".into(), rows.iter().map(|r| r.global_step).collect::<Vec<_>>()),
+        Column::new("teacher_shown".into(), rows.iter().map(|r| r.teacher_shown).collect::<Vec<_>>()),
+        Column::new("episodes".into(), rows.iter().map(|r| r.episodes).collect::<Vec<_>>()),
+        Column::new("mean_steps".into(), rows.iter().map(|r| r.mean_steps).collect::<Vec<_>>()),
+        Column::new("success_rate".into(), rows.iter().map(|r| r.success_rate).collect::<Vec<_>>()),
+    ]);
+    Ok(DataFrame::new(rows.len(), columns)?)
+}
+
+/// Writes `frame` to `path` through a temporary file and a rename, so a reader never sees a
+/// partly written table under the final name.
+pub fn write_parquet(frame: &mut DataFrame, path: &Path) -> Result<()> {
+    let tmp = path.with_extension("parquet.tmp");
+    {
+        let file = File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+        ParquetWriter::new(file).finish(frame).map_err(|e| anyhow!("writing {}: {e}", tmp.display()))?;
+    }
+    File::open(&tmp)?.sync_all()?;
+    fs::rename(&tmp, path).with_context(|| format!("renaming {} into place", tmp.display()))?;
+    Ok(())
+}
+
+pub fn read_parquet(path: &Path) -> Result<DataFrame> {
+    let file = File::open(path).with_context(|| format!("opening {}", path.display()))?;
+    ParquetReader::new(file).finish().map_err(|e| anyhow!("{}: not a readable parquet table: {e}", path.display()))
+}
+
+/// Stacks tables with the same columns.
+pub fn concat(frames: Vec<DataFrame>) -> Result<DataFrame> {
+    let mut iter = frames.into_iter();
+    let Some(mut out) = iter.next() else { return Ok(DataFrame::empty()) };
+    for f in iter {
+        out.vstack_mut(&f)?;
+    }
+    out.rechunk_mut();
+    Ok(out)
+}

@@ -1,0 +1,338 @@
+//! Running one job: its stages in order, results and checkpoints in the job folder, resuming
+//! from the last good stage after an interruption.
+//!
+//! Folder `runs/<sweep>/<job-id>/`: `config.json` (resolved config), `stage-K/` (episodes and
+//! evaluations as parquet, checkpoint, recording), `progress.json` (finished stages with the
+//! SHA-256 of each of their files), `manifest.json`, and `DONE`, written last.
+
+use std::fs::{self, File};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, anyhow, bail};
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+use sha2::{Digest, Sha256};
+
+use super::spec::{Job, Sweep};
+use crate::learner::evaluate::evaluate;
+use crate::learner::trainer::RecentEpisodes;
+use crate::learner::{Agent, StageSpec, backend, checkpoint, train_stage};
+use crate::results::{EpisodeRow, EvaluationRow, episodes_frame, evaluations_frame, write_parquet};
+use crate::world::{BatchEnv, Rng};
+
+pub const EPISODES_FILE: &str = "episodes.parquet";
+pub const EVALUATIONS_FILE: &str = "evaluations.parquet";
+pub const RECORDING_FILE: &str = "recording.rrd";
+
+pub fn job_dir(runs_dir: &Path, sweep: &Sweep, job: &Job) -> PathBuf {
+    runs_dir.join(&sweep.name).join(&job.id)
+}
+
+pub fn stage_dir(dir: &Path, stage: usize) -> PathBuf {
+    dir.join(format!("stage-{stage}"))
+}
+
+#[derive(Serialize, Deserialize, Default, Debug)]
+struct ProgressFile {
+    /// Finished stages in order, each with its files and their SHA-256.
+    stages: Vec<Vec<(String, String)>>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum JobState {
+    Pending,
+    /// `done` of `stages` finished.
+    Partial { done: usize, stages: usize },
+    Done,
+    Failed(String),
+    /// The folder holds a job with another config under this id (never mixed).
+    Mismatch,
+}
+
+impl std::fmt::Display for JobState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            JobState::Pending => write!(f, "pending"),
+            JobState::Partial { done, stages } => write!(f, "partial ({done}/{stages} stages)"),
+            JobState::Done => write!(f, "done"),
+            JobState::Failed(why) => write!(f, "failed: {}", why.lines().next().unwrap_or("")),
+            JobState::Mismatch => write!(f, "config mismatch"),
+        }
+    }
+}
+
+fn stored_config(sweep: &Sweep, job: &Job) -> serde_json::Value {
+    json!({ "sweep": sweep.name, "profile": sweep.profile, "index": job.index, "id": job.id, "labels": job.labels, "config": job.config })
+}
+
+fn config_matches(dir: &Path, job: &Job) -> Result<bool> {
+    let text = fs::read_to_string(dir.join("config.json"))?;
+    let stored: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("{}/config.json is corrupted", dir.display()))?;
+    Ok(stored["config"] == serde_json::to_value(&job.config)?)
+}
+
+pub fn job_state(dir: &Path, job: &Job) -> JobState {
+    if !dir.join("config.json").exists() {
+        return JobState::Pending;
+    }
+    if !config_matches(dir, job).unwrap_or(false) {
+        return JobState::Mismatch;
+    }
+    if dir.join("DONE").exists() {
+        return JobState::Done;
+    }
+    if let Ok(why) = fs::read_to_string(dir.join("FAILED")) {
+        return JobState::Failed(why);
+    }
+    let done = read_progress(dir).map_or(0, |p| p.stages.len());
+    if done == 0 { JobState::Pending } else { JobState::Partial { done, stages: job.config.curriculum.len() } }
+}
+
+fn read_progress(dir: &Path) -> Result<ProgressFile> {
+    let path = dir.join("progress.json");
+    if !path.exists() {
+        return Ok(ProgressFile::default());
+    }
+    serde_json::from_str(&fs::read_to_string(&path)?).with_context(|| format!("{} is corrupted", path.display()))
+}
+
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension("tmp");
+    fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
+    File::open(&tmp)?.sync_all()?;
+    fs::rename(&tmp, path).with_context(|| format!("renaming {} into place", tmp.display()))?;
+    Ok(())
+}
+
+fn sha256_file(path: &Path) -> Result<String> {
+    let bytes = fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    Ok(Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect())
+}
+
+/// Every file under `dir`, relative, sorted.
+fn files_under(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for entry in fs::read_dir(dir)? {
+        let path = entry?.path();
+        if path.is_dir() {
+            out.extend(files_under(&path)?.into_iter().map(|p| Path::new(path.file_name().expect("name")).join(p)));
+        } else {
+            out.push(PathBuf::from(path.file_name().expect("name")));
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// Stages whose files are all intact, from the first; a damaged stage and those after it are
+/// removed so the job goes back to its last good state.
+fn verified_stages(dir: &Path, say: &mut dyn FnMut(String)) -> Result<ProgressFile> {
+    let mut progress = read_progress(dir).unwrap_or_else(|e| {
+        say(format!("{e:#}; starting the job over"));
+        ProgressFile::default()
+    });
+    let good = progress
+        .stages
+        .iter()
+        .enumerate()
+        .position(|(k, files)| {
+            let bad = files.iter().find(|(name, hash)| sha256_file(&stage_dir(dir, k).join(name)).ok().as_ref() != Some(hash));
+            if let Some((name, _)) = bad {
+                say(format!("stage {k}: {name} is missing or corrupted; redoing from stage {k}"));
+            }
+            bad.is_some()
+        })
+        .unwrap_or(progress.stages.len());
+    progress.stages.truncate(good);
+    Ok(progress)
+}
+
+/// Takes the job folder's lock, waiting a little for a process that is just dying.
+fn lock(dir: &Path) -> Result<File> {
+    let file = File::options().create(true).truncate(false).write(true).open(dir.join("lock"))?;
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        match file.try_lock() {
+            Ok(()) => return Ok(file),
+            Err(_) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(100)),
+            Err(_) => bail!("{} is being run by another process", dir.display()),
+        }
+    }
+}
+
+/// What a running job reports, a few times a second.
+#[derive(Serialize, Deserialize, Clone, Debug, Default)]
+pub struct JobProgress {
+    pub stage: usize,
+    pub stages: usize,
+    /// Training steps done over the whole job, and in all.
+    pub step: u64,
+    pub total: u64,
+    pub steps_per_second: f64,
+    /// Mean steps to goal of the last 100 episodes.
+    pub recent_steps: f64,
+}
+
+fn hostname() -> String {
+    fs::read_to_string("/etc/hostname").map(|h| h.trim().to_owned()).unwrap_or_else(|_| "unknown".into())
+}
+
+/// Runs (or resumes) `job`; `report` hears progress. Finished jobs return at once.
+pub fn run_job(sweep: &Sweep, job: &Job, runs_dir: &Path, report: &mut dyn FnMut(&JobProgress), say: &mut dyn FnMut(String)) -> Result<()> {
+    let dir = job_dir(runs_dir, sweep, job);
+    fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let _lock = lock(&dir)?;
+    if dir.join("config.json").exists() {
+        if !config_matches(&dir, job)? {
+            bail!("{} holds a job with a different config under id {}; move it away to rerun", dir.display(), job.id);
+        }
+        if dir.join("DONE").exists() {
+            return Ok(());
+        }
+    } else {
+        write_atomic(&dir.join("config.json"), &serde_json::to_vec_pretty(&stored_config(sweep, job))?)?;
+    }
+    let _ = fs::remove_file(dir.join("FAILED"));
+    let result = run_stages(&dir, job, report, say);
+    if let Err(e) = &result {
+        write_atomic(&dir.join("FAILED"), format!("{e:#}\n").as_bytes())?;
+    }
+    result
+}
+
+fn run_stages(dir: &Path, job: &Job, report: &mut dyn FnMut(&JobProgress), say: &mut dyn FnMut(String)) -> Result<()> {
+    let config = &job.config;
+    let started = Instant::now();
+    backend::set_threads(config.threads)?;
+    let device = backend::device(config.backend)?;
+    let mut progress = verified_stages(dir, say)?;
+    let first_world = config.world(&config.curriculum[0]);
+    let obs_shape = BatchEnv::new(first_world, 1, 0).obs_shape();
+    let init_seed = |stage: usize| Rng::derive(config.seed, "init", stage as u64).next_u64();
+    let resume_from = progress.stages.len();
+    let mut agent = if resume_from == 0 {
+        Agent::new(config.learner.clone(), obs_shape, device.clone(), init_seed(0))
+    } else {
+        say(format!("resuming after stage {}", resume_from - 1));
+        checkpoint::load(&stage_dir(dir, resume_from - 1).join("checkpoint"), config.learner.clone(), obs_shape, device.clone())?
+    };
+    let total = config.total_steps();
+    let mut steps_before: u64 = config.curriculum[..resume_from].iter().filter(|s| s.learn).map(|s| s.steps).sum();
+    let mut episode_count: u64 = 0;
+    for (k, stage) in config.curriculum.iter().enumerate().skip(resume_from) {
+        let out = stage_dir(dir, k);
+        if out.exists() {
+            fs::remove_dir_all(&out)?;
+        }
+        fs::create_dir_all(&out)?;
+        let world = config.world(stage);
+        if stage.learn && k > 0 && !stage.carry {
+            let fresh = Agent::new(config.learner.clone(), agent.obs_shape, device.clone(), init_seed(k));
+            agent = Agent { global_step: agent.global_step, ..fresh };
+        }
+        let level = stage.level.to_string();
+        let mut episodes: Vec<EpisodeRow> = Vec::new();
+        let mut evaluations: Vec<EvaluationRow> = Vec::new();
+        let evaluate_now = |model: &crate::learner::model::ActorCritic, global_step: u64, index: u64, rows: &mut Vec<EvaluationRow>| {
+            let acting = burn::module::Module::valid(model);
+            let mut shown = vec![true];
+            if config.channels.shows_teacher() {
+                shown.push(false);
+            }
+            for teacher_shown in shown {
+                let seed = Rng::derive(config.seed, "eval", (k as u64) << 32 | index).next_u64();
+                let e = evaluate(&acting, &device, &world, config.evaluation.episodes, !teacher_shown, seed);
+                rows.push(EvaluationRow {
+                    stage: k as u32,
+                    level: level.clone(),
+                    global_step,
+                    teacher_shown,
+                    episodes: e.episodes as u32,
+                    mean_steps: e.mean_steps,
+                    success_rate: e.success_rate,
+                });
+            }
+        };
+        if stage.learn {
+            let spec = StageSpec { world: world.clone(), steps: stage.steps, masking: stage.masking.clone(), seed: Rng::derive(config.seed, "stage", k as u64).next_u64() };
+            let mut recent = RecentEpisodes::new(100);
+            let stage_start = agent.global_step;
+            let mut next_eval = config.evaluation.every;
+            let mut last_report = Instant::now() - Duration::from_secs(1);
+            train_stage(&mut agent, &spec, &mut |p| {
+                for e in p.episodes {
+                    recent.push(e);
+                    episodes.push(EpisodeRow {
+                        stage: k as u32,
+                        level: level.clone(),
+                        global_step: e.global_step,
+                        stage_step: e.global_step - stage_start,
+                        episode: episode_count,
+                        steps_to_goal: e.result.steps,
+                        success: e.result.success,
+                        teacher_masked: e.result.teacher_masked,
+                    });
+                    episode_count += 1;
+                }
+                if p.stage_step >= next_eval && p.stage_step < stage.steps {
+                    evaluate_now(p.model, p.global_step, next_eval / config.evaluation.every, &mut evaluations);
+                    next_eval += config.evaluation.every;
+                }
+                if last_report.elapsed() > Duration::from_millis(250) {
+                    last_report = Instant::now();
+                    report(&JobProgress {
+                        stage: k,
+                        stages: config.curriculum.len(),
+                        step: steps_before + p.stage_step,
+                        total,
+                        steps_per_second: p.steps_per_second,
+                        recent_steps: recent.mean_steps(),
+                    });
+                }
+                true
+            })?;
+            steps_before += stage.steps;
+        }
+        evaluate_now(&agent.model, agent.global_step, u64::MAX >> 32, &mut evaluations);
+        write_parquet(&mut episodes_frame(&job.id, &job.labels, &episodes)?, &out.join(EPISODES_FILE))?;
+        write_parquet(&mut evaluations_frame(&job.id, &job.labels, &evaluations)?, &out.join(EVALUATIONS_FILE))?;
+        checkpoint::save(&agent, &out.join("checkpoint"))?;
+        if config.recorded_episodes > 0 {
+            let acting = burn::module::Module::valid(&agent.model);
+            let seed = Rng::derive(config.seed, "record", k as u64).next_u64();
+            crate::recording::record_episodes(&acting, &device, &world, config.recorded_episodes, false, seed, &out.join(RECORDING_FILE))?;
+        }
+        let files = files_under(&out)?
+            .into_iter()
+            .map(|f| Ok((f.to_string_lossy().into_owned(), sha256_file(&out.join(&f))?)))
+            .collect::<Result<Vec<_>>>()?;
+        progress.stages.push(files);
+        write_atomic(&dir.join("progress.json"), &serde_json::to_vec_pretty(&progress)?)?;
+    }
+    let wall = started.elapsed().as_secs_f64();
+    let manifest = json!({
+        "obslearn": env!("CARGO_PKG_VERSION"),
+        "burn": "0.22.1",
+        "polars": "0.55.2",
+        "rerun": "0.36.3",
+        "backend": config.backend,
+        "threads": config.threads,
+        "host": hostname(),
+        "wall_seconds_this_run": wall,
+        "resumed_after_stage": resume_from.checked_sub(1),
+        "training_steps": total,
+        "steps_per_second_this_run": (total - config.curriculum[..resume_from].iter().filter(|s| s.learn).map(|s| s.steps).sum::<u64>()) as f64 / wall,
+    });
+    write_atomic(&dir.join("manifest.json"), &serde_json::to_vec_pretty(&manifest)?)?;
+    write_atomic(&dir.join("DONE"), b"done\n")?;
+    Ok(())
+}
+
+/// Parses the error text of a job that died without writing `FAILED` (a panic, a kill).
+pub fn mark_failed(dir: &Path, why: &str) -> Result<()> {
+    if !dir.join("DONE").exists() {
+        write_atomic(&dir.join("FAILED"), why.as_bytes()).map_err(|e| anyhow!("{e:#}"))?;
+    }
+    Ok(())
+}

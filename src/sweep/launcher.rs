@@ -1,0 +1,132 @@
+//! The local launcher: runs a sweep's jobs as child processes (`obslearn run-job`), at most N at
+//! a time, with one progress bar per running job and one for the whole sweep.
+
+use std::collections::VecDeque;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
+
+use super::job::{JobProgress, JobState, job_dir, job_state, mark_failed};
+use super::spec::Sweep;
+
+#[derive(Debug, Default, Clone, PartialEq)]
+pub struct Summary {
+    pub done: usize,
+    pub skipped: usize,
+    pub failed: Vec<(usize, String)>,
+}
+
+/// The command line that runs job `index` of `sweep` alone (also what a Slurm array task runs).
+pub fn run_job_args(sweep: &Sweep, index: usize, runs_dir: &Path) -> Vec<String> {
+    let mut args = vec!["run-job".to_owned(), sweep.path.display().to_string(), "--index".to_owned(), index.to_string()];
+    args.extend(["--runs-dir".to_owned(), runs_dir.display().to_string()]);
+    if let Some(p) = &sweep.profile {
+        args.extend(["--profile".to_owned(), p.clone()]);
+    }
+    args
+}
+
+fn spawn(sweep: &Sweep, index: usize, runs_dir: &Path, log: &Path) -> Result<Child> {
+    let exe = std::env::current_exe().context("finding the obslearn executable")?;
+    let stderr = std::fs::File::create(log).with_context(|| format!("creating {}", log.display()))?;
+    let mut command = Command::new(exe);
+    command.args(run_job_args(sweep, index, runs_dir)).arg("--progress-json").stdout(Stdio::piped()).stderr(stderr);
+    // A job dies with the launcher, so an interrupted sweep leaves no orphan writing results.
+    #[cfg(target_os = "linux")]
+    unsafe {
+        use std::os::unix::process::CommandExt;
+        command.pre_exec(|| {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
+            Ok(())
+        });
+    }
+    command.spawn().context("starting a job process")
+}
+
+fn bar_style(template: &str) -> ProgressStyle {
+    ProgressStyle::with_template(template).expect("valid template").progress_chars("=> ")
+}
+
+/// Runs every job of `sweep` not yet done, `parallel` at a time.
+pub fn run_sweep(sweep: &Sweep, runs_dir: &Path, parallel: usize, show_progress: bool) -> Result<Summary> {
+    let mut summary = Summary::default();
+    let mut queue = VecDeque::new();
+    for job in &sweep.jobs {
+        match job_state(&job_dir(runs_dir, sweep, job), job) {
+            JobState::Done => summary.skipped += 1,
+            JobState::Mismatch => summary.failed.push((job.index, format!("{} holds another config under this id", job_dir(runs_dir, sweep, job).display()))),
+            _ => queue.push_back(job),
+        }
+    }
+    let multi = if show_progress { MultiProgress::new() } else { MultiProgress::with_draw_target(indicatif::ProgressDrawTarget::hidden()) };
+    let total_steps: u64 = queue.iter().map(|j| j.config.total_steps()).sum();
+    let overall = multi.add(ProgressBar::new(total_steps.max(1)));
+    overall.set_style(bar_style("sweep {prefix} [{bar:30}] {percent}% {msg} eta {eta}"));
+    overall.set_prefix(sweep.name.clone());
+    let finished_steps = Arc::new(Mutex::new(0u64));
+    let mut running: Vec<(usize, Child, PathBuf, std::thread::JoinHandle<()>)> = Vec::new();
+    let mut pending = queue.len();
+    loop {
+        while running.len() < parallel.max(1) && !queue.is_empty() {
+            let job = queue.pop_front().expect("non-empty");
+            let dir = job_dir(runs_dir, sweep, job);
+            std::fs::create_dir_all(&dir)?;
+            let log = dir.join("stderr.log");
+            let mut child = spawn(sweep, job.index, runs_dir, &log)?;
+            let stdout = child.stdout.take().expect("piped stdout");
+            let bar = multi.add(ProgressBar::new(job.config.total_steps().max(1)));
+            bar.set_style(bar_style("  job {prefix} [{bar:25}] {pos}/{len} {msg}"));
+            let label: Vec<String> = job.labels.iter().map(|(k, v)| format!("{k}={v}")).collect();
+            bar.set_prefix(format!("{:>3} {}", job.index, label.join(" ")));
+            let (overall, finished_steps) = (overall.clone(), finished_steps.clone());
+            let reader = std::thread::spawn(move || {
+                let mut last = 0;
+                for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                    if let Ok(p) = serde_json::from_str::<JobProgress>(&line) {
+                        bar.set_position(p.step);
+                        bar.set_message(format!("stage {}/{} {:.0} steps/s, recent {:.1} steps to goal", p.stage + 1, p.stages, p.steps_per_second, p.recent_steps));
+                        let done = *finished_steps.lock().expect("counter");
+                        overall.set_position(done + p.step);
+                        last = p.step;
+                    }
+                }
+                let _ = last;
+                bar.finish_and_clear();
+            });
+            running.push((job.index, child, dir, reader));
+        }
+        if running.is_empty() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+        let mut still = Vec::new();
+        for (index, mut child, dir, reader) in running {
+            match child.try_wait()? {
+                None => still.push((index, child, dir, reader)),
+                Some(status) => {
+                    let _ = reader.join();
+                    pending -= 1;
+                    let job = &sweep.jobs[index];
+                    *finished_steps.lock().expect("counter") += job.config.total_steps();
+                    if status.success() {
+                        summary.done += 1;
+                    } else {
+                        let log = std::fs::read_to_string(dir.join("stderr.log")).unwrap_or_default();
+                        let why = log.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("no message").to_owned();
+                        mark_failed(&dir, &format!("{why}\n(exit status {status}; full log in stderr.log)\n"))?;
+                        summary.failed.push((index, why));
+                    }
+                    overall.set_message(format!("{} done, {} failed, {pending} to go", summary.done, summary.failed.len()));
+                }
+            }
+        }
+        running = still;
+    }
+    overall.finish_and_clear();
+    Ok(summary)
+}

@@ -1,0 +1,119 @@
+//! The Slurm launcher: one array task per job not yet done, each running `obslearn run-job`.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use anyhow::{Context, Result, bail};
+
+use super::job::{JobState, job_dir, job_state};
+use super::launcher::run_job_args;
+use super::spec::Sweep;
+
+#[derive(Clone, Debug, Default)]
+pub struct SlurmOptions {
+    pub partition: Option<String>,
+    /// Wall-time limit per task, in Slurm's format (e.g. 02:00:00).
+    pub time: Option<String>,
+    pub cpus_per_task: usize,
+    /// At most this many tasks of the array at once (`%N`).
+    pub max_parallel: Option<usize>,
+}
+
+/// `0,2,5-7`: the indices as Slurm's array syntax.
+fn array_spec(indices: &[usize]) -> String {
+    let mut parts = Vec::new();
+    let mut i = 0;
+    while i < indices.len() {
+        let start = indices[i];
+        while i + 1 < indices.len() && indices[i + 1] == indices[i] + 1 {
+            i += 1;
+        }
+        parts.push(if indices[i] == start { start.to_string() } else { format!("{start}-{}", indices[i]) });
+        i += 1;
+    }
+    parts.join(",")
+}
+
+fn absolute(path: &Path) -> Result<PathBuf> {
+    std::path::absolute(path).with_context(|| format!("resolving {}", path.display()))
+}
+
+/// The sbatch script for the jobs of `sweep` not done, or None when all are done.
+pub fn sbatch_script(sweep: &Sweep, runs_dir: &Path, options: &SlurmOptions) -> Result<Option<String>> {
+    let todo: Vec<usize> = sweep.jobs.iter().filter(|j| job_state(&job_dir(runs_dir, sweep, j), j) != JobState::Done).map(|j| j.index).collect();
+    if todo.is_empty() {
+        return Ok(None);
+    }
+    let runs = absolute(runs_dir)?;
+    let logs = runs.join(&sweep.name).join("slurm");
+    let exe = std::env::current_exe().context("finding the obslearn executable")?;
+    let mut sweep_abs = sweep.clone();
+    sweep_abs.path = absolute(&sweep.path)?;
+    let mut args = run_job_args(&sweep_abs, 0, &runs);
+    args[3] = "$SLURM_ARRAY_TASK_ID".to_owned();
+    let mut s = String::from("#!/bin/bash\n");
+    s.push_str(&format!("#SBATCH --job-name=obslearn-{}\n", sweep.name));
+    let cap = options.max_parallel.map(|n| format!("%{n}")).unwrap_or_default();
+    s.push_str(&format!("#SBATCH --array={}{cap}\n", array_spec(&todo)));
+    s.push_str(&format!("#SBATCH --cpus-per-task={}\n", options.cpus_per_task.max(1)));
+    if let Some(p) = &options.partition {
+        s.push_str(&format!("#SBATCH --partition={p}\n"));
+    }
+    if let Some(t) = &options.time {
+        s.push_str(&format!("#SBATCH --time={t}\n"));
+    }
+    s.push_str(&format!("#SBATCH --output={}/%A_%a.out\n#SBATCH --error={}/%A_%a.err\n", logs.display(), logs.display()));
+    for line in &sweep.sbatch {
+        s.push_str(&format!("#SBATCH {}\n", line.trim_start_matches("#SBATCH").trim()));
+    }
+    s.push_str("# A preempted or timed-out task resumes from its job's last finished stage when resubmitted.\n");
+    s.push_str(&format!("exec {} {}\n", exe.display(), args.iter().map(|a| if a.starts_with('$') { format!("\"{a}\"") } else { format!("'{a}'") }).collect::<Vec<_>>().join(" ")));
+    Ok(Some(s))
+}
+
+/// Writes the script under `runs/<sweep>/slurm/`, submits it with sbatch, records the job id.
+pub fn submit(sweep: &Sweep, runs_dir: &Path, options: &SlurmOptions, dry_run: bool) -> Result<Option<String>> {
+    let Some(script) = sbatch_script(sweep, runs_dir, options)? else {
+        println!("every job of {} is done; nothing to submit", sweep.name);
+        return Ok(None);
+    };
+    if dry_run {
+        print!("{script}");
+        return Ok(None);
+    }
+    let dir = runs_dir.join(&sweep.name).join("slurm");
+    fs::create_dir_all(&dir)?;
+    let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH)?.as_secs();
+    let path = dir.join(format!("submit-{stamp}.sbatch"));
+    fs::write(&path, &script)?;
+    let out = Command::new("sbatch").arg("--parsable").arg(&path).output().context("running sbatch (is Slurm installed and SLURM_CONF set?)")?;
+    if !out.status.success() {
+        bail!("sbatch refused {}: {}", path.display(), String::from_utf8_lossy(&out.stderr).trim());
+    }
+    let id = String::from_utf8_lossy(&out.stdout).trim().split(';').next().unwrap_or("").to_owned();
+    let record = dir.join("jobs.txt");
+    let mut previous = fs::read_to_string(&record).unwrap_or_default();
+    previous.push_str(&format!("{id} {}\n", path.display()));
+    fs::write(&record, previous)?;
+    println!("submitted Slurm array job {id} ({}); `obslearn status {}` follows it", path.display(), sweep.path.display());
+    Ok(Some(id))
+}
+
+/// Slurm job ids submitted for this sweep, oldest first.
+pub fn submitted(sweep: &Sweep, runs_dir: &Path) -> Vec<String> {
+    fs::read_to_string(runs_dir.join(&sweep.name).join("slurm/jobs.txt"))
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| l.split_whitespace().next().map(str::to_owned))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn array_spec_compresses_runs() {
+        assert_eq!(super::array_spec(&[0, 1, 2, 5, 7, 8]), "0-2,5,7-8");
+        assert_eq!(super::array_spec(&[3]), "3");
+    }
+}

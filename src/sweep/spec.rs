@@ -1,0 +1,308 @@
+//! Sweep files (`sweeps/*.yaml`): a base experiment and axes, expanded as a cartesian product
+//! into jobs with stable ids.
+
+use std::collections::BTreeMap;
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, anyhow, bail};
+use serde::Deserialize;
+use serde_json::Value as Json;
+use serde_norway::{Mapping, Value as Yaml};
+use sha2::{Digest, Sha256};
+
+use super::experiment::Experiment;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SweepFile {
+    /// Base experiment, relative to the sweep file.
+    experiment: PathBuf,
+    /// Axis name -> values. A value is either plain (sets the key named by the axis) or
+    /// `{label: NAME, set: {key: value, ...}}` (sets several keys at once).
+    #[serde(default)]
+    axes: Mapping,
+    #[serde(default = "default_seeds")]
+    seeds: Vec<u64>,
+    /// Overrides applied to every job.
+    #[serde(default)]
+    set: Mapping,
+    #[serde(default)]
+    profiles: BTreeMap<String, Profile>,
+    /// Profile used when the command line names none.
+    #[serde(default)]
+    default_profile: Option<String>,
+    /// Extra `#SBATCH` lines for the Slurm launcher.
+    #[serde(default)]
+    pub sbatch: Vec<String>,
+}
+
+fn default_seeds() -> Vec<u64> {
+    vec![1]
+}
+
+#[derive(Deserialize, Clone, Debug)]
+#[serde(deny_unknown_fields)]
+struct Profile {
+    /// Multiplies every stage's steps and the evaluation interval.
+    #[serde(default = "one")]
+    steps_scale: f64,
+    /// Replaces the sweep's seeds.
+    #[serde(default)]
+    seeds: Option<Vec<u64>>,
+    #[serde(default)]
+    set: Mapping,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+/// One fully resolved run of a sweep.
+#[derive(Clone, Debug)]
+pub struct Job {
+    pub index: usize,
+    /// Stable hash of the resolved config and the crate version.
+    pub id: String,
+    /// (axis, value label) in axis order, then ("seed", seed).
+    pub labels: Vec<(String, String)>,
+    pub config: Experiment,
+}
+
+#[derive(Clone, Debug)]
+pub struct Sweep {
+    pub name: String,
+    pub path: PathBuf,
+    pub profile: Option<String>,
+    pub axes: Vec<String>,
+    pub jobs: Vec<Job>,
+    pub sbatch: Vec<String>,
+}
+
+/// Line (1-based) of the first `key:` in `text`, for error messages.
+fn line_of(text: &str, key: &str) -> Option<usize> {
+    text.lines().position(|l| l.trim_start().starts_with(&format!("{key}:"))).map(|i| i + 1)
+}
+
+fn at_line(file: &Path, text: &str, key: &str) -> String {
+    match line_of(text, key) {
+        Some(line) => format!("{}: line {line}: `{key}`", file.display()),
+        None => format!("{}: `{key}`", file.display()),
+    }
+}
+
+/// A validation message (`key.path: what`) with the line of its top-level key.
+fn validation_error(file: &Path, text: &str, message: &str) -> anyhow::Error {
+    let key = message.split(':').next().unwrap_or("");
+    let top = key.split(['[', '.']).next().unwrap_or(key);
+    match line_of(text, top) {
+        Some(line) => anyhow!("{}: line {line}: {message}", file.display()),
+        None => anyhow!("{}: {message}", file.display()),
+    }
+}
+
+/// Reads and checks an experiment file; errors name the file, line and key.
+pub fn load_experiment(path: &Path) -> Result<Experiment> {
+    let text = fs::read_to_string(path).with_context(|| format!("cannot read experiment file {}", path.display()))?;
+    let de = serde_norway::Deserializer::from_str(&text);
+    let experiment: Experiment = serde_path_to_error::deserialize(de).map_err(|e| {
+        let key = e.path().to_string();
+        anyhow!("{}: `{key}`: {}", path.display(), e.into_inner())
+    })?;
+    experiment.validate().map_err(|e| validation_error(path, &text, &e))?;
+    Ok(experiment)
+}
+
+fn yaml_to_json(value: &Yaml) -> Result<Json> {
+    serde_json::to_value(value).map_err(|e| anyhow!("{e}"))
+}
+
+/// Sets `path` (dotted; `memory` and `level` are shorthands) in the serialised experiment.
+fn set_path(config: &mut Json, path: &str, value: Json) -> Result<()> {
+    match path {
+        "memory" => return set_path(config, "learner.memory", value),
+        "level" => {
+            let stages = config["curriculum"].as_array_mut().ok_or_else(|| anyhow!("the experiment has no curriculum"))?;
+            for stage in stages {
+                stage["level"] = value.clone();
+            }
+            return Ok(());
+        }
+        "seed" => bail!("set seeds with the sweep's `seeds` list, not as an axis"),
+        _ => {}
+    }
+    let mut node = config;
+    let parts: Vec<&str> = path.split('.').collect();
+    for (i, part) in parts.iter().enumerate() {
+        let last = i + 1 == parts.len();
+        node = match node {
+            Json::Object(map) => {
+                if !map.contains_key(*part) {
+                    let known: Vec<&String> = map.keys().collect();
+                    bail!("unknown key `{part}` (known here: {known:?})");
+                }
+                if last {
+                    map.insert((*part).to_owned(), value);
+                    return Ok(());
+                }
+                map.get_mut(*part).expect("checked")
+            }
+            Json::Array(items) => {
+                let k: usize = part.parse().map_err(|_| anyhow!("`{part}` should be a list index"))?;
+                let len = items.len();
+                let item = items.get_mut(k).ok_or_else(|| anyhow!("index {k} is past the end of a list of {len}"))?;
+                if last {
+                    *item = value;
+                    return Ok(());
+                }
+                item
+            }
+            _ => bail!("`{part}`: the value above it is not a mapping"),
+        };
+    }
+    Ok(())
+}
+
+/// One choice along an axis: a label and the keys it sets.
+struct Choice {
+    label: String,
+    sets: Vec<(String, Json)>,
+}
+
+fn label_of(value: &Yaml) -> String {
+    match value {
+        Yaml::String(s) => s.clone(),
+        Yaml::Number(n) => n.to_string(),
+        Yaml::Bool(b) => b.to_string(),
+        other => serde_json::to_string(other).unwrap_or_default(),
+    }
+}
+
+fn choices(axis: &str, values: &Yaml) -> Result<Vec<Choice>> {
+    let values = values.as_sequence().ok_or_else(|| anyhow!("an axis needs a list of values"))?;
+    if values.is_empty() {
+        bail!("the axis expands to nothing (empty list)");
+    }
+    values
+        .iter()
+        .map(|v| match v {
+            Yaml::Mapping(m) if m.contains_key("set") => {
+                let label = m.get("label").map(label_of).ok_or_else(|| anyhow!("a `set` value needs a `label`"))?;
+                if let Some(extra) = m.keys().find(|k| !matches!(k.as_str(), Some("label" | "set"))) {
+                    bail!("unknown key `{}` in an axis value (expected label, set)", label_of(extra));
+                }
+                let sets = m["set"]
+                    .as_mapping()
+                    .ok_or_else(|| anyhow!("`set` must be a mapping of key: value"))?
+                    .iter()
+                    .map(|(k, v)| Ok((label_of(k), yaml_to_json(v)?)))
+                    .collect::<Result<_>>()?;
+                Ok(Choice { label, sets })
+            }
+            plain => Ok(Choice { label: label_of(plain), sets: vec![(axis.to_owned(), yaml_to_json(plain)?)] }),
+        })
+        .collect()
+}
+
+fn apply(config: &mut Json, sets: &Mapping) -> Result<(), (String, anyhow::Error)> {
+    for (k, v) in sets {
+        let key = label_of(k);
+        let value = yaml_to_json(v).map_err(|e| (key.clone(), e))?;
+        set_path(config, &key, value).map_err(|e| (key.clone(), e))?;
+    }
+    Ok(())
+}
+
+fn job_id(config: &Experiment) -> String {
+    let mut hasher = Sha256::new();
+    hasher.update(env!("CARGO_PKG_VERSION").as_bytes());
+    hasher.update(serde_json::to_vec(config).expect("serialisable config"));
+    hasher.finalize().iter().take(6).map(|b| format!("{b:02x}")).collect()
+}
+
+fn scale_steps(steps: u64, scale: f64) -> u64 {
+    ((steps as f64 * scale).round() as u64).max(1)
+}
+
+/// Reads a sweep file and expands it under `profile` (or its default profile).
+pub fn load_sweep(path: &Path, profile: Option<&str>) -> Result<Sweep> {
+    let text = fs::read_to_string(path).with_context(|| format!("cannot read sweep file {}", path.display()))?;
+    let de = serde_norway::Deserializer::from_str(&text);
+    let file: SweepFile = serde_path_to_error::deserialize(de).map_err(|e| {
+        let key = e.path().to_string();
+        anyhow!("{}: `{key}`: {}", path.display(), e.into_inner())
+    })?;
+    let name = path.file_stem().and_then(|s| s.to_str()).ok_or_else(|| anyhow!("{}: no file name", path.display()))?.to_owned();
+    let base_path = path.parent().unwrap_or(Path::new(".")).join(&file.experiment);
+    let base = load_experiment(&base_path).with_context(|| format!("{}: the base experiment", at_line(path, &text, "experiment")))?;
+
+    let profile_name = profile.map(str::to_owned).or(file.default_profile.clone());
+    let chosen = match &profile_name {
+        None => None,
+        Some(p) => Some(file.profiles.get(p).cloned().ok_or_else(|| {
+            anyhow!("{}: no profile `{p}` (this sweep has: {:?})", at_line(path, &text, "profiles"), file.profiles.keys().collect::<Vec<_>>())
+        })?),
+    };
+    if file.seeds.is_empty() || chosen.as_ref().and_then(|p| p.seeds.as_ref()).is_some_and(Vec::is_empty) {
+        bail!("{}: the seed list is empty, so the sweep expands to nothing", at_line(path, &text, "seeds"));
+    }
+    let seeds = chosen.as_ref().and_then(|p| p.seeds.clone()).unwrap_or(file.seeds.clone());
+
+    let mut axes = Vec::new();
+    let mut axis_choices = Vec::new();
+    for (k, v) in &file.axes {
+        let axis = label_of(k);
+        let c = choices(&axis, v).map_err(|e| anyhow!("{}: {e}", at_line(path, &text, &axis)))?;
+        axes.push(axis);
+        axis_choices.push(c);
+    }
+
+    let mut base_json = serde_json::to_value(&base)?;
+    apply(&mut base_json, &file.set).map_err(|(k, e)| anyhow!("{}: {e}", at_line(path, &text, &k)))?;
+    if let Some(p) = &chosen {
+        apply(&mut base_json, &p.set).map_err(|(k, e)| anyhow!("{}: {e}", at_line(path, &text, &k)))?;
+    }
+
+    let mut jobs: Vec<Job> = Vec::new();
+    let total: usize = axis_choices.iter().map(Vec::len).product::<usize>() * seeds.len();
+    for flat in 0..total {
+        // Mixed-radix counter over the axes (first axis slowest), seeds innermost.
+        let mut rest = flat / seeds.len();
+        let mut picks = vec![0; axis_choices.len()];
+        for (a, c) in axis_choices.iter().enumerate().rev() {
+            picks[a] = rest % c.len();
+            rest /= c.len();
+        }
+        let seed = seeds[flat % seeds.len()];
+        let mut config = base_json.clone();
+        let mut labels = Vec::new();
+        for (a, &pick) in picks.iter().enumerate() {
+            let choice = &axis_choices[a][pick];
+            for (key, value) in &choice.sets {
+                set_path(&mut config, key, value.clone()).map_err(|e| anyhow!("{}: {e}", at_line(path, &text, &axes[a])))?;
+            }
+            labels.push((axes[a].clone(), choice.label.clone()));
+        }
+        config["seed"] = Json::from(seed);
+        labels.push(("seed".to_owned(), seed.to_string()));
+        let describe = |key: &str| at_line(path, &text, key);
+        let mut experiment: Experiment = serde_path_to_error::deserialize(config).map_err(|e| {
+            let key = e.path().to_string();
+            let axis = axes.iter().find(|a| key.starts_with(a.as_str()) || (a.as_str() == "memory" && key == "learner.memory"));
+            anyhow!("{}: job {labels:?}: `{key}`: {}", describe(axis.map_or("axes", |a| a.as_str())), e.into_inner())
+        })?;
+        if let Some(p) = &chosen {
+            for stage in &mut experiment.curriculum {
+                stage.steps = if stage.learn { scale_steps(stage.steps, p.steps_scale) } else { 0 };
+            }
+            experiment.evaluation.every = scale_steps(experiment.evaluation.every, p.steps_scale);
+        }
+        experiment.validate().map_err(|e| anyhow!("{}: job {labels:?}: {e}", describe("axes")))?;
+        let id = job_id(&experiment);
+        if let Some(twin) = jobs.iter().find(|j| j.id == id) {
+            bail!("{}: jobs {:?} and {labels:?} resolve to the same config", describe("axes"), twin.labels);
+        }
+        jobs.push(Job { index: flat, id, labels, config: experiment });
+    }
+    Ok(Sweep { name, path: path.to_owned(), profile: profile_name, axes, jobs, sbatch: file.sbatch })
+}

@@ -1,0 +1,9 @@
+# Teacher-masking curriculum: does the learner become autonomous?
+experiment: ../experiments/teacher_masking.yaml
+axes:
+  channels: [LAT]
+seeds: [1, 2, 3]
+default_profile: quick
+profiles:
+  quick: { steps_scale: 0.3 }
+  paper: { steps_scale: 1.0 }

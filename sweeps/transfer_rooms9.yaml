@@ -1,0 +1,9 @@
+# Zero-shot transfer of local-view LAT and LAGT learners to rooms9, with and without the teacher.
+experiment: ../experiments/transfer_rooms9.yaml
+axes:
+  channels: [LAT, LAGT]
+seeds: [1, 2, 3]
+default_profile: quick
+profiles:
+  quick: { steps_scale: 0.3 }
+  paper: { steps_scale: 1.0 }

@@ -1,0 +1,63 @@
+//! Learner mechanics that need no long training: reproducibility and checkpoints.
+
+use obslearn::commands::{TrainArgs, train};
+use obslearn::learner::{Agent, Backend, LearnerConfig, NetworkConfig, checkpoint};
+use obslearn::world::{Channels, Level, View, WorldConfig};
+
+fn tiny(memory: usize) -> LearnerConfig {
+    LearnerConfig { num_envs: 8, t_max: 5, memory, network: NetworkConfig { conv1_channels: 4, conv2_channels: 4, hidden: 16 }, ..Default::default() }
+}
+
+fn short_run(seed: u64, memory: usize) -> (f64, usize) {
+    let args = TrainArgs {
+        world: WorldConfig { step_limit: 20, ..WorldConfig::new(Level::L1, View::Global, Channels::LAT) },
+        learner: tiny(memory),
+        steps: 4_000,
+        seed,
+        threads: 1,
+        backend: Backend::Flex,
+        save: None,
+    };
+    let s = train(&args, false).unwrap();
+    (s.mean_steps, s.episodes)
+}
+
+#[test]
+fn same_seed_same_training_different_seed_differs() {
+    for memory in [0, 8] {
+        let a = short_run(5, memory);
+        assert_eq!(a, short_run(5, memory), "memory {memory}");
+        assert_ne!(a, short_run(6, memory), "memory {memory}");
+    }
+}
+
+#[test]
+fn checkpoint_round_trip_and_shape_mismatch() {
+    let dir = std::env::temp_dir().join(format!("obslearn-ckpt-{}", std::process::id()));
+    let args = TrainArgs {
+        world: WorldConfig::new(Level::L1, View::Global, Channels::LAG),
+        learner: tiny(0),
+        steps: 400,
+        seed: 1,
+        threads: 1,
+        backend: Backend::Flex,
+        save: Some(dir.clone()),
+    };
+    train(&args, false).unwrap();
+    let device = burn::prelude::Device::flex();
+    let loaded = checkpoint::load(&dir, tiny(0), [4, 13, 13], device.clone()).unwrap();
+    assert_eq!(loaded.global_step, 400);
+    assert_eq!(loaded.num_params(), Agent::new(tiny(0), [4, 13, 13], device.clone(), 0).num_params());
+
+    let err = checkpoint::load(&dir, tiny(8), [4, 13, 13], device.clone()).err().expect("memory differs");
+    assert!(format!("{err:#}").contains("memory 0") && format!("{err:#}").contains("memory 8"), "{err:#}");
+    let err = checkpoint::load(&dir, tiny(0), [4, 7, 7], device.clone()).err().expect("input differs");
+    assert!(format!("{err:#}").contains("[4, 7, 7]"), "{err:#}");
+
+    // A truncated network file is refused, not used.
+    let model = dir.join("model.bpk");
+    let bytes = std::fs::read(&model).unwrap();
+    std::fs::write(&model, &bytes[..bytes.len() / 2]).unwrap();
+    assert!(checkpoint::load(&dir, tiny(0), [4, 13, 13], device).is_err());
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -1,0 +1,61 @@
+//! The learner learns: steps to goal near the reference within a fixed budget, and the paper's
+//! central claim (a visible teacher helps when the goal is hidden).
+//!
+//! These need release builds (`cargo test --release`); each runs for a minute or two.
+
+use obslearn::commands::{TrainArgs, TrainSummary, train};
+use obslearn::learner::{Algorithm, Backend, LearnerConfig};
+use obslearn::world::reference::reference;
+use obslearn::world::{Channels, Level, View, WorldConfig};
+
+fn run(channels: Channels, steps: u64, seed: u64, learner: LearnerConfig) -> TrainSummary {
+    let args = TrainArgs {
+        world: WorldConfig::new(Level::L1, View::Global, channels),
+        learner,
+        steps,
+        seed,
+        threads: 2,
+        backend: Backend::Flex,
+        save: None,
+    };
+    let summary = train(&args, false).unwrap();
+    eprintln!("{channels} {steps} steps, seed {seed}: {summary:?}");
+    summary
+}
+
+#[test]
+fn goal_visible_learner_comes_near_the_oracle() {
+    let oracle = reference(Level::L1).oracle;
+    let s = run(Channels::LAG, 500_000, 1, LearnerConfig::default());
+    assert!(s.episodes > 5_000);
+    assert!(s.mean_steps <= 1.5 * oracle, "LAG: {:.2} steps over the last 500 episodes, oracle {oracle:.2}", s.mean_steps);
+}
+
+#[test]
+fn teacher_helps_when_the_goal_is_hidden() {
+    let alone = run(Channels::LA, 500_000, 2, LearnerConfig::default());
+    let with_teacher = run(Channels::LAT, 500_000, 2, LearnerConfig::default());
+    assert!(
+        with_teacher.mean_steps < 0.5 * alone.mean_steps,
+        "LAT {:.2} steps against LA {:.2}: the teacher should halve steps to goal",
+        with_teacher.mean_steps,
+        alone.mean_steps
+    );
+}
+
+#[test]
+fn asynchronous_workers_learn_too() {
+    let learner = LearnerConfig { algorithm: Algorithm::A3c, workers: 2, num_envs: 16, ..LearnerConfig::default() };
+    let args = TrainArgs {
+        world: WorldConfig::new(Level::L0, View::Global, Channels::LAG),
+        learner,
+        steps: 120_000,
+        seed: 3,
+        threads: 1,
+        backend: Backend::Flex,
+        save: None,
+    };
+    let s = train(&args, false).unwrap();
+    let oracle = reference(Level::L0).oracle;
+    assert!(s.mean_steps < 2.0 * oracle, "A3C on level 0: {:.2} steps, oracle {oracle:.2}", s.mean_steps);
+}

@@ -1,0 +1,38 @@
+//! Recordings read back with rerun's own decoder.
+
+use obslearn::learner::{Agent, LearnerConfig, NetworkConfig};
+use obslearn::recording::{read_recording, record_episodes};
+use obslearn::world::{BatchEnv, Channels, Level, View, WorldConfig};
+
+#[test]
+fn recording_has_the_entities_and_one_row_per_step() {
+    let world = WorldConfig { step_limit: 15, ..WorldConfig::new(Level::L1, View::Local, Channels::LAT) };
+    let config = LearnerConfig { memory: 8, network: NetworkConfig { conv1_channels: 4, conv2_channels: 4, hidden: 16 }, ..Default::default() };
+    let device = burn::prelude::Device::flex();
+    let shape = BatchEnv::new(world.clone(), 1, 0).obs_shape();
+    let agent = Agent::new(config, shape, device.clone(), 3);
+    let path = std::env::temp_dir().join(format!("obslearn-rec-{}.rrd", std::process::id()));
+    let summary = record_episodes(&agent.acting_model(), &device, &world, 3, false, 5, &path).unwrap();
+    assert_eq!(summary.episodes, 3);
+    assert!(summary.steps >= 3 && summary.steps <= 45);
+    let rows = read_recording(&path).unwrap();
+    let steps = summary.steps;
+    for (entity, expected) in [
+        ("/world/grid", steps + 3),
+        ("/world/learner", steps + 3),
+        ("/world/teacher_path", steps + 3),
+        ("/observation/T", steps),
+        ("/observation/L", steps),
+        ("/policy/up", steps),
+        ("/policy/right", steps),
+        ("/value", steps),
+        ("/reward", steps),
+        ("/episode/summary", 3),
+        ("/episode/steps_to_goal", 3),
+    ] {
+        assert_eq!(rows.get(entity).copied(), Some(expected), "{entity}: {rows:?}");
+    }
+    let size = std::fs::metadata(&path).unwrap().len();
+    assert!(size < 3_000_000, "recordings stay small: {size} bytes");
+    let _ = std::fs::remove_file(path);
+}
