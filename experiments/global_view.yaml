@@ -2,7 +2,7 @@
 view: global
 channels: LAGT
 curriculum:
-  - { level: 1, steps: 1_000_000 }
+  - { level: 1, steps: 1000000 }
 learner:
   algorithm: a2c
   num_envs: 64
@@ -11,4 +11,4 @@ learner:
   beta: 0.01
   max_grad_norm: 0.5
   memory: 0
-evaluation: { every: 100_000, episodes: 100 }
+evaluation: { every: 100000, episodes: 100 }

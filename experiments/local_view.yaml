@@ -3,11 +3,11 @@ view: local
 local_radius: 3
 channels: LAGT
 curriculum:
-  - { level: 0, steps: 1_000_000 }
-  - { level: 1, steps: 1_000_000 }
-  - { level: 2, steps: 1_000_000 }
-  - { level: 3, steps: 1_000_000 }
+  - { level: 0, steps: 1000000 }
+  - { level: 1, steps: 1000000 }
+  - { level: 2, steps: 1000000 }
+  - { level: 3, steps: 1000000 }
 learner:
   memory: 32
   learning_rate: 0.0007
-evaluation: { every: 100_000, episodes: 100 }
+evaluation: { every: 100000, episodes: 100 }

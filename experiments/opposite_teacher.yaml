@@ -4,8 +4,8 @@ view: global
 channels: LAT
 teacher: { goal: opposite }
 curriculum:
-  - { level: 1, steps: 1_000_000 }
+  - { level: 1, steps: 1000000 }
 learner:
   memory: 0
   learning_rate: 0.0007
-evaluation: { every: 100_000, episodes: 100 }
+evaluation: { every: 100000, episodes: 100 }

@@ -2,11 +2,11 @@
 view: global
 channels: LAT
 curriculum:
-  - { level: 0, steps: 3_200 }
-  - { level: 1, steps: 3_200 }
+  - { level: 0, steps: 12800 }
+  - { level: 1, steps: 12800 }
 learner:
   num_envs: 16
   t_max: 10
   network: { conv1_channels: 4, conv2_channels: 8, hidden: 32 }
-evaluation: { every: 1_600, episodes: 8 }
+evaluation: { every: 6400, episodes: 8 }
 recorded_episodes: 1

@@ -4,12 +4,12 @@
 view: local
 channels: LAT
 curriculum:
-  - { level: 0, steps: 1_000_000 }
-  - { level: 1, steps: 1_000_000 }
-  - { level: 2, steps: 1_000_000 }
-  - { level: 3, steps: 1_000_000 }
-  - { level: 3, steps: 1_000_000, masking: [0.25, 0.5, 0.75, 1.0] }
+  - { level: 0, steps: 1000000 }
+  - { level: 1, steps: 1000000 }
+  - { level: 2, steps: 1000000 }
+  - { level: 3, steps: 1000000 }
+  - { level: 3, steps: 1000000, masking: [0.25, 0.5, 0.75, 1.0] }
 learner:
   memory: 32
   learning_rate: 0.0007
-evaluation: { every: 100_000, episodes: 100 }
+evaluation: { every: 100000, episodes: 100 }

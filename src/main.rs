@@ -55,6 +55,12 @@ enum Command {
         /// Environments per batch (A2C) or per worker (A3C).
         #[arg(long)]
         num_envs: Option<usize>,
+        /// Width of the fully connected layer.
+        #[arg(long)]
+        hidden: Option<usize>,
+        /// Stride of the second conv layer.
+        #[arg(long)]
+        conv2_stride: Option<usize>,
         /// Save a checkpoint (network and optimiser) into this folder at the end.
         #[arg(long)]
         save: Option<PathBuf>,
@@ -217,13 +223,19 @@ fn main() -> ExitCode {
             Ok(())
         }
         Command::World { command: WorldCommand::Render { level, output } } => obslearn::commands::world_render(level, &output),
-        Command::Train { level, view, channels, memory, steps, seed, algorithm, threads, backend, learning_rate, num_envs, save } => {
+        Command::Train { level, view, channels, memory, steps, seed, algorithm, threads, backend, learning_rate, num_envs, hidden, conv2_stride, save } => {
             let defaults = LearnerConfig::default();
+            let network = obslearn::learner::NetworkConfig {
+                hidden: hidden.unwrap_or(defaults.network.hidden),
+                conv2_stride: conv2_stride.unwrap_or(defaults.network.conv2_stride),
+                ..defaults.network.clone()
+            };
             let learner = LearnerConfig {
                 algorithm,
                 memory,
                 learning_rate: learning_rate.unwrap_or(defaults.learning_rate),
                 num_envs: num_envs.unwrap_or(defaults.num_envs),
+                network,
                 ..defaults
             };
             let args = obslearn::commands::TrainArgs { world: WorldConfig::new(level, view, channels), learner, steps, seed, threads, backend, save };

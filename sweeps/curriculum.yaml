@@ -5,9 +5,9 @@ axes:
     - label: curriculum
       set: {}
     - label: scratch_2
-      set: { curriculum: [{ level: 2, steps: 1_000_000 }] }
+      set: { curriculum: [{ level: 2, steps: 1000000 }] }
     - label: scratch_3
-      set: { curriculum: [{ level: 3, steps: 1_000_000 }] }
+      set: { curriculum: [{ level: 3, steps: 1000000 }] }
   channels: [LA, LAG, LAT, LAGT]
 seeds: [1, 2, 3]
 default_profile: quick

@@ -5,7 +5,7 @@ use obslearn::learner::{Agent, Backend, LearnerConfig, NetworkConfig, checkpoint
 use obslearn::world::{Channels, Level, View, WorldConfig};
 
 fn tiny(memory: usize) -> LearnerConfig {
-    LearnerConfig { num_envs: 8, t_max: 5, memory, network: NetworkConfig { conv1_channels: 4, conv2_channels: 4, hidden: 16 }, ..Default::default() }
+    LearnerConfig { num_envs: 8, t_max: 5, memory, network: NetworkConfig { conv1_channels: 4, conv2_channels: 4, conv2_stride: 2, hidden: 16 }, ..Default::default() }
 }
 
 fn short_run(seed: u64, memory: usize) -> (f64, usize) {

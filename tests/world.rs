@@ -107,8 +107,8 @@ fn local_window_is_centred_and_reads_outside_as_wall() {
 
 #[test]
 fn local_window_at_the_canvas_edge() {
-    // Learner in the top-left free cell (1,1): the window's first two rows and columns are
-    // outside the canvas or the outer wall.
+    // Learner in the top-left free cell (1,1): the window's first three rows and columns are
+    // outside the canvas (two) or the outer wall (one).
     let config = WorldConfig::new(Level::L0, View::Local, Channels::LA);
     let mut env = BatchEnv::new(config, 64, 8);
     let shape = env.obs_shape();
@@ -119,12 +119,12 @@ fn local_window_at_the_canvas_edge() {
             if state.learner == 13 + 1 {
                 let walls = plane(env.observations(), shape, i, 0);
                 for k in 0..7 {
-                    assert_eq!(walls[k], 1.0);
-                    assert_eq!(walls[7 + k], 1.0);
-                    assert_eq!(walls[k * 7], 1.0);
-                    assert_eq!(walls[k * 7 + 1], 1.0);
+                    for edge in 0..3 {
+                        assert_eq!(walls[edge * 7 + k], 1.0);
+                        assert_eq!(walls[k * 7 + edge], 1.0);
+                    }
                 }
-                assert_eq!(walls[2 * 7 + 2], 0.0);
+                assert_eq!(walls[3 * 7 + 3], 0.0, "the learner's own cell is free");
                 seen = true;
             }
         }

@@ -65,14 +65,16 @@ impl Default for LearnerConfig {
 pub struct NetworkConfig {
     /// Output channels of the first conv (3x3, stride 1, padding 1).
     pub conv1_channels: usize,
-    /// Output channels of the second conv (3x3, stride 2, padding 1).
+    /// Output channels of the second conv (3x3, padding 1).
     pub conv2_channels: usize,
+    /// Stride of the second conv (2 halves the spatial size before the fully connected layer).
+    pub conv2_stride: usize,
     /// Width of the fully connected layer.
     pub hidden: usize,
 }
 
 impl Default for NetworkConfig {
     fn default() -> Self {
-        Self { conv1_channels: 16, conv2_channels: 32, hidden: 128 }
+        Self { conv1_channels: 16, conv2_channels: 32, conv2_stride: 2, hidden: 128 }
     }
 }

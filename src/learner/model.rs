@@ -49,24 +49,24 @@ pub struct ActorCritic {
     value: Linear,
 }
 
-/// Spatial size after a 3x3 conv with stride 2 and padding 1.
-fn halved(n: usize) -> usize {
-    n.div_ceil(2)
+/// Spatial size after a 3x3 conv with padding 1.
+fn strided(n: usize, stride: usize) -> usize {
+    n.div_ceil(stride)
 }
 
 impl ActorCritic {
     /// `obs_shape` is the world's `[planes, height, width]`.
     pub fn new(config: &LearnerConfig, obs_shape: [usize; 3], device: &Device) -> Self {
-        let NetworkConfig { conv1_channels, conv2_channels, hidden } = config.network;
+        let NetworkConfig { conv1_channels, conv2_channels, conv2_stride, hidden } = config.network;
         let [planes, h, w] = obs_shape;
-        let flat = conv2_channels * halved(h) * halved(w);
+        let flat = conv2_channels * strided(h, conv2_stride) * strided(w, conv2_stride);
         let head_inputs = if config.memory > 0 { config.memory } else { hidden };
         Self {
             conv1: Conv2dConfig::new([planes, conv1_channels], [3, 3])
                 .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
                 .init(device),
             conv2: Conv2dConfig::new([conv1_channels, conv2_channels], [3, 3])
-                .with_stride([2, 2])
+                .with_stride([conv2_stride, conv2_stride])
                 .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
                 .init(device),
             fc: LinearConfig::new(flat, hidden).init(device),
@@ -77,7 +77,7 @@ impl ActorCritic {
     }
 
     pub fn memory(&self) -> usize {
-        self.lstm.as_ref().map_or(0, |l| l.recurrent.weight.dims()[1])
+        self.lstm.as_ref().map_or(0, |l| l.recurrent.weight.dims()[0])
     }
 
     /// Trunk up to the fully connected layer: `[n, planes, h, w]` -> `[n, hidden]`.

@@ -6,7 +6,7 @@ use burn::prelude::*;
 
 use super::config::LearnerConfig;
 use super::losses::{actor_critic_terms, n_step_returns};
-use super::model::ActorCritic;
+use super::model::{ActorCritic, LstmState};
 use super::rollout::{Rollout, obs_tensor, reset_finished};
 
 /// RMSProp as in A3C: smoothing `alpha`, no momentum.
@@ -39,7 +39,8 @@ pub fn rollout_loss(model: &ActorCritic, rollout: &Rollout, config: &LearnerConf
             // Replay the LSTM over the unroll, resetting where an episode ended one step before.
             let width = features.dims()[1];
             let features = features.reshape([t_max, batch, width]);
-            let mut state = Some(LstmState { hidden: initial.hidden.detach(), cell: initial.cell.detach() });
+            // The acting copy kept the state on the plain device; the replay runs under autodiff.
+            let mut state = Some(LstmState { hidden: initial.hidden.to_device(device).detach(), cell: initial.cell.to_device(device).detach() });
             let mut hidden = Vec::with_capacity(t_max);
             for t in 0..t_max {
                 if t > 0 {
@@ -66,7 +67,6 @@ pub fn rollout_loss(model: &ActorCritic, rollout: &Rollout, config: &LearnerConf
     (terms.total(config.value_loss_coef, config.beta), stats)
 }
 
-use super::model::LstmState;
 
 /// Gradients of `loss` with respect to `model`, clipped to a global L2 norm of `max_norm` (as
 /// in A3C; burn's own clipping is per tensor). Returns the norm before clipping.

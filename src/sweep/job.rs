@@ -219,7 +219,11 @@ fn run_stages(dir: &Path, job: &Job, report: &mut dyn FnMut(&JobProgress), say: 
     };
     let total = config.total_steps();
     let mut steps_before: u64 = config.curriculum[..resume_from].iter().filter(|s| s.learn).map(|s| s.steps).sum();
+    // Episodes are numbered over the whole job, so a resumed job continues the count.
     let mut episode_count: u64 = 0;
+    for k in 0..resume_from {
+        episode_count += crate::results::read_parquet(&stage_dir(dir, k).join(EPISODES_FILE))?.height() as u64;
+    }
     for (k, stage) in config.curriculum.iter().enumerate().skip(resume_from) {
         let out = stage_dir(dir, k);
         if out.exists() {

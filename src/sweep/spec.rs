@@ -91,6 +91,17 @@ fn at_line(file: &Path, text: &str, key: &str) -> String {
     }
 }
 
+/// A YAML error with the key path; serde_norway's message carries the line and column.
+fn yaml_error(file: &Path, e: serde_path_to_error::Error<serde_norway::Error>) -> anyhow::Error {
+    let key = e.path().to_string();
+    let inner = e.into_inner().to_string();
+    if key == "." || inner.starts_with(&key) {
+        anyhow!("{}: {inner}", file.display())
+    } else {
+        anyhow!("{}: `{key}`: {inner}", file.display())
+    }
+}
+
 /// A validation message (`key.path: what`) with the line of its top-level key.
 fn validation_error(file: &Path, text: &str, message: &str) -> anyhow::Error {
     let key = message.split(':').next().unwrap_or("");
@@ -105,10 +116,7 @@ fn validation_error(file: &Path, text: &str, message: &str) -> anyhow::Error {
 pub fn load_experiment(path: &Path) -> Result<Experiment> {
     let text = fs::read_to_string(path).with_context(|| format!("cannot read experiment file {}", path.display()))?;
     let de = serde_norway::Deserializer::from_str(&text);
-    let experiment: Experiment = serde_path_to_error::deserialize(de).map_err(|e| {
-        let key = e.path().to_string();
-        anyhow!("{}: `{key}`: {}", path.display(), e.into_inner())
-    })?;
+    let experiment: Experiment = serde_path_to_error::deserialize(de).map_err(|e| yaml_error(path, e))?;
     experiment.validate().map_err(|e| validation_error(path, &text, &e))?;
     Ok(experiment)
 }
@@ -228,10 +236,7 @@ fn scale_steps(steps: u64, scale: f64) -> u64 {
 pub fn load_sweep(path: &Path, profile: Option<&str>) -> Result<Sweep> {
     let text = fs::read_to_string(path).with_context(|| format!("cannot read sweep file {}", path.display()))?;
     let de = serde_norway::Deserializer::from_str(&text);
-    let file: SweepFile = serde_path_to_error::deserialize(de).map_err(|e| {
-        let key = e.path().to_string();
-        anyhow!("{}: `{key}`: {}", path.display(), e.into_inner())
-    })?;
+    let file: SweepFile = serde_path_to_error::deserialize(de).map_err(|e| yaml_error(path, e))?;
     let name = path.file_stem().and_then(|s| s.to_str()).ok_or_else(|| anyhow!("{}: no file name", path.display()))?.to_owned();
     let base_path = path.parent().unwrap_or(Path::new(".")).join(&file.experiment);
     let base = load_experiment(&base_path).with_context(|| format!("{}: the base experiment", at_line(path, &text, "experiment")))?;

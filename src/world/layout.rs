@@ -260,7 +260,7 @@ mod tests {
     fn door_cells_are_mid_wall() {
         let l = Layout::new(Level::L3);
         let doors: Vec<_> = l.doors.iter().map(|&d| l.row_col(d)).collect();
-        assert_eq!(doors, vec![(3, 6), (6, 3), (9, 6), (6, 9)]);
+        assert_eq!(doors, vec![(3, 6), (6, 3), (6, 9), (9, 6)]);
     }
 
     #[test]
