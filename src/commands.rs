@@ -14,16 +14,28 @@ pub fn world_show(level: Level, view: View, channels: Channels, seed: u64) {
     let config = WorldConfig::new(level, view, channels);
     let env = BatchEnv::new(config.clone(), 1, seed);
     let layout = &env.layout;
-    println!("level {level}: {}x{} canvas, {} goal sites, {} doors, step limit {}", layout.height, layout.width, layout.goal_sites.len(), layout.doors.len(), config.step_limit);
+    println!(
+        "level {level}: {}x{} canvas, {} goal sites, {} doors, step limit {}",
+        layout.height,
+        layout.width,
+        layout.goal_sites.len(),
+        layout.doors.len(),
+        config.step_limit
+    );
     println!("legend: # wall, . free, s spawn room (0,0), o goal site, + door\n");
     println!("{}", layout.to_text());
     let state = &env.envs()[0];
     let (lr, lc) = layout.row_col(state.learner);
     let (tr, tc) = layout.row_col(state.teacher);
     let (gr, gc) = layout.row_col(state.goal(layout));
-    println!("sample episode (seed {seed}): learner at ({lr},{lc}), teacher at ({tr},{tc}), goal at ({gr},{gc})");
+    println!(
+        "sample episode (seed {seed}): learner at ({lr},{lc}), teacher at ({tr},{tc}), goal at ({gr},{gc})"
+    );
     let [planes, h, w] = env.obs_shape();
-    println!("observation ({view:?} view, {channels}): {planes} planes of {h}x{w}\n", view = view);
+    println!(
+        "observation ({view:?} view, {channels}): {planes} planes of {h}x{w}\n",
+        view = view
+    );
     let writer = ObservationWriter::new(&config, layout);
     print!("{}", writer.to_text(env.observations(), w));
 }
@@ -47,7 +59,9 @@ pub fn print_reference(json: bool) -> Result<()> {
         let tour = r.blind_tour.map_or("-".to_owned(), |t| format!("{t:.3}"));
         println!("{:<8} {:>8.3} {:>12}", r.level.to_string(), r.oracle, tour);
     }
-    println!("oracle: sees the goal, walks a shortest path. blind tour: goal hidden, perfect memory,\nvisits the sites in the order that minimises expected arrival time (exact subset DP).");
+    println!(
+        "oracle: sees the goal, walks a shortest path. blind tour: goal hidden, perfect memory,\nvisits the sites in the order that minimises expected arrival time (exact subset DP)."
+    );
     Ok(())
 }
 
@@ -80,11 +94,26 @@ pub fn train(args: &TrainArgs, show_progress: bool) -> Result<TrainSummary> {
     backend::set_threads(args.threads)?;
     let device = backend::device(args.backend)?;
     let obs_shape = BatchEnv::new(args.world.clone(), 1, 0).obs_shape();
-    let mut agent = Agent::new(args.learner.clone(), obs_shape, device, crate::world::Rng::derive(args.seed, "init", 0).next_u64());
-    let stage = StageSpec { world: args.world.clone(), steps: args.steps, masking: Vec::new(), seed: args.seed };
-    let bar = if show_progress { indicatif::ProgressBar::new(args.steps) } else { indicatif::ProgressBar::hidden() };
+    let mut agent = Agent::new(
+        args.learner.clone(),
+        obs_shape,
+        device,
+        crate::world::Rng::derive(args.seed, "init", 0).next_u64(),
+    );
+    let stage = StageSpec {
+        world: args.world.clone(),
+        steps: args.steps,
+        masking: Vec::new(),
+        seed: args.seed,
+    };
+    let bar = if show_progress {
+        indicatif::ProgressBar::new(args.steps)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
     bar.set_style(
-        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} steps  {msg}  eta {eta}").expect("template"),
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} steps  {msg}  eta {eta}")
+            .expect("template"),
     );
     let mut recent = RecentEpisodes::new(500);
     let (mut episodes, mut rate) = (0usize, 0.0);
@@ -108,13 +137,23 @@ pub fn train(args: &TrainArgs, show_progress: bool) -> Result<TrainSummary> {
     if let Some(dir) = &args.save {
         crate::learner::checkpoint::save(&agent, dir)?;
     }
-    Ok(TrainSummary { mean_steps: recent.mean_steps(), success_rate: recent.success_rate(), steps_per_second: rate, episodes })
+    Ok(TrainSummary {
+        mean_steps: recent.mean_steps(),
+        success_rate: recent.success_rate(),
+        steps_per_second: rate,
+        episodes,
+    })
 }
 
 /// `obslearn sweep --dry-run`: the job table.
 pub fn print_job_table(sweep: &crate::sweep::Sweep, runs_dir: &Path) {
     use crate::sweep::job::{job_dir, job_state};
-    println!("sweep {} (profile {}): {} jobs", sweep.name, sweep.profile.as_deref().unwrap_or("none"), sweep.jobs.len());
+    println!(
+        "sweep {} (profile {}): {} jobs",
+        sweep.name,
+        sweep.profile.as_deref().unwrap_or("none"),
+        sweep.jobs.len()
+    );
     let mut header = format!("{:>5}  {:<12}", "index", "id");
     for axis in sweep.axes.iter().map(String::as_str).chain(["seed"]) {
         header.push_str(&format!("  {axis:<10}"));
@@ -126,11 +165,31 @@ pub fn print_job_table(sweep: &crate::sweep::Sweep, runs_dir: &Path) {
         for (_, value) in &job.labels {
             line.push_str(&format!("  {value:<10}"));
         }
-        let stages: Vec<String> = job.config.curriculum.iter().map(|s| if s.learn { format!("L{}", s.level) } else { format!("eval:{}", s.level) }).collect();
+        let stages: Vec<String> = job
+            .config
+            .curriculum
+            .iter()
+            .map(|s| {
+                if s.learn {
+                    format!("L{}", s.level)
+                } else {
+                    format!("eval:{}", s.level)
+                }
+            })
+            .collect();
         let state = job_state(&job_dir(runs_dir, sweep, job), job);
-        let kind = state.to_string().split([' ', ':']).next().unwrap_or("").to_owned();
+        let kind = state
+            .to_string()
+            .split([' ', ':'])
+            .next()
+            .unwrap_or("")
+            .to_owned();
         *counts.entry(kind).or_insert(0usize) += 1;
-        println!("{line}  {:>10}  {}  {state}", job.config.total_steps(), stages.join(">"));
+        println!(
+            "{line}  {:>10}  {}  {state}",
+            job.config.total_steps(),
+            stages.join(">")
+        );
     }
     let counts: Vec<String> = counts.iter().map(|(k, n)| format!("{n} {k}")).collect();
     println!("{}", counts.join(", "));
@@ -152,33 +211,68 @@ pub fn run_sweep(sweep: &crate::sweep::Sweep, runs_dir: &Path, parallel: usize) 
         println!("  job {index} failed: {why}");
     }
     if !summary.failed.is_empty() {
-        anyhow::bail!("{} of {} jobs failed; `obslearn status {}` shows them", summary.failed.len(), sweep.jobs.len(), sweep.path.display());
+        anyhow::bail!(
+            "{} of {} jobs failed; `obslearn status {}` shows them",
+            summary.failed.len(),
+            sweep.jobs.len(),
+            sweep.path.display()
+        );
     }
     Ok(())
 }
 
 /// `obslearn run-job`: one job alone, as a scheduler's array task runs it.
-pub fn run_job(sweep: &crate::sweep::Sweep, index: usize, runs_dir: &Path, progress_json: bool) -> Result<()> {
+pub fn run_job(
+    sweep: &crate::sweep::Sweep,
+    index: usize,
+    runs_dir: &Path,
+    progress_json: bool,
+) -> Result<()> {
     use std::io::Write;
-    let job = sweep.jobs.get(index).ok_or_else(|| anyhow::anyhow!("{} has jobs 0..{}; there is no job {index}", sweep.path.display(), sweep.jobs.len()))?;
-    let bar = if progress_json { indicatif::ProgressBar::hidden() } else { indicatif::ProgressBar::new(job.config.total_steps()) };
-    bar.set_style(indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} {msg} eta {eta}").expect("template"));
+    let job = sweep.jobs.get(index).ok_or_else(|| {
+        anyhow::anyhow!(
+            "{} has jobs 0..{}; there is no job {index}",
+            sweep.path.display(),
+            sweep.jobs.len()
+        )
+    })?;
+    let bar = if progress_json {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(job.config.total_steps())
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} {msg} eta {eta}").expect("template"),
+    );
     let mut report = |p: &crate::sweep::job::JobProgress| {
         if progress_json {
             let mut out = std::io::stdout().lock();
             // The launcher reads these lines; if it is gone, stop.
-            if writeln!(out, "{}", serde_json::to_string(p).expect("json")).and_then(|()| out.flush()).is_err() {
+            if writeln!(out, "{}", serde_json::to_string(p).expect("json"))
+                .and_then(|()| out.flush())
+                .is_err()
+            {
                 std::process::exit(3);
             }
         } else {
             bar.set_position(p.step);
-            bar.set_message(format!("stage {}/{} {:.0} steps/s, recent {:.1} steps to goal", p.stage + 1, p.stages, p.steps_per_second, p.recent_steps));
+            bar.set_message(format!(
+                "stage {}/{} {:.0} steps/s, recent {:.1} steps to goal",
+                p.stage + 1,
+                p.stages,
+                p.steps_per_second,
+                p.recent_steps
+            ));
         }
     };
     let mut say = |m: String| eprintln!("job {index} ({}): {m}", job.id);
     crate::sweep::job::run_job(sweep, job, runs_dir, &mut report, &mut say)?;
     bar.finish_and_clear();
-    eprintln!("job {index} ({}) done: {}", job.id, crate::sweep::job::job_dir(runs_dir, sweep, job).display());
+    eprintln!(
+        "job {index} ({}) done: {}",
+        job.id,
+        crate::sweep::job::job_dir(runs_dir, sweep, job).display()
+    );
     Ok(())
 }
 
@@ -187,17 +281,34 @@ pub fn print_status(sweep: &crate::sweep::Sweep, runs_dir: &Path) {
     print_job_table(sweep, runs_dir);
     let slurm = crate::sweep::slurm::submitted(sweep, runs_dir);
     if !slurm.is_empty() {
-        println!("Slurm array jobs submitted for this sweep: {} (task logs in {}/{}/slurm/)", slurm.join(", "), runs_dir.display(), sweep.name);
+        println!(
+            "Slurm array jobs submitted for this sweep: {} (task logs in {}/{}/slurm/)",
+            slurm.join(", "),
+            runs_dir.display(),
+            sweep.name
+        );
     }
 }
 
 /// `obslearn collect`: the sweep's tables, with a note on what is missing.
 pub fn collect(sweep: &crate::sweep::Sweep, runs_dir: &Path) -> Result<()> {
     let c = crate::sweep::collect::collect(sweep, runs_dir)?;
-    println!("{} episode rows -> {}", c.episodes.height(), c.episodes_path.display());
-    println!("{} evaluation rows -> {}", c.evaluations.height(), c.evaluations_path.display());
+    println!(
+        "{} episode rows -> {}",
+        c.episodes.height(),
+        c.episodes_path.display()
+    );
+    println!(
+        "{} evaluation rows -> {}",
+        c.evaluations.height(),
+        c.evaluations_path.display()
+    );
     if !c.incomplete.is_empty() {
-        println!("{} of {} jobs are not done (their finished stages are included):", c.incomplete.len(), sweep.jobs.len());
+        println!(
+            "{} of {} jobs are not done (their finished stages are included):",
+            c.incomplete.len(),
+            sweep.jobs.len()
+        );
         for (index, state) in &c.incomplete {
             println!("  job {index}: {state}");
         }
@@ -206,26 +317,56 @@ pub fn collect(sweep: &crate::sweep::Sweep, runs_dir: &Path) -> Result<()> {
 }
 
 /// `obslearn record`: loads a learner from a job folder or checkpoint and records episodes.
-pub fn record(source: &Path, level: Option<Level>, view: Option<View>, episodes: usize, no_teacher: bool, seed: u64, output: &Path) -> Result<()> {
+pub fn record(
+    source: &Path,
+    level: Option<Level>,
+    view: Option<View>,
+    episodes: usize,
+    no_teacher: bool,
+    seed: u64,
+    output: &Path,
+) -> Result<()> {
     use anyhow::Context;
     // A checkpoint lives in runs/<sweep>/<job>/stage-K/checkpoint; the job folder holds config.json.
     let (job_dir, checkpoint) = if source.join("checkpoint.json").exists() {
-        let job = source.parent().and_then(Path::parent).ok_or_else(|| anyhow::anyhow!("{}: not inside a job folder", source.display()))?;
+        let job = source
+            .parent()
+            .and_then(Path::parent)
+            .ok_or_else(|| anyhow::anyhow!("{}: not inside a job folder", source.display()))?;
         (job.to_owned(), source.to_owned())
     } else {
         let mut stages: Vec<usize> = std::fs::read_dir(source)
             .with_context(|| format!("reading {}", source.display()))?
             .filter_map(|e| e.ok()?.file_name().to_str()?.strip_prefix("stage-")?.parse().ok())
-            .filter(|k| crate::sweep::job::stage_dir(source, *k).join("checkpoint/checkpoint.json").exists())
+            .filter(|k| {
+                crate::sweep::job::stage_dir(source, *k)
+                    .join("checkpoint/checkpoint.json")
+                    .exists()
+            })
             .collect();
         stages.sort();
-        let last = stages.last().ok_or_else(|| anyhow::anyhow!("{}: no finished stage with a checkpoint (is it a job folder?)", source.display()))?;
-        (source.to_owned(), crate::sweep::job::stage_dir(source, *last).join("checkpoint"))
+        let last = stages.last().ok_or_else(|| {
+            anyhow::anyhow!(
+                "{}: no finished stage with a checkpoint (is it a job folder?)",
+                source.display()
+            )
+        })?;
+        (
+            source.to_owned(),
+            crate::sweep::job::stage_dir(source, *last).join("checkpoint"),
+        )
     };
     let config_path = job_dir.join("config.json");
-    let stored: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&config_path).with_context(|| format!("reading {}", config_path.display()))?)?;
-    let mut experiment: crate::sweep::Experiment = serde_json::from_value(stored["config"].clone()).with_context(|| format!("{}: not an obslearn job config", config_path.display()))?;
-    let stage_index: usize = checkpoint.parent().and_then(|p| p.file_name()?.to_str()?.strip_prefix("stage-")?.parse().ok()).unwrap_or(0);
+    let stored: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(&config_path)
+            .with_context(|| format!("reading {}", config_path.display()))?,
+    )?;
+    let mut experiment: crate::sweep::Experiment = serde_json::from_value(stored["config"].clone())
+        .with_context(|| format!("{}: not an obslearn job config", config_path.display()))?;
+    let stage_index: usize = checkpoint
+        .parent()
+        .and_then(|p| p.file_name()?.to_str()?.strip_prefix("stage-")?.parse().ok())
+        .unwrap_or(0);
     let mut stage = experiment.curriculum[stage_index.min(experiment.curriculum.len() - 1)].clone();
     if let Some(level) = level {
         stage.level = level;
@@ -237,9 +378,11 @@ pub fn record(source: &Path, level: Option<Level>, view: Option<View>, episodes:
     let world = experiment.world(&stage);
     let device = crate::learner::backend::device(experiment.backend)?;
     let obs_shape = BatchEnv::new(world.clone(), 1, 0).obs_shape();
-    let agent = crate::learner::checkpoint::load(&checkpoint, experiment.learner.clone(), obs_shape, device.clone())?;
+    let agent =
+        crate::learner::checkpoint::load(&checkpoint, experiment.learner.clone(), obs_shape, device.clone())?;
     let acting = agent.acting_model();
-    let summary = crate::recording::record_episodes(&acting, &device, &world, episodes, no_teacher, seed, output)?;
+    let summary =
+        crate::recording::record_episodes(&acting, &device, &world, episodes, no_teacher, seed, output)?;
     println!(
         "wrote {}: {} episodes, {} steps, {} reached the goal (level {}, {:?} view, teacher {})",
         output.display(),
@@ -250,17 +393,39 @@ pub fn record(source: &Path, level: Option<Level>, view: Option<View>, episodes:
         world.view,
         if no_teacher { "hidden" } else { "shown" }
     );
-    println!("open it with the rerun viewer {v}: pip install rerun-sdk=={v} && rerun {}", output.display(), v = crate::recording::RERUN_VERSION);
+    println!(
+        "open it with the rerun viewer {v}: pip install rerun-sdk=={v} && rerun {}",
+        output.display(),
+        v = crate::recording::RERUN_VERSION
+    );
     Ok(())
 }
 
 /// `obslearn report`: one figure, or all of them.
-pub fn report(figure: Option<&str>, all: bool, sweep: Option<&Path>, profile: Option<&str>, runs_dir: &Path, output_dir: &Path) -> Result<()> {
-    let figures: Vec<&str> = if all { crate::report::FIGURES.to_vec() } else { figure.into_iter().collect() };
+pub fn report(
+    figure: Option<&str>,
+    all: bool,
+    sweep: Option<&Path>,
+    profile: Option<&str>,
+    runs_dir: &Path,
+    output_dir: &Path,
+) -> Result<()> {
+    let figures: Vec<&str> = if all {
+        crate::report::FIGURES.to_vec()
+    } else {
+        figure.into_iter().collect()
+    };
     let mut missing = 0;
     for f in &figures {
         match crate::report::draw_figure(f, if all { None } else { sweep }, runs_dir, output_dir, profile) {
-            Ok(files) => println!("figure {f}: {}", files.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")),
+            Ok(files) => println!(
+                "figure {f}: {}",
+                files
+                    .iter()
+                    .map(|p| p.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
             Err(e) if all => {
                 missing += 1;
                 println!("figure {f}: not drawn: {e:#}");

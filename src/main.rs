@@ -206,6 +206,16 @@ enum WorldCommand {
 
 #[derive(Subcommand)]
 enum BenchCommand {
+    /// Training steps per second, acting and learning included (FF and LSTM, global and local).
+    Train {
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+        #[arg(long, default_value_t = 3)]
+        runs: usize,
+        /// Environment steps per run.
+        #[arg(long, default_value_t = 25_600)]
+        steps: u64,
+    },
     /// Environment steps per second, observations included, one thread.
     World {
         #[arg(long, default_value_t = 64)]
@@ -218,12 +228,37 @@ enum BenchCommand {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::World { command: WorldCommand::Show { level, view, channels, seed } } => {
+        Command::World {
+            command:
+                WorldCommand::Show {
+                    level,
+                    view,
+                    channels,
+                    seed,
+                },
+        } => {
             obslearn::commands::world_show(level, view, channels, seed);
             Ok(())
         }
-        Command::World { command: WorldCommand::Render { level, output } } => obslearn::commands::world_render(level, &output),
-        Command::Train { level, view, channels, memory, steps, seed, algorithm, threads, backend, learning_rate, num_envs, hidden, conv2_stride, save } => {
+        Command::World {
+            command: WorldCommand::Render { level, output },
+        } => obslearn::commands::world_render(level, &output),
+        Command::Train {
+            level,
+            view,
+            channels,
+            memory,
+            steps,
+            seed,
+            algorithm,
+            threads,
+            backend,
+            learning_rate,
+            num_envs,
+            hidden,
+            conv2_stride,
+            save,
+        } => {
             let defaults = LearnerConfig::default();
             let network = obslearn::learner::NetworkConfig {
                 hidden: hidden.unwrap_or(defaults.network.hidden),
@@ -238,14 +273,44 @@ fn main() -> ExitCode {
                 network,
                 ..defaults
             };
-            let args = obslearn::commands::TrainArgs { world: WorldConfig::new(level, view, channels), learner, steps, seed, threads, backend, save };
+            let args = obslearn::commands::TrainArgs {
+                world: WorldConfig::new(level, view, channels),
+                learner,
+                steps,
+                seed,
+                threads,
+                backend,
+                save,
+            };
             obslearn::commands::train(&args, true).map(|s| {
-                println!("{} episodes; last 500: {:.2} steps to goal, {:.1}% success; {:.0} env-steps/s", s.episodes, s.mean_steps, 100.0 * s.success_rate, s.steps_per_second);
+                println!(
+                    "{} episodes; last 500: {:.2} steps to goal, {:.1}% success; {:.0} env-steps/s",
+                    s.episodes,
+                    s.mean_steps,
+                    100.0 * s.success_rate,
+                    s.steps_per_second
+                );
             })
         }
-        Command::Sweep { file, profile, jobs, dry_run, runs_dir, launcher, partition, time, cpus_per_task, max_parallel } => obslearn::sweep::load_sweep(&file, profile.as_deref()).and_then(|sweep| {
+        Command::Sweep {
+            file,
+            profile,
+            jobs,
+            dry_run,
+            runs_dir,
+            launcher,
+            partition,
+            time,
+            cpus_per_task,
+            max_parallel,
+        } => obslearn::sweep::load_sweep(&file, profile.as_deref()).and_then(|sweep| {
             if let Launcher::Slurm = launcher {
-                let options = obslearn::sweep::slurm::SlurmOptions { partition, time, cpus_per_task, max_parallel };
+                let options = obslearn::sweep::slurm::SlurmOptions {
+                    partition,
+                    time,
+                    cpus_per_task,
+                    max_parallel,
+                };
                 obslearn::sweep::slurm::submit(&sweep, &runs_dir, &options, dry_run).map(|_| ())
             } else if dry_run {
                 obslearn::commands::print_job_table(&sweep, &runs_dir);
@@ -254,22 +319,57 @@ fn main() -> ExitCode {
                 obslearn::commands::run_sweep(&sweep, &runs_dir, jobs)
             }
         }),
-        Command::Status { file, profile, runs_dir } => {
-            obslearn::sweep::load_sweep(&file, profile.as_deref()).map(|sweep| obslearn::commands::print_status(&sweep, &runs_dir))
-        }
-        Command::RunJob { file, index, profile, runs_dir, progress_json } => obslearn::sweep::load_sweep(&file, profile.as_deref())
+        Command::Status {
+            file,
+            profile,
+            runs_dir,
+        } => obslearn::sweep::load_sweep(&file, profile.as_deref())
+            .map(|sweep| obslearn::commands::print_status(&sweep, &runs_dir)),
+        Command::RunJob {
+            file,
+            index,
+            profile,
+            runs_dir,
+            progress_json,
+        } => obslearn::sweep::load_sweep(&file, profile.as_deref())
             .and_then(|sweep| obslearn::commands::run_job(&sweep, index, &runs_dir, progress_json)),
-        Command::Collect { file, profile, runs_dir } => {
-            obslearn::sweep::load_sweep(&file, profile.as_deref()).and_then(|sweep| obslearn::commands::collect(&sweep, &runs_dir))
-        }
-        Command::Record { source, level, view, episodes, no_teacher, seed, output } => {
-            obslearn::commands::record(&source, level, view, episodes, no_teacher, seed, &output)
-        }
-        Command::Report { figure, all, sweep, profile, runs_dir, output_dir } => {
-            obslearn::commands::report(figure.as_deref(), all, sweep.as_deref(), profile.as_deref(), &runs_dir, &output_dir)
-        }
+        Command::Collect {
+            file,
+            profile,
+            runs_dir,
+        } => obslearn::sweep::load_sweep(&file, profile.as_deref())
+            .and_then(|sweep| obslearn::commands::collect(&sweep, &runs_dir)),
+        Command::Record {
+            source,
+            level,
+            view,
+            episodes,
+            no_teacher,
+            seed,
+            output,
+        } => obslearn::commands::record(&source, level, view, episodes, no_teacher, seed, &output),
+        Command::Report {
+            figure,
+            all,
+            sweep,
+            profile,
+            runs_dir,
+            output_dir,
+        } => obslearn::commands::report(
+            figure.as_deref(),
+            all,
+            sweep.as_deref(),
+            profile.as_deref(),
+            &runs_dir,
+            &output_dir,
+        ),
         Command::Reference { json } => obslearn::commands::print_reference(json),
-        Command::Bench { command: BenchCommand::World { batch, runs } } => {
+        Command::Bench {
+            command: BenchCommand::Train { threads, runs, steps },
+        } => obslearn::bench::bench_train(threads, runs, steps),
+        Command::Bench {
+            command: BenchCommand::World { batch, runs },
+        } => {
             obslearn::bench::bench_world(batch, runs);
             Ok(())
         }

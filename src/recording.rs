@@ -65,15 +65,41 @@ struct Logger<'a> {
 }
 
 impl Logger<'_> {
-    fn positions(&self, learner_path: &[usize], teacher_path: &[usize], visited: &[bool], goal: usize) -> Result<()> {
-        let (learner, teacher) = (*learner_path.last().expect("a position"), *teacher_path.last().expect("a position"));
+    fn positions(
+        &self,
+        learner_path: &[usize],
+        teacher_path: &[usize],
+        visited: &[bool],
+        goal: usize,
+    ) -> Result<()> {
+        let (learner, teacher) = (
+            *learner_path.last().expect("a position"),
+            *teacher_path.last().expect("a position"),
+        );
         let size = [self.layout.width as u32, self.layout.height as u32];
-        self.rec.log("world/grid", &Image::from_rgb24(grid_image(self.layout, visited, goal, learner, teacher), size))?;
-        self.rec.log("world/learner", &Points2D::new([centre(self.layout, learner)]).with_radii([0.35]).with_colors([[220, 40, 40]]))?;
-        self.rec.log("world/teacher", &Points2D::new([centre(self.layout, teacher)]).with_radii([0.3]).with_colors([[40, 170, 60]]))?;
-        for (entity, path, color) in [("world/learner_path", learner_path, [220, 40, 40]), ("world/teacher_path", teacher_path, [40, 170, 60])] {
+        self.rec.log(
+            "world/grid",
+            &Image::from_rgb24(grid_image(self.layout, visited, goal, learner, teacher), size),
+        )?;
+        self.rec.log(
+            "world/learner",
+            &Points2D::new([centre(self.layout, learner)])
+                .with_radii([0.35])
+                .with_colors([[220, 40, 40]]),
+        )?;
+        self.rec.log(
+            "world/teacher",
+            &Points2D::new([centre(self.layout, teacher)])
+                .with_radii([0.3])
+                .with_colors([[40, 170, 60]]),
+        )?;
+        for (entity, path, color) in [
+            ("world/learner_path", learner_path, [220, 40, 40]),
+            ("world/teacher_path", teacher_path, [40, 170, 60]),
+        ] {
             let strip: Vec<[f32; 2]> = path.iter().map(|&c| centre(self.layout, c)).collect();
-            self.rec.log(entity, &LineStrips2D::new([strip]).with_colors([color]))?;
+            self.rec
+                .log(entity, &LineStrips2D::new([strip]).with_colors([color]))?;
         }
         Ok(())
     }
@@ -81,8 +107,18 @@ impl Logger<'_> {
 
 /// Plays `episodes` episodes of `model` (a validation copy) in `world` and writes them to
 /// `path` as a rerun recording; `teacher_masked` hides the teacher from the learner.
-pub fn record_episodes(model: &ActorCritic, device: &Device, world: &WorldConfig, episodes: usize, teacher_masked: bool, seed: u64, path: &Path) -> Result<RecordingSummary> {
-    let rec = RecordingStreamBuilder::new("obslearn").save(path).with_context(|| format!("creating {}", path.display()))?;
+pub fn record_episodes(
+    model: &ActorCritic,
+    device: &Device,
+    world: &WorldConfig,
+    episodes: usize,
+    teacher_masked: bool,
+    seed: u64,
+    path: &Path,
+) -> Result<RecordingSummary> {
+    let rec = RecordingStreamBuilder::new("obslearn")
+        .save(path)
+        .with_context(|| format!("creating {}", path.display()))?;
     let mut env = BatchEnv::new(world.clone(), 1, seed);
     env.set_mask_probability(if teacher_masked { 1.0 } else { 0.0 });
     env.reset_all();
@@ -90,7 +126,11 @@ pub fn record_episodes(model: &ActorCritic, device: &Device, world: &WorldConfig
     let [_, h, w] = env.obs_shape();
     let logger = Logger { rec, layout: &layout };
     let mut actor = Actor::new(env, model, Rng::derive(seed, "record-actions", 0), device);
-    let mut summary = RecordingSummary { episodes: 0, steps: 0, successes: 0 };
+    let mut summary = RecordingSummary {
+        episodes: 0,
+        steps: 0,
+        successes: 0,
+    };
     let mut step: i64 = 0;
     while summary.episodes < episodes {
         let state = actor.env.envs()[0].clone();
@@ -104,15 +144,25 @@ pub fn record_episodes(model: &ActorCritic, device: &Device, world: &WorldConfig
             logger.positions(&learner_path, &teacher_path, &visited, goal)?;
             let obs = actor.env.observations();
             for (p, name) in PLANE_NAMES.iter().enumerate() {
-                let plane: Vec<u8> = obs[p * h * w..(p + 1) * h * w].iter().map(|&v| (v * 255.0) as u8).collect();
-                logger.rec.log(format!("observation/{name}"), &Image::from_l8(plane, [w as u32, h as u32]))?;
+                let plane: Vec<u8> = obs[p * h * w..(p + 1) * h * w]
+                    .iter()
+                    .map(|&v| (v * 255.0) as u8)
+                    .collect();
+                logger.rec.log(
+                    format!("observation/{name}"),
+                    &Image::from_l8(plane, [w as u32, h as u32]),
+                )?;
             }
             let (probs, values) = actor.act(model);
             for (a, name) in ACTION_NAMES.iter().enumerate() {
-                logger.rec.log(format!("policy/{name}"), &Scalars::single(f64::from(probs[a])))?;
+                logger
+                    .rec
+                    .log(format!("policy/{name}"), &Scalars::single(f64::from(probs[a])))?;
             }
             logger.rec.log("value", &Scalars::single(f64::from(values[0])))?;
-            logger.rec.log("reward", &Scalars::single(f64::from(actor.env.rewards()[0])))?;
+            logger
+                .rec
+                .log("reward", &Scalars::single(f64::from(actor.env.rewards()[0])))?;
             step += 1;
             summary.steps += 1;
             if let Some(done) = actor.env.finished().first().copied() {
@@ -121,10 +171,25 @@ pub fn record_episodes(model: &ActorCritic, device: &Device, world: &WorldConfig
                 visited[done.final_learner] = true;
                 logger.rec.set_time_sequence("step", step);
                 logger.positions(&learner_path, &teacher_path, &visited, goal)?;
-                let outcome = if done.success { "reached the goal" } else { "was cut at the step limit" };
-                logger.rec.log("episode/summary", &TextLog::new(format!("episode {}: {outcome} after {} steps", summary.episodes, done.steps)))?;
-                logger.rec.log("episode/steps_to_goal", &Scalars::single(f64::from(done.steps)))?;
-                logger.rec.log("episode/success", &Scalars::single(if done.success { 1.0 } else { 0.0 }))?;
+                let outcome = if done.success {
+                    "reached the goal"
+                } else {
+                    "was cut at the step limit"
+                };
+                logger.rec.log(
+                    "episode/summary",
+                    &TextLog::new(format!(
+                        "episode {}: {outcome} after {} steps",
+                        summary.episodes, done.steps
+                    )),
+                )?;
+                logger
+                    .rec
+                    .log("episode/steps_to_goal", &Scalars::single(f64::from(done.steps)))?;
+                logger.rec.log(
+                    "episode/success",
+                    &Scalars::single(if done.success { 1.0 } else { 0.0 }),
+                )?;
                 summary.episodes += 1;
                 summary.successes += usize::from(done.success);
                 break;
@@ -143,11 +208,16 @@ pub fn record_episodes(model: &ActorCritic, device: &Device, world: &WorldConfig
 pub fn read_recording(path: &Path) -> Result<std::collections::BTreeMap<String, usize>> {
     use rerun::external::re_log_encoding::DecoderApp;
     use rerun::log::{Chunk, LogMsg};
-    let file = std::io::BufReader::new(std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?);
+    let file = std::io::BufReader::new(
+        std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?,
+    );
     let mut rows = std::collections::BTreeMap::new();
-    for msg in DecoderApp::decode_eager(file).with_context(|| format!("{}: not an .rrd file", path.display()))? {
+    for msg in
+        DecoderApp::decode_eager(file).with_context(|| format!("{}: not an .rrd file", path.display()))?
+    {
         if let LogMsg::ArrowMsg(_, arrow) = msg.with_context(|| format!("{}: corrupted", path.display()))? {
-            let chunk = Chunk::from_arrow_msg(&arrow).with_context(|| format!("{}: undecodable chunk", path.display()))?;
+            let chunk = Chunk::from_arrow_msg(&arrow)
+                .with_context(|| format!("{}: undecodable chunk", path.display()))?;
             *rows.entry(chunk.entity_path().to_string()).or_insert(0) += chunk.num_rows();
         }
     }

@@ -46,28 +46,76 @@ pub fn episodes_frame(job_id: &str, labels: &[(String, String)], rows: &[Episode
     let mut columns = key_columns(job_id, labels, rows.len());
     columns.extend([
         Column::new("stage".into(), rows.iter().map(|r| r.stage).collect::<Vec<_>>()),
-        Column::new("level".into(), rows.iter().map(|r| r.level.clone()).collect::<Vec<_>>()),
-        Column::new("global_step".into(), rows.iter().map(|r| r.global_step).collect::<Vec<_>>()),
-        Column::new("stage_step".into(), rows.iter().map(|r| r.stage_step).collect::<Vec<_>>()),
-        Column::new("episode".into(), rows.iter().map(|r| r.episode).collect::<Vec<_>>()),
-        Column::new("steps_to_goal".into(), rows.iter().map(|r| r.steps_to_goal).collect::<Vec<_>>()),
-        Column::new("success".into(), rows.iter().map(|r| r.success).collect::<Vec<_>>()),
-        Column::new("return".into(), rows.iter().map(|r| if r.success { 1.0 } else { 0.0 }).collect::<Vec<f64>>()),
-        Column::new("teacher_masked".into(), rows.iter().map(|r| r.teacher_masked).collect::<Vec<_>>()),
+        Column::new(
+            "level".into(),
+            rows.iter().map(|r| r.level.clone()).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "global_step".into(),
+            rows.iter().map(|r| r.global_step).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "stage_step".into(),
+            rows.iter().map(|r| r.stage_step).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "episode".into(),
+            rows.iter().map(|r| r.episode).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "steps_to_goal".into(),
+            rows.iter().map(|r| r.steps_to_goal).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "success".into(),
+            rows.iter().map(|r| r.success).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "return".into(),
+            rows.iter()
+                .map(|r| if r.success { 1.0 } else { 0.0 })
+                .collect::<Vec<f64>>(),
+        ),
+        Column::new(
+            "teacher_masked".into(),
+            rows.iter().map(|r| r.teacher_masked).collect::<Vec<_>>(),
+        ),
     ]);
     Ok(DataFrame::new(rows.len(), columns)?)
 }
 
-pub fn evaluations_frame(job_id: &str, labels: &[(String, String)], rows: &[EvaluationRow]) -> Result<DataFrame> {
+pub fn evaluations_frame(
+    job_id: &str,
+    labels: &[(String, String)],
+    rows: &[EvaluationRow],
+) -> Result<DataFrame> {
     let mut columns = key_columns(job_id, labels, rows.len());
     columns.extend([
         Column::new("stage".into(), rows.iter().map(|r| r.stage).collect::<Vec<_>>()),
-        Column::new("level".into(), rows.iter().map(|r| r.level.clone()).collect::<Vec<_>>()),
-        Column::new("global_step".into(), rows.iter().map(|r| r.global_step).collect::<Vec<_>>()),
-        Column::new("teacher_shown".into(), rows.iter().map(|r| r.teacher_shown).collect::<Vec<_>>()),
-        Column::new("episodes".into(), rows.iter().map(|r| r.episodes).collect::<Vec<_>>()),
-        Column::new("mean_steps".into(), rows.iter().map(|r| r.mean_steps).collect::<Vec<_>>()),
-        Column::new("success_rate".into(), rows.iter().map(|r| r.success_rate).collect::<Vec<_>>()),
+        Column::new(
+            "level".into(),
+            rows.iter().map(|r| r.level.clone()).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "global_step".into(),
+            rows.iter().map(|r| r.global_step).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "teacher_shown".into(),
+            rows.iter().map(|r| r.teacher_shown).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "episodes".into(),
+            rows.iter().map(|r| r.episodes).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "mean_steps".into(),
+            rows.iter().map(|r| r.mean_steps).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "success_rate".into(),
+            rows.iter().map(|r| r.success_rate).collect::<Vec<_>>(),
+        ),
     ]);
     Ok(DataFrame::new(rows.len(), columns)?)
 }
@@ -78,7 +126,9 @@ pub fn write_parquet(frame: &mut DataFrame, path: &Path) -> Result<()> {
     let tmp = path.with_extension("parquet.tmp");
     {
         let file = File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-        ParquetWriter::new(file).finish(frame).map_err(|e| anyhow!("writing {}: {e}", tmp.display()))?;
+        ParquetWriter::new(file)
+            .finish(frame)
+            .map_err(|e| anyhow!("writing {}: {e}", tmp.display()))?;
     }
     File::open(&tmp)?.sync_all()?;
     fs::rename(&tmp, path).with_context(|| format!("renaming {} into place", tmp.display()))?;
@@ -87,13 +137,17 @@ pub fn write_parquet(frame: &mut DataFrame, path: &Path) -> Result<()> {
 
 pub fn read_parquet(path: &Path) -> Result<DataFrame> {
     let file = File::open(path).with_context(|| format!("opening {}", path.display()))?;
-    ParquetReader::new(file).finish().map_err(|e| anyhow!("{}: not a readable parquet table: {e}", path.display()))
+    ParquetReader::new(file)
+        .finish()
+        .map_err(|e| anyhow!("{}: not a readable parquet table: {e}", path.display()))
 }
 
 /// Stacks tables with the same columns.
 pub fn concat(frames: Vec<DataFrame>) -> Result<DataFrame> {
     let mut iter = frames.into_iter();
-    let Some(mut out) = iter.next() else { return Ok(DataFrame::empty()) };
+    let Some(mut out) = iter.next() else {
+        return Ok(DataFrame::empty());
+    };
     for f in iter {
         out.vstack_mut(&f)?;
     }

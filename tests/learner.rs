@@ -5,12 +5,26 @@ use obslearn::learner::{Agent, Backend, LearnerConfig, NetworkConfig, checkpoint
 use obslearn::world::{Channels, Level, View, WorldConfig};
 
 fn tiny(memory: usize) -> LearnerConfig {
-    LearnerConfig { num_envs: 8, t_max: 5, memory, network: NetworkConfig { conv1_channels: 4, conv2_channels: 4, conv2_stride: 2, hidden: 16 }, ..Default::default() }
+    LearnerConfig {
+        num_envs: 8,
+        t_max: 5,
+        memory,
+        network: NetworkConfig {
+            conv1_channels: 4,
+            conv2_channels: 4,
+            conv2_stride: 2,
+            hidden: 16,
+        },
+        ..Default::default()
+    }
 }
 
 fn short_run(seed: u64, memory: usize) -> (f64, usize) {
     let args = TrainArgs {
-        world: WorldConfig { step_limit: 20, ..WorldConfig::new(Level::L1, View::Global, Channels::LAT) },
+        world: WorldConfig {
+            step_limit: 20,
+            ..WorldConfig::new(Level::L1, View::Global, Channels::LAT)
+        },
         learner: tiny(memory),
         steps: 4_000,
         seed,
@@ -47,11 +61,21 @@ fn checkpoint_round_trip_and_shape_mismatch() {
     let device = burn::prelude::Device::flex();
     let loaded = checkpoint::load(&dir, tiny(0), [4, 13, 13], device.clone()).unwrap();
     assert_eq!(loaded.global_step, 400);
-    assert_eq!(loaded.num_params(), Agent::new(tiny(0), [4, 13, 13], device.clone(), 0).num_params());
+    assert_eq!(
+        loaded.num_params(),
+        Agent::new(tiny(0), [4, 13, 13], device.clone(), 0).num_params()
+    );
 
-    let err = checkpoint::load(&dir, tiny(8), [4, 13, 13], device.clone()).err().expect("memory differs");
-    assert!(format!("{err:#}").contains("memory 0") && format!("{err:#}").contains("memory 8"), "{err:#}");
-    let err = checkpoint::load(&dir, tiny(0), [4, 7, 7], device.clone()).err().expect("input differs");
+    let err = checkpoint::load(&dir, tiny(8), [4, 13, 13], device.clone())
+        .err()
+        .expect("memory differs");
+    assert!(
+        format!("{err:#}").contains("memory 0") && format!("{err:#}").contains("memory 8"),
+        "{err:#}"
+    );
+    let err = checkpoint::load(&dir, tiny(0), [4, 7, 7], device.clone())
+        .err()
+        .expect("input differs");
     assert!(format!("{err:#}").contains("[4, 7, 7]"), "{err:#}");
 
     // A truncated network file is refused, not used.

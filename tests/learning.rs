@@ -28,7 +28,11 @@ fn goal_visible_learner_comes_near_the_oracle() {
     let oracle = reference(Level::L1).oracle;
     let s = run(Channels::LAG, 500_000, 1, LearnerConfig::default());
     assert!(s.episodes > 5_000);
-    assert!(s.mean_steps <= 1.5 * oracle, "LAG: {:.2} steps over the last 500 episodes, oracle {oracle:.2}", s.mean_steps);
+    assert!(
+        s.mean_steps <= 1.5 * oracle,
+        "LAG: {:.2} steps over the last 500 episodes, oracle {oracle:.2}",
+        s.mean_steps
+    );
 }
 
 #[test]
@@ -45,7 +49,12 @@ fn teacher_helps_when_the_goal_is_hidden() {
 
 #[test]
 fn asynchronous_workers_learn_too() {
-    let learner = LearnerConfig { algorithm: Algorithm::A3c, workers: 2, num_envs: 16, ..LearnerConfig::default() };
+    let learner = LearnerConfig {
+        algorithm: Algorithm::A3c,
+        workers: 2,
+        num_envs: 16,
+        ..LearnerConfig::default()
+    };
     let args = TrainArgs {
         world: WorldConfig::new(Level::L0, View::Global, Channels::LAG),
         learner,
@@ -57,5 +66,9 @@ fn asynchronous_workers_learn_too() {
     };
     let s = train(&args, false).unwrap();
     let oracle = reference(Level::L0).oracle;
-    assert!(s.mean_steps < 2.0 * oracle, "A3C on level 0: {:.2} steps, oracle {oracle:.2}", s.mean_steps);
+    assert!(
+        s.mean_steps < 2.0 * oracle,
+        "A3C on level 0: {:.2} steps, oracle {oracle:.2}",
+        s.mean_steps
+    );
 }

@@ -6,8 +6,20 @@ use obslearn::world::{BatchEnv, Channels, Level, View, WorldConfig};
 
 #[test]
 fn recording_has_the_entities_and_one_row_per_step() {
-    let world = WorldConfig { step_limit: 15, ..WorldConfig::new(Level::L1, View::Local, Channels::LAT) };
-    let config = LearnerConfig { memory: 8, network: NetworkConfig { conv1_channels: 4, conv2_channels: 4, conv2_stride: 2, hidden: 16 }, ..Default::default() };
+    let world = WorldConfig {
+        step_limit: 15,
+        ..WorldConfig::new(Level::L1, View::Local, Channels::LAT)
+    };
+    let config = LearnerConfig {
+        memory: 8,
+        network: NetworkConfig {
+            conv1_channels: 4,
+            conv2_channels: 4,
+            conv2_stride: 2,
+            hidden: 16,
+        },
+        ..Default::default()
+    };
     let device = burn::prelude::Device::flex();
     let shape = BatchEnv::new(world.clone(), 1, 0).obs_shape();
     let agent = Agent::new(config, shape, device.clone(), 3);

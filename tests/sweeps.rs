@@ -23,7 +23,11 @@ fn scratch(name: &str) -> PathBuf {
 }
 
 fn obslearn(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_obslearn")).args(args).current_dir(repo()).output().unwrap()
+    Command::new(env!("CARGO_BIN_EXE_obslearn"))
+        .args(args)
+        .current_dir(repo())
+        .output()
+        .unwrap()
 }
 
 #[test]
@@ -37,17 +41,36 @@ fn expansion_counts_and_stable_ids() {
     let unique: std::collections::HashSet<_> = ids.iter().collect();
     assert_eq!(unique.len(), ids.len());
     // Axis order: channels slowest, then memory, seeds innermost.
-    assert_eq!(a.jobs[0].labels, vec![("channels".into(), "LA".into()), ("memory".into(), "0".into()), ("seed".into(), "1".into())]);
+    assert_eq!(
+        a.jobs[0].labels,
+        vec![
+            ("channels".into(), "LA".into()),
+            ("memory".into(), "0".into()),
+            ("seed".into(), "1".into())
+        ]
+    );
     assert_eq!(a.jobs[4].config.learner.memory, 32);
-    assert_eq!(a.jobs[0].config.curriculum[0].steps, 400_000, "quick profile scales the steps");
+    assert_eq!(
+        a.jobs[0].config.curriculum[0].steps, 400_000,
+        "quick profile scales the steps"
+    );
     let paper = load_sweep(&path, Some("paper")).unwrap();
     assert_eq!(paper.jobs[0].config.curriculum[0].steps, 1_000_000);
-    assert_ne!(paper.jobs[0].id, a.jobs[0].id, "a resolved value changed, so the id changes");
+    assert_ne!(
+        paper.jobs[0].id, a.jobs[0].id,
+        "a resolved value changed, so the id changes"
+    );
 
     let dir = scratch("ids");
     let exp = fs::read_to_string(repo().join("experiments/global_view.yaml")).unwrap();
-    fs::write(dir.join("base.yaml"), exp.replace("learning_rate: 0.0007", "learning_rate: 0.0008")).unwrap();
-    let sweep = fs::read_to_string(&path).unwrap().replace("../experiments/global_view.yaml", "base.yaml");
+    fs::write(
+        dir.join("base.yaml"),
+        exp.replace("learning_rate: 0.0007", "learning_rate: 0.0008"),
+    )
+    .unwrap();
+    let sweep = fs::read_to_string(&path)
+        .unwrap()
+        .replace("../experiments/global_view.yaml", "base.yaml");
     fs::write(dir.join("changed.yaml"), &sweep).unwrap();
     let changed = load_sweep(&dir.join("changed.yaml"), Some("quick")).unwrap();
     assert_eq!(changed.jobs.len(), 24);
@@ -56,12 +79,21 @@ fn expansion_counts_and_stable_ids() {
 
 #[test]
 fn every_shipped_sweep_expands() {
-    for (name, jobs) in [("global_view", 24), ("curriculum", 36), ("local_view", 12), ("transfer_rooms9", 6), ("teacher_masking", 3), ("opposite_teacher", 12), ("smoke", 4)] {
+    for (name, jobs) in [
+        ("global_view", 24),
+        ("curriculum", 36),
+        ("local_view", 12),
+        ("transfer_rooms9", 6),
+        ("teacher_masking", 3),
+        ("opposite_teacher", 12),
+        ("smoke", 4),
+    ] {
         for profile in [None, Some("paper")] {
             if name == "smoke" && profile.is_some() {
                 continue;
             }
-            let sweep = load_sweep(&repo().join(format!("sweeps/{name}.yaml")), profile).unwrap_or_else(|e| panic!("{name}: {e:#}"));
+            let sweep = load_sweep(&repo().join(format!("sweeps/{name}.yaml")), profile)
+                .unwrap_or_else(|e| panic!("{name}: {e:#}"));
             assert_eq!(sweep.jobs.len(), jobs, "{name}");
         }
     }
@@ -82,45 +114,104 @@ fn bad_input_names_file_line_and_key() {
     let dir = scratch("bad");
     let sweep = "experiment: exp.yaml\naxes:\n  channels: [LA, LAT]\n";
 
-    let e = load_error(&dir, "view: global\nchannels: LAT\nlerning_rate: 3\ncurriculum:\n  - { level: 1, steps: 1000 }\n", sweep);
-    assert!(e.contains("exp.yaml") && e.contains("lerning_rate") && e.contains("line 3"), "{e}");
+    let e = load_error(
+        &dir,
+        "view: global\nchannels: LAT\nlerning_rate: 3\ncurriculum:\n  - { level: 1, steps: 1000 }\n",
+        sweep,
+    );
+    assert!(
+        e.contains("exp.yaml") && e.contains("lerning_rate") && e.contains("line 3"),
+        "{e}"
+    );
 
-    let e = load_error(&dir, GOOD_EXPERIMENT, "experiment: exp.yaml\naxes:\n  channels: [LA, LTA]\n");
-    assert!(e.contains("sweep.yaml") && e.contains("line 3") && e.contains("channels") && e.contains("LTA"), "{e}");
+    let e = load_error(
+        &dir,
+        GOOD_EXPERIMENT,
+        "experiment: exp.yaml\naxes:\n  channels: [LA, LTA]\n",
+    );
+    assert!(
+        e.contains("sweep.yaml") && e.contains("line 3") && e.contains("channels") && e.contains("LTA"),
+        "{e}"
+    );
 
-    let e = load_error(&dir, "view: global\nchannels: LAT\ncurriculum:\n  - { level: 1, steps: -5 }\n", sweep);
-    assert!(e.contains("exp.yaml") && e.contains("steps") && e.contains("line 4"), "{e}");
+    let e = load_error(
+        &dir,
+        "view: global\nchannels: LAT\ncurriculum:\n  - { level: 1, steps: -5 }\n",
+        sweep,
+    );
+    assert!(
+        e.contains("exp.yaml") && e.contains("steps") && e.contains("line 4"),
+        "{e}"
+    );
 
-    let e = load_error(&dir, GOOD_EXPERIMENT, "experiment: exp.yaml\naxes:\n  channels: []\n");
-    assert!(e.contains("line 3") && e.contains("channels") && e.contains("nothing"), "{e}");
+    let e = load_error(
+        &dir,
+        GOOD_EXPERIMENT,
+        "experiment: exp.yaml\naxes:\n  channels: []\n",
+    );
+    assert!(
+        e.contains("line 3") && e.contains("channels") && e.contains("nothing"),
+        "{e}"
+    );
 
-    let e = load_error(&dir, GOOD_EXPERIMENT, "experiment: missing.yaml\naxes:\n  channels: [LA]\n");
+    let e = load_error(
+        &dir,
+        GOOD_EXPERIMENT,
+        "experiment: missing.yaml\naxes:\n  channels: [LA]\n",
+    );
     assert!(e.contains("missing.yaml") && e.contains("line 1"), "{e}");
 
-    let e = load_error(&dir, GOOD_EXPERIMENT, "experiment: exp.yaml\naxes:\n  learner.lr: [0.1]\n");
+    let e = load_error(
+        &dir,
+        GOOD_EXPERIMENT,
+        "experiment: exp.yaml\naxes:\n  learner.lr: [0.1]\n",
+    );
     assert!(e.contains("line 3") && e.contains("lr"), "{e}");
 
-    let e = load_error(&dir, GOOD_EXPERIMENT, "experiment: exp.yaml\naxis:\n  channels: [LA]\n");
+    let e = load_error(
+        &dir,
+        GOOD_EXPERIMENT,
+        "experiment: exp.yaml\naxis:\n  channels: [LA]\n",
+    );
     assert!(e.contains("sweep.yaml") && e.contains("axis"), "{e}");
 
     // The command line exits non-zero and writes nothing.
     let runs = dir.join("runs");
-    let out = obslearn(&["sweep", dir.join("sweep.yaml").to_str().unwrap(), "--runs-dir", runs.to_str().unwrap()]);
+    let out = obslearn(&[
+        "sweep",
+        dir.join("sweep.yaml").to_str().unwrap(),
+        "--runs-dir",
+        runs.to_str().unwrap(),
+    ]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("axis"));
     assert!(!runs.exists());
 }
 
 fn sorted_episodes(frame: DataFrame) -> DataFrame {
-    frame.sort(["job_id", "episode"], SortMultipleOptions::default()).unwrap()
+    frame
+        .sort(["job_id", "episode"], SortMultipleOptions::default())
+        .unwrap()
 }
 
 fn sorted_evaluations(frame: DataFrame) -> DataFrame {
-    frame.sort(["job_id", "global_step", "teacher_shown"], SortMultipleOptions::default()).unwrap()
+    frame
+        .sort(
+            ["job_id", "global_step", "teacher_shown"],
+            SortMultipleOptions::default(),
+        )
+        .unwrap()
 }
 
 fn run_smoke(runs: &Path) {
-    let out = obslearn(&["sweep", "sweeps/smoke.yaml", "--jobs", "2", "--runs-dir", runs.to_str().unwrap()]);
+    let out = obslearn(&[
+        "sweep",
+        "sweeps/smoke.yaml",
+        "--jobs",
+        "2",
+        "--runs-dir",
+        runs.to_str().unwrap(),
+    ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
 }
 
@@ -133,44 +224,91 @@ fn killed_sweep_resumes_and_matches_an_uninterrupted_run() {
     assert_eq!(expected.incomplete.len(), 0);
     let total_episodes = expected.episodes.height();
     assert!(total_episodes > 100);
-    for column in ["job_id", "channels", "seed", "stage", "level", "global_step", "episode", "steps_to_goal", "success", "return", "teacher_masked"] {
-        assert!(expected.episodes.column(column).is_ok(), "missing column {column}");
+    for column in [
+        "job_id",
+        "channels",
+        "seed",
+        "stage",
+        "level",
+        "global_step",
+        "episode",
+        "steps_to_goal",
+        "success",
+        "return",
+        "teacher_masked",
+    ] {
+        assert!(
+            expected.episodes.column(column).is_ok(),
+            "missing column {column}"
+        );
     }
     let back = read_parquet(&expected.episodes_path).unwrap();
     assert_eq!(back.height(), total_episodes);
     assert_eq!(back.column("job_id").unwrap().n_unique().unwrap(), 4);
     let evals = read_parquet(&expected.evaluations_path).unwrap();
-    assert!(evals.height() >= 4 * 2 * 2, "an evaluation per stage end at least");
+    assert!(
+        evals.height() >= 4 * 2 * 2,
+        "an evaluation per stage end at least"
+    );
 
     // Kill the launcher once the first stage of some job is on disk.
     let runs = scratch("killed");
     let mut child = Command::new(env!("CARGO_BIN_EXE_obslearn"))
-        .args(["sweep", "sweeps/smoke.yaml", "--jobs", "2", "--runs-dir", runs.to_str().unwrap()])
+        .args([
+            "sweep",
+            "sweeps/smoke.yaml",
+            "--jobs",
+            "2",
+            "--runs-dir",
+            runs.to_str().unwrap(),
+        ])
         .current_dir(repo())
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
         .spawn()
         .unwrap();
     let deadline = Instant::now() + Duration::from_secs(300);
-    let first_stage_done = || sweep.jobs.iter().any(|j| job_dir(&runs, &sweep, j).join("progress.json").exists());
+    let first_stage_done = || {
+        sweep
+            .jobs
+            .iter()
+            .any(|j| job_dir(&runs, &sweep, j).join("progress.json").exists())
+    };
     while !first_stage_done() && Instant::now() < deadline {
         std::thread::sleep(Duration::from_millis(20));
     }
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
-    let states: Vec<JobState> = sweep.jobs.iter().map(|j| job_state(&job_dir(&runs, &sweep, j), j)).collect();
-    assert!(states.iter().any(|s| *s != JobState::Done), "killed before the end: {states:?}");
+    let states: Vec<JobState> = sweep
+        .jobs
+        .iter()
+        .map(|j| job_state(&job_dir(&runs, &sweep, j), j))
+        .collect();
+    assert!(
+        states.iter().any(|s| *s != JobState::Done),
+        "killed before the end: {states:?}"
+    );
 
     run_smoke(&runs);
     let resumed = collect(&sweep, &runs).unwrap();
     assert_eq!(resumed.incomplete.len(), 0);
-    assert_eq!(resumed.episodes.height(), total_episodes, "every episode exactly once");
+    assert_eq!(
+        resumed.episodes.height(),
+        total_episodes,
+        "every episode exactly once"
+    );
     assert!(sorted_episodes(resumed.episodes.clone()).equals(&sorted_episodes(expected.episodes.clone())));
-    assert!(sorted_evaluations(resumed.evaluations).equals(&sorted_evaluations(expected.evaluations.clone())));
+    assert!(
+        sorted_evaluations(resumed.evaluations).equals(&sorted_evaluations(expected.evaluations.clone()))
+    );
 
     // A second run skips everything.
     let out = obslearn(&["sweep", "sweeps/smoke.yaml", "--runs-dir", runs.to_str().unwrap()]);
-    assert!(String::from_utf8_lossy(&out.stdout).contains("0 done, 4 skipped"), "{}", String::from_utf8_lossy(&out.stdout));
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("0 done, 4 skipped"),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
 
     // A corrupted stage file sends its job back to its last good stage.
     let job = &sweep.jobs[1];

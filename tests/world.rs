@@ -152,7 +152,10 @@ fn masking_frequency_is_binomial() {
         }
         let expected = total as f64 * p;
         let sd = (total as f64 * p * (1.0 - p)).sqrt();
-        assert!((masked as f64 - expected).abs() < 4.0 * sd, "p={p}: {masked}/{total}");
+        assert!(
+            (masked as f64 - expected).abs() < 4.0 * sd,
+            "p={p}: {masked}/{total}"
+        );
     }
 }
 
@@ -205,7 +208,10 @@ fn episodes_end_on_goal_or_step_limit() {
 
 /// Independent BFS on the text picture of the layout.
 fn text_distances(text: &str, from: (usize, usize)) -> Vec<Vec<u32>> {
-    let grid: Vec<Vec<bool>> = text.lines().map(|l| l.chars().map(|c| c != '#').collect()).collect();
+    let grid: Vec<Vec<bool>> = text
+        .lines()
+        .map(|l| l.chars().map(|c| c != '#').collect())
+        .collect();
     let mut dist = vec![vec![u32::MAX; grid[0].len()]; grid.len()];
     dist[from.0][from.1] = 0;
     let mut queue = VecDeque::from([from]);
@@ -249,15 +255,28 @@ fn brute_force(level: Level) -> (f64, f64) {
     let sites: HashSet<(usize, usize)> = text
         .lines()
         .enumerate()
-        .flat_map(|(r, l)| l.chars().enumerate().filter(|&(_, ch)| ch == 'o').map(move |(c, _)| (r, c)))
+        .flat_map(|(r, l)| {
+            l.chars()
+                .enumerate()
+                .filter(|&(_, ch)| ch == 'o')
+                .map(move |(c, _)| (r, c))
+        })
         .collect();
-    let spawns: Vec<_> = cells.iter().copied().filter(|&(r, c)| (1..=5).contains(&r) && (1..=5).contains(&c)).collect();
+    let spawns: Vec<_> = cells
+        .iter()
+        .copied()
+        .filter(|&(r, c)| (1..=5).contains(&r) && (1..=5).contains(&c))
+        .collect();
     assert_eq!(spawns.len(), 25);
     let (mut oracle, mut tour) = (0.0, 0.0);
     for &spawn in &spawns {
         let targets: Vec<(usize, usize)> = sites.iter().copied().filter(|&s| s != spawn).collect();
         let from_spawn = text_distances(&text, spawn);
-        oracle += targets.iter().map(|&(r, c)| f64::from(from_spawn[r][c])).sum::<f64>() / targets.len() as f64;
+        oracle += targets
+            .iter()
+            .map(|&(r, c)| f64::from(from_spawn[r][c]))
+            .sum::<f64>()
+            / targets.len() as f64;
         let between: Vec<Vec<Vec<u32>>> = targets.iter().map(|&t| text_distances(&text, t)).collect();
         let idx: Vec<usize> = (0..targets.len()).collect();
         let best = permutations(&idx)
@@ -284,16 +303,30 @@ fn reference_matches_brute_force_on_levels_0_and_1() {
     for level in [Level::L0, Level::L1] {
         let (oracle, tour) = brute_force(level);
         let r = reference(level);
-        assert!((r.oracle - oracle).abs() < 1e-9, "{level}: {} vs {oracle}", r.oracle);
-        assert!((r.blind_tour.unwrap() - tour).abs() < 1e-9, "{level}: {:?} vs {tour}", r.blind_tour);
+        assert!(
+            (r.oracle - oracle).abs() < 1e-9,
+            "{level}: {} vs {oracle}",
+            r.oracle
+        );
+        assert!(
+            (r.blind_tour.unwrap() - tour).abs() < 1e-9,
+            "{level}: {:?} vs {tour}",
+            r.blind_tour
+        );
     }
     let r1 = reference(Level::L1);
-    assert!((6.0..7.5).contains(&r1.oracle), "the issue quotes about 6.7: {}", r1.oracle);
+    assert!(
+        (6.0..7.5).contains(&r1.oracle),
+        "the issue quotes about 6.7: {}",
+        r1.oracle
+    );
 }
 
 #[test]
 fn reference_grows_with_the_level() {
-    let refs: Vec<_> = [Level::L0, Level::L1, Level::L2, Level::L3].map(reference).to_vec();
+    let refs: Vec<_> = [Level::L0, Level::L1, Level::L2, Level::L3]
+        .map(reference)
+        .to_vec();
     for w in refs.windows(2) {
         assert!(w[1].oracle > w[0].oracle);
         assert!(w[1].blind_tour.unwrap() > w[0].blind_tour.unwrap());

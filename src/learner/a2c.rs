@@ -10,7 +10,12 @@ use super::optimize::{clipped_gradients, rollout_loss};
 use super::rollout::{Actor, Episode, Rollout};
 use super::trainer::{Progress, StageSpec};
 
-pub fn train(agent: &mut Agent, actor: &mut Actor, stage: &StageSpec, on_update: &mut dyn FnMut(&Progress) -> bool) -> Result<()> {
+pub fn train(
+    agent: &mut Agent,
+    actor: &mut Actor,
+    stage: &StageSpec,
+    on_update: &mut dyn FnMut(&Progress) -> bool,
+) -> Result<()> {
     let mut rollout = Rollout::default();
     let mut returns = Vec::new();
     let mut episodes: Vec<Episode> = Vec::new();
@@ -23,16 +28,35 @@ pub fn train(agent: &mut Agent, actor: &mut Actor, stage: &StageSpec, on_update:
         // 1. act: t_max steps of every environment with the current policy
         let acting = agent.acting_model();
         episodes.clear();
-        actor.collect(&acting, agent.config.t_max, &mut rollout, &mut episodes, &mut agent.global_step);
+        actor.collect(
+            &acting,
+            agent.config.t_max,
+            &mut rollout,
+            &mut episodes,
+            &mut agent.global_step,
+        );
 
         // 2. learn: n-step returns, actor-critic loss, clipped gradients, RMSProp
-        let (loss, mut stats) = rollout_loss(&agent.model, &rollout, &agent.config, agent.obs_shape, &agent.train_device, &mut returns);
+        let (loss, mut stats) = rollout_loss(
+            &agent.model,
+            &rollout,
+            &agent.config,
+            agent.obs_shape,
+            &agent.train_device,
+            &mut returns,
+        );
         if !stats.policy_loss.is_finite() || !stats.value_loss.is_finite() {
-            bail!("the loss became {} at step {}", stats.policy_loss + stats.value_loss, agent.global_step);
+            bail!(
+                "the loss became {} at step {}",
+                stats.policy_loss + stats.value_loss,
+                agent.global_step
+            );
         }
         let (grads, norm) = clipped_gradients(loss, &agent.model, agent.config.max_grad_norm);
         stats.grad_norm = norm;
-        agent.model = agent.optimizer.step(agent.config.learning_rate, agent.model.clone(), grads);
+        agent.model = agent
+            .optimizer
+            .step(agent.config.learning_rate, agent.model.clone(), grads);
         agent.updates += 1;
 
         let progress = Progress {

@@ -21,20 +21,31 @@ enum Report {
     Failed(String),
 }
 
-pub fn train(agent: &mut Agent, stage: &StageSpec, on_update: &mut dyn FnMut(&Progress) -> bool) -> Result<()> {
+pub fn train(
+    agent: &mut Agent,
+    stage: &StageSpec,
+    on_update: &mut dyn FnMut(&Progress) -> bool,
+) -> Result<()> {
     let start_step = agent.global_step;
     let steps_taken = AtomicU64::new(0);
     let stop = AtomicBool::new(false);
-    let actors = (0..agent.config.workers as u64).map(|i| stage_actor(agent, stage, i)).collect::<Result<Vec<_>>>()?;
-    let shared = Mutex::new((agent.model.clone(), std::mem::replace(&mut agent.optimizer, rmsprop(&agent.config))));
-    let (config, obs_shape, train_device) = (agent.config.clone(), agent.obs_shape, agent.train_device.clone());
+    let actors = (0..agent.config.workers as u64)
+        .map(|i| stage_actor(agent, stage, i))
+        .collect::<Result<Vec<_>>>()?;
+    let shared = Mutex::new((
+        agent.model.clone(),
+        std::mem::replace(&mut agent.optimizer, rmsprop(&agent.config)),
+    ));
+    let (config, obs_shape, train_device) =
+        (agent.config.clone(), agent.obs_shape, agent.train_device.clone());
     let (sender, receiver) = mpsc::channel();
     let started = Instant::now();
     let mut failure = None;
 
     std::thread::scope(|scope| {
         for mut actor in actors {
-            let (shared, steps_taken, stop, sender, config) = (&shared, &steps_taken, &stop, sender.clone(), &config);
+            let (shared, steps_taken, stop, sender, config) =
+                (&shared, &steps_taken, &stop, sender.clone(), &config);
             let train_device = train_device.clone();
             scope.spawn(move || {
                 let (mut rollout, mut returns, mut episodes) = (Rollout::default(), Vec::new(), Vec::new());
@@ -44,11 +55,20 @@ pub fn train(agent: &mut Agent, stage: &StageSpec, on_update: &mut dyn FnMut(&Pr
                     let local = shared.lock().expect("shared parameters").0.clone();
                     let mut step = start_step + steps_taken.load(Ordering::Relaxed);
                     episodes.clear();
-                    actor.collect(&local.valid(), config.t_max, &mut rollout, &mut episodes, &mut step);
+                    actor.collect(
+                        &local.valid(),
+                        config.t_max,
+                        &mut rollout,
+                        &mut episodes,
+                        &mut step,
+                    );
                     steps_taken.fetch_add((rollout.batch * rollout.steps) as u64, Ordering::Relaxed);
-                    let (loss, mut stats) = rollout_loss(&local, &rollout, config, obs_shape, &train_device, &mut returns);
+                    let (loss, mut stats) =
+                        rollout_loss(&local, &rollout, config, obs_shape, &train_device, &mut returns);
                     if !stats.policy_loss.is_finite() || !stats.value_loss.is_finite() {
-                        let _ = sender.send(Report::Failed(format!("the loss became non-finite at step {step}")));
+                        let _ = sender.send(Report::Failed(format!(
+                            "the loss became non-finite at step {step}"
+                        )));
                         break;
                     }
                     let (grads, norm) = clipped_gradients(loss, &local, config.max_grad_norm);

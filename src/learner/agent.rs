@@ -29,7 +29,16 @@ impl Agent {
         let train_device = device.clone().autodiff();
         let model = ActorCritic::new(&config, obs_shape, &train_device);
         let optimizer = rmsprop(&config);
-        Self { config, obs_shape, model, optimizer, device, train_device, global_step: 0, updates: 0 }
+        Self {
+            config,
+            obs_shape,
+            model,
+            optimizer,
+            device,
+            train_device,
+            global_step: 0,
+            updates: 0,
+        }
     }
 
     /// A copy of the network for acting, without autodiff.

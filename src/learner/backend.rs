@@ -20,7 +20,9 @@ pub fn device(backend: Backend) -> Result<Device> {
         #[cfg(feature = "wgpu")]
         Backend::Wgpu => Ok(Device::wgpu(Default::default())),
         #[cfg(not(feature = "wgpu"))]
-        Backend::Wgpu => bail!("this obslearn was built without the `wgpu` feature; rebuild with `cargo build --release --features wgpu`"),
+        Backend::Wgpu => bail!(
+            "this obslearn was built without the `wgpu` feature; rebuild with `cargo build --release --features wgpu`"
+        ),
     }
 }
 
@@ -31,6 +33,8 @@ pub fn set_threads(threads: usize) -> Result<()> {
         bail!("threads must be at least 1");
     }
     // A second call (tests in one process) finds the pool already built; that is fine.
-    let _ = rayon::ThreadPoolBuilder::new().num_threads(threads).build_global();
+    let _ = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build_global();
     Ok(())
 }

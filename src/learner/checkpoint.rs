@@ -27,7 +27,13 @@ struct Meta {
 }
 
 fn meta_of(config: &LearnerConfig, obs_shape: [usize; 3]) -> Meta {
-    Meta { obs_shape, memory: config.memory, network: config.network.clone(), global_step: 0, updates: 0 }
+    Meta {
+        obs_shape,
+        memory: config.memory,
+        network: config.network.clone(),
+        global_step: 0,
+        updates: 0,
+    }
 }
 
 /// Writes the checkpoint into `dir` atomically: a sibling temporary folder, then a rename, so a
@@ -38,9 +44,20 @@ pub fn save(agent: &Agent, dir: &Path) -> Result<()> {
         fs::remove_dir_all(&tmp)?;
     }
     fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-    agent.model.clone().save_file(tmp.join(MODEL)).map_err(|e| anyhow::anyhow!("saving the network: {e:?}"))?;
-    agent.optimizer.save(tmp.join(OPTIMIZER)).map_err(|e| anyhow::anyhow!("saving the optimiser: {e:?}"))?;
-    let meta = Meta { global_step: agent.global_step, updates: agent.updates, ..meta_of(&agent.config, agent.obs_shape) };
+    agent
+        .model
+        .clone()
+        .save_file(tmp.join(MODEL))
+        .map_err(|e| anyhow::anyhow!("saving the network: {e:?}"))?;
+    agent
+        .optimizer
+        .save(tmp.join(OPTIMIZER))
+        .map_err(|e| anyhow::anyhow!("saving the optimiser: {e:?}"))?;
+    let meta = Meta {
+        global_step: agent.global_step,
+        updates: agent.updates,
+        ..meta_of(&agent.config, agent.obs_shape)
+    };
     fs::write(tmp.join(META), serde_json::to_vec_pretty(&meta)?)?;
     if dir.exists() {
         fs::remove_dir_all(dir)?;
@@ -54,7 +71,8 @@ pub fn save(agent: &Agent, dir: &Path) -> Result<()> {
 pub fn load(dir: &Path, config: LearnerConfig, obs_shape: [usize; 3], device: Device) -> Result<Agent> {
     let meta_path = dir.join(META);
     let text = fs::read_to_string(&meta_path).with_context(|| format!("reading {}", meta_path.display()))?;
-    let meta: Meta = serde_json::from_str(&text).with_context(|| format!("{} is not a checkpoint manifest", meta_path.display()))?;
+    let meta: Meta = serde_json::from_str(&text)
+        .with_context(|| format!("{} is not a checkpoint manifest", meta_path.display()))?;
     let wanted = meta_of(&config, obs_shape);
     if (meta.obs_shape, meta.memory, &meta.network) != (wanted.obs_shape, wanted.memory, &wanted.network) {
         bail!(
@@ -71,9 +89,12 @@ pub fn load(dir: &Path, config: LearnerConfig, obs_shape: [usize; 3], device: De
     let mut agent = Agent::new(config, obs_shape, device, 0);
     agent.model = load_model(dir, agent.model)?;
     let optimizer = std::mem::replace(&mut agent.optimizer, super::optimize::rmsprop(&agent.config));
-    agent.optimizer = optimizer
-        .load(dir.join(OPTIMIZER))
-        .map_err(|e| anyhow::anyhow!("{}: unreadable optimiser state: {e:?}", dir.join(OPTIMIZER).display()))?;
+    agent.optimizer = optimizer.load(dir.join(OPTIMIZER)).map_err(|e| {
+        anyhow::anyhow!(
+            "{}: unreadable optimiser state: {e:?}",
+            dir.join(OPTIMIZER).display()
+        )
+    })?;
     agent.global_step = meta.global_step;
     agent.updates = meta.updates;
     Ok(agent)
@@ -81,5 +102,7 @@ pub fn load(dir: &Path, config: LearnerConfig, obs_shape: [usize; 3], device: De
 
 fn load_model(dir: &Path, model: ActorCritic) -> Result<ActorCritic> {
     let path = dir.join(MODEL);
-    model.try_load_file(&path).map_err(|e| anyhow::anyhow!("{}: cannot load the network: {e:?}", path.display()))
+    model
+        .try_load_file(&path)
+        .map_err(|e| anyhow::anyhow!("{}: cannot load the network: {e:?}", path.display()))
 }

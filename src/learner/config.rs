@@ -75,6 +75,11 @@ pub struct NetworkConfig {
 
 impl Default for NetworkConfig {
     fn default() -> Self {
-        Self { conv1_channels: 16, conv2_channels: 32, conv2_stride: 2, hidden: 128 }
+        Self {
+            conv1_channels: 16,
+            conv2_channels: 32,
+            conv2_stride: 1,
+            hidden: 256,
+        }
     }
 }

@@ -15,7 +15,14 @@ pub struct Evaluation {
 
 /// Runs `episodes` episodes (one per environment, in parallel) with actions sampled from
 /// `model`'s policy; `teacher_masked` hides the teacher in every episode.
-pub fn evaluate(model: &ActorCritic, device: &Device, world: &WorldConfig, episodes: usize, teacher_masked: bool, seed: u64) -> Evaluation {
+pub fn evaluate(
+    model: &ActorCritic,
+    device: &Device,
+    world: &WorldConfig,
+    episodes: usize,
+    teacher_masked: bool,
+    seed: u64,
+) -> Evaluation {
     let mut env = BatchEnv::new(world.clone(), episodes, seed);
     env.set_mask_probability(if teacher_masked { 1.0 } else { 0.0 });
     env.reset_all();

@@ -29,7 +29,12 @@ pub struct LossTerms {
 
 /// `logits [n, actions]`, `values [n]`, `actions [n]`, `returns [n]`. The advantage
 /// `returns - values` is treated as a constant in the policy term.
-pub fn actor_critic_terms(logits: Tensor<2>, values: Tensor<1>, actions: Tensor<1, Int>, returns: Tensor<1>) -> LossTerms {
+pub fn actor_critic_terms(
+    logits: Tensor<2>,
+    values: Tensor<1>,
+    actions: Tensor<1, Int>,
+    returns: Tensor<1>,
+) -> LossTerms {
     let n = actions.dims()[0];
     let log_probs = log_softmax(logits, 1);
     let entropy = -(log_probs.clone().exp() * log_probs.clone()).sum_dim(1).mean();
@@ -37,7 +42,11 @@ pub fn actor_critic_terms(logits: Tensor<2>, values: Tensor<1>, actions: Tensor<
     let advantage = returns.clone() - values.clone().detach();
     let policy = -(chosen * advantage).mean();
     let value = (returns - values).square().mean();
-    LossTerms { policy, value, entropy }
+    LossTerms {
+        policy,
+        value,
+        entropy,
+    }
 }
 
 impl LossTerms {

@@ -35,7 +35,10 @@ impl LstmCell {
         let gates = self.input.forward(x) + self.recurrent.forward(state.hidden);
         let [i, f, g, o]: [Tensor<2>; 4] = gates.chunk(4, 1).try_into().expect("four gates");
         let cell = sigmoid(f) * state.cell + sigmoid(i) * tanh(g);
-        LstmState { hidden: sigmoid(o) * tanh(cell.clone()), cell }
+        LstmState {
+            hidden: sigmoid(o) * tanh(cell.clone()),
+            cell,
+        }
     }
 }
 
@@ -57,7 +60,12 @@ fn strided(n: usize, stride: usize) -> usize {
 impl ActorCritic {
     /// `obs_shape` is the world's `[planes, height, width]`.
     pub fn new(config: &LearnerConfig, obs_shape: [usize; 3], device: &Device) -> Self {
-        let NetworkConfig { conv1_channels, conv2_channels, conv2_stride, hidden } = config.network;
+        let NetworkConfig {
+            conv1_channels,
+            conv2_channels,
+            conv2_stride,
+            hidden,
+        } = config.network;
         let [planes, h, w] = obs_shape;
         let flat = conv2_channels * strided(h, conv2_stride) * strided(w, conv2_stride);
         let head_inputs = if config.memory > 0 { config.memory } else { hidden };
@@ -107,6 +115,9 @@ impl ActorCritic {
 
     pub fn zero_state(&self, batch: usize, device: &Device) -> Option<LstmState> {
         let m = self.memory();
-        (m > 0).then(|| LstmState { hidden: Tensor::zeros([batch, m], device), cell: Tensor::zeros([batch, m], device) })
+        (m > 0).then(|| LstmState {
+            hidden: Tensor::zeros([batch, m], device),
+            cell: Tensor::zeros([batch, m], device),
+        })
     }
 }

@@ -28,10 +28,23 @@ pub struct UpdateStats {
 }
 
 /// The loss of `rollout` under `model` (on the autodiff device) and its scalars.
-pub fn rollout_loss(model: &ActorCritic, rollout: &Rollout, config: &LearnerConfig, obs_shape: [usize; 3], device: &Device, returns: &mut Vec<f32>) -> (Tensor<1>, UpdateStats) {
+pub fn rollout_loss(
+    model: &ActorCritic,
+    rollout: &Rollout,
+    config: &LearnerConfig,
+    obs_shape: [usize; 3],
+    device: &Device,
+    returns: &mut Vec<f32>,
+) -> (Tensor<1>, UpdateStats) {
     let (t_max, batch) = (rollout.steps, rollout.batch);
     let n = t_max * batch;
-    n_step_returns(&rollout.rewards, &rollout.dones, &rollout.bootstrap, config.gamma, returns);
+    n_step_returns(
+        &rollout.rewards,
+        &rollout.dones,
+        &rollout.bootstrap,
+        config.gamma,
+        returns,
+    );
     let features = model.features(obs_tensor(&rollout.observations, n, obs_shape, device));
     let x = match rollout.initial_state.clone() {
         None => features,
@@ -40,7 +53,10 @@ pub fn rollout_loss(model: &ActorCritic, rollout: &Rollout, config: &LearnerConf
             let width = features.dims()[1];
             let features = features.reshape([t_max, batch, width]);
             // The acting copy kept the state on the plain device; the replay runs under autodiff.
-            let mut state = Some(LstmState { hidden: initial.hidden.to_device(device).detach(), cell: initial.cell.to_device(device).detach() });
+            let mut state = Some(LstmState {
+                hidden: initial.hidden.to_device(device).detach(),
+                cell: initial.cell.to_device(device).detach(),
+            });
             let mut hidden = Vec::with_capacity(t_max);
             for t in 0..t_max {
                 if t > 0 {
@@ -67,16 +83,21 @@ pub fn rollout_loss(model: &ActorCritic, rollout: &Rollout, config: &LearnerConf
     (terms.total(config.value_loss_coef, config.beta), stats)
 }
 
-
 /// Gradients of `loss` with respect to `model`, clipped to a global L2 norm of `max_norm` (as
 /// in A3C; burn's own clipping is per tensor). Returns the norm before clipping.
 pub fn clipped_gradients(loss: Tensor<1>, model: &ActorCritic, max_norm: f32) -> (GradientsParams, f32) {
     let mut grads = GradientsParams::from_grads(loss.backward(), model);
-    let mut squares = SumOfSquares { grads: &grads, total: 0.0 };
+    let mut squares = SumOfSquares {
+        grads: &grads,
+        total: 0.0,
+    };
     model.visit(&mut squares);
     let norm = squares.total.sqrt() as f32;
     if norm > max_norm {
-        model.visit(&mut Scale { grads: &mut grads, factor: max_norm / (norm + 1e-6) });
+        model.visit(&mut Scale {
+            grads: &mut grads,
+            factor: max_norm / (norm + 1e-6),
+        });
     }
     (grads, norm)
 }

@@ -51,14 +51,23 @@ pub fn reset_finished(state: Option<LstmState>, dones: &[bool], device: &Device)
     }
     let keep: Vec<f32> = dones.iter().map(|&d| if d { 0.0 } else { 1.0 }).collect();
     let keep = Tensor::<1>::from_floats(keep.as_slice(), device).unsqueeze_dim::<2>(1);
-    Some(LstmState { hidden: state.hidden * keep.clone(), cell: state.cell * keep })
+    Some(LstmState {
+        hidden: state.hidden * keep.clone(),
+        cell: state.cell * keep,
+    })
 }
 
 impl Actor {
     /// `model` gives the initial LSTM state; `device` is the plain (non-autodiff) device.
     pub fn new(env: BatchEnv, model: &ActorCritic, rng: Rng, device: &Device) -> Self {
         let n = env.len();
-        Self { state: model.zero_state(n, device), env, rng, actions: vec![0; n], device: device.clone() }
+        Self {
+            state: model.zero_state(n, device),
+            env,
+            rng,
+            actions: vec![0; n],
+            device: device.clone(),
+        }
     }
 
     /// Policy and value of the current observations; advances the LSTM state.
@@ -68,7 +77,10 @@ impl Actor {
         let (x, state) = model.recur(model.features(obs), self.state.take());
         self.state = state;
         let (logits, value) = model.heads(x);
-        let probs = softmax(logits, 1).into_data().try_to_vec::<f32>().expect("f32 probabilities");
+        let probs = softmax(logits, 1)
+            .into_data()
+            .try_to_vec::<f32>()
+            .expect("f32 probabilities");
         (probs, value.into_data().try_to_vec::<f32>().expect("f32 values"))
     }
 
@@ -91,7 +103,14 @@ impl Actor {
 
     /// Steps the environments `t_max` times with `model` (a validation copy) into `rollout`,
     /// pushing finished episodes to `episodes`; `global_step` counts environment steps.
-    pub fn collect(&mut self, model: &ActorCritic, t_max: usize, rollout: &mut Rollout, episodes: &mut Vec<Episode>, global_step: &mut u64) {
+    pub fn collect(
+        &mut self,
+        model: &ActorCritic,
+        t_max: usize,
+        rollout: &mut Rollout,
+        episodes: &mut Vec<Episode>,
+        global_step: &mut u64,
+    ) {
         let n = self.env.len();
         rollout.batch = n;
         rollout.steps = t_max;
@@ -107,7 +126,10 @@ impl Actor {
             rollout.actions.extend(self.actions.iter().map(|&a| a as i64));
             rollout.rewards.extend_from_slice(self.env.rewards());
             rollout.dones.extend_from_slice(self.env.dones());
-            episodes.extend(self.env.finished().iter().map(|&result| Episode { global_step: *global_step, result }));
+            episodes.extend(self.env.finished().iter().map(|&result| Episode {
+                global_step: *global_step,
+                result,
+            }));
         }
         // The bootstrap forward must not advance the carried state.
         let saved = self.state.clone();

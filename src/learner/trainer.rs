@@ -46,7 +46,11 @@ pub struct Progress<'a> {
 
 /// The environments of actor `index` of a stage.
 pub fn stage_actor(agent: &Agent, stage: &StageSpec, index: u64) -> Result<Actor> {
-    let env = BatchEnv::new(stage.world.clone(), agent.config.num_envs, Rng::derive(stage.seed, "envs", index).next_u64());
+    let env = BatchEnv::new(
+        stage.world.clone(),
+        agent.config.num_envs,
+        Rng::derive(stage.seed, "envs", index).next_u64(),
+    );
     if env.obs_shape() != agent.obs_shape {
         bail!(
             "level {} with a {:?} view gives observations of shape {:?}, but the network was built for {:?}",
@@ -56,11 +60,20 @@ pub fn stage_actor(agent: &Agent, stage: &StageSpec, index: u64) -> Result<Actor
             agent.obs_shape
         );
     }
-    Ok(Actor::new(env, &agent.acting_model(), Rng::derive(stage.seed, "actions", index), &agent.device))
+    Ok(Actor::new(
+        env,
+        &agent.acting_model(),
+        Rng::derive(stage.seed, "actions", index),
+        &agent.device,
+    ))
 }
 
 /// Trains `agent` for `stage.steps` environment steps; `on_update` returns false to stop early.
-pub fn train_stage(agent: &mut Agent, stage: &StageSpec, on_update: &mut dyn FnMut(&Progress) -> bool) -> Result<()> {
+pub fn train_stage(
+    agent: &mut Agent,
+    stage: &StageSpec,
+    on_update: &mut dyn FnMut(&Progress) -> bool,
+) -> Result<()> {
     if stage.steps == 0 {
         bail!("a stage needs a positive number of steps");
     }
@@ -81,14 +94,18 @@ pub struct RecentEpisodes {
 
 impl RecentEpisodes {
     pub fn new(capacity: usize) -> Self {
-        Self { capacity, steps: std::collections::VecDeque::with_capacity(capacity) }
+        Self {
+            capacity,
+            steps: std::collections::VecDeque::with_capacity(capacity),
+        }
     }
 
     pub fn push(&mut self, episode: &Episode) {
         if self.steps.len() == self.capacity {
             self.steps.pop_front();
         }
-        self.steps.push_back((episode.result.steps, episode.result.success));
+        self.steps
+            .push_back((episode.result.steps, episode.result.success));
     }
 
     pub fn len(&self) -> usize {

@@ -52,13 +52,23 @@ fn variant_style(channels: &str) -> (RGBColor, bool) {
 }
 
 fn column_strings(df: &DataFrame, name: &str) -> Result<Vec<String>> {
-    let s = df.column(name).map_err(|_| anyhow::anyhow!("the table has no column `{name}`"))?.as_materialized_series().cast(&DataType::String)?;
+    let s = df
+        .column(name)
+        .map_err(|_| anyhow::anyhow!("the table has no column `{name}`"))?
+        .as_materialized_series()
+        .cast(&DataType::String)?;
     let ca = s.str()?;
-    Ok((0..ca.len()).map(|i| ca.get(i).unwrap_or("").to_owned()).collect())
+    Ok((0..ca.len())
+        .map(|i| ca.get(i).unwrap_or("").to_owned())
+        .collect())
 }
 
 fn column_f64(df: &DataFrame, name: &str) -> Result<Vec<f64>> {
-    let s = df.column(name).map_err(|_| anyhow::anyhow!("the table has no column `{name}`"))?.as_materialized_series().cast(&DataType::Float64)?;
+    let s = df
+        .column(name)
+        .map_err(|_| anyhow::anyhow!("the table has no column `{name}`"))?
+        .as_materialized_series()
+        .cast(&DataType::Float64)?;
     let ca = s.f64()?;
     Ok((0..ca.len()).map(|i| ca.get(i).unwrap_or(f64::NAN)).collect())
 }
@@ -69,7 +79,12 @@ struct Samples(BTreeMap<String, BTreeMap<String, Vec<(f64, f64)>>>);
 
 impl Samples {
     fn push(&mut self, curve: &str, seed: &str, x: f64, y: f64) {
-        self.0.entry(curve.to_owned()).or_default().entry(seed.to_owned()).or_default().push((x, y));
+        self.0
+            .entry(curve.to_owned())
+            .or_default()
+            .entry(seed.to_owned())
+            .or_default()
+            .push((x, y));
     }
 }
 
@@ -102,7 +117,9 @@ fn curve_points(per_seed: &BTreeMap<String, Vec<(f64, f64)>>) -> (Vec<(f64, f64,
                 sums[b].0 += y;
                 sums[b].1 += 1;
             }
-            sums.into_iter().map(|(s, n)| (n > 0).then(|| s / n as f64)).collect()
+            sums.into_iter()
+                .map(|(s, n)| (n > 0).then(|| s / n as f64))
+                .collect()
         })
         .collect();
     let points = (0..BINS)
@@ -117,12 +134,28 @@ fn curve_points(per_seed: &BTreeMap<String, Vec<(f64, f64)>>) -> (Vec<(f64, f64,
     let finals: Vec<f64> = per_seed
         .values()
         .filter_map(|samples| {
-            let tail: Vec<f64> = samples.iter().filter(|p| p.0 >= 0.9 * x_max).map(|p| p.1).collect();
+            let tail: Vec<f64> = samples
+                .iter()
+                .filter(|p| p.0 >= 0.9 * x_max)
+                .map(|p| p.1)
+                .collect();
             (!tail.is_empty()).then(|| tail.iter().sum::<f64>() / tail.len() as f64)
         })
         .collect();
-    let (mean, min, max) = if finals.is_empty() { (f64::NAN, f64::NAN, f64::NAN) } else { spread(&finals) };
-    (points, FinalValue { seeds: per_seed.len(), mean, min, max })
+    let (mean, min, max) = if finals.is_empty() {
+        (f64::NAN, f64::NAN, f64::NAN)
+    } else {
+        spread(&finals)
+    };
+    (
+        points,
+        FinalValue {
+            seeds: per_seed.len(),
+            mean,
+            min,
+            max,
+        },
+    )
 }
 
 /// Rows of the CSV beside a figure.
@@ -134,7 +167,11 @@ impl Table {
         Self("panel,curve,seeds,final_mean,final_min,final_max\n".to_owned())
     }
     fn row(&mut self, panel: &str, curve: &str, v: &FinalValue) {
-        let _ = writeln!(self.0, "{panel},{curve},{},{:.3},{:.3},{:.3}", v.seeds, v.mean, v.min, v.max);
+        let _ = writeln!(
+            self.0,
+            "{panel},{curve},{},{:.3},{:.3},{:.3}",
+            v.seeds, v.mean, v.min, v.max
+        );
     }
 }
 
@@ -148,7 +185,15 @@ fn references(level: Level) -> Vec<(String, f64)> {
 }
 
 /// Turns samples into a panel; `style` gives each curve's colour and weight.
-fn panel(title: String, x_label: &str, y_label: &str, samples: &Samples, refs: Vec<(String, f64)>, style: &dyn Fn(&str) -> (RGBColor, bool), table: &mut Table) -> Panel {
+fn panel(
+    title: String,
+    x_label: &str,
+    y_label: &str,
+    samples: &Samples,
+    refs: Vec<(String, f64)>,
+    style: &dyn Fn(&str) -> (RGBColor, bool),
+    table: &mut Table,
+) -> Panel {
     let curves = samples
         .0
         .iter()
@@ -156,10 +201,21 @@ fn panel(title: String, x_label: &str, y_label: &str, samples: &Samples, refs: V
             let (points, fin) = curve_points(per_seed);
             table.row(&title, label, &fin);
             let (color, bold) = style(label);
-            Curve { label: label.clone(), color, bold, points }
+            Curve {
+                label: label.clone(),
+                color,
+                bold,
+                points,
+            }
         })
         .collect();
-    Panel { title, x_label: x_label.to_owned(), y_label: y_label.to_owned(), curves, references: refs }
+    Panel {
+        title,
+        x_label: x_label.to_owned(),
+        y_label: y_label.to_owned(),
+        curves,
+        references: refs,
+    }
 }
 
 struct Loaded {
@@ -171,7 +227,11 @@ fn load(figure: &str, sweep_file: &Path, runs_dir: &Path, profile: Option<&str>)
     let sweep = load_sweep(sweep_file, profile)?;
     let collected = collect(&sweep, runs_dir)?;
     if collected.episodes.height() == 0 {
-        let p = sweep.profile.as_deref().map(|p| format!(" --profile {p}")).unwrap_or_default();
+        let p = sweep
+            .profile
+            .as_deref()
+            .map(|p| format!(" --profile {p}"))
+            .unwrap_or_default();
         bail!(
             "figure {figure} needs the results of {} (profile {}), and there are none under {}; run:\n  obslearn sweep {}{p}\nthen again: obslearn report --figure {figure}",
             sweep_file.display(),
@@ -181,14 +241,24 @@ fn load(figure: &str, sweep_file: &Path, runs_dir: &Path, profile: Option<&str>)
         );
     }
     if !collected.incomplete.is_empty() {
-        eprintln!("note: {} of {} jobs of {} are not done; drawing what there is", collected.incomplete.len(), sweep.jobs.len(), sweep.name);
+        eprintln!(
+            "note: {} of {} jobs of {} are not done; drawing what there is",
+            collected.incomplete.len(),
+            sweep.jobs.len(),
+            sweep.name
+        );
     }
-    Ok(Loaded { episodes: collected.episodes, evaluations: collected.evaluations })
+    Ok(Loaded {
+        episodes: collected.episodes,
+        evaluations: collected.evaluations,
+    })
 }
 
 const FIGURE_1_LEVELS: [Level; 5] = [Level::L0, Level::L1, Level::L2, Level::L3, Level::Rooms9];
 
-fn draw_levels<DB: plotters::prelude::DrawingBackend>(root: plotters::prelude::DrawingArea<DB, plotters::coord::Shift>) -> Result<()>
+fn draw_levels<DB: plotters::prelude::DrawingBackend>(
+    root: plotters::prelude::DrawingArea<DB, plotters::coord::Shift>,
+) -> Result<()>
 where
     DB::ErrorType: 'static,
 {
@@ -197,7 +267,13 @@ where
     root.fill(&WHITE).map_err(e)?;
     for (area, level) in root.split_evenly((1, 5)).iter().zip(FIGURE_1_LEVELS) {
         let (title, body) = area.split_vertically(30);
-        title.draw_text(&format!("level {level}"), &("sans-serif", 18).into_text_style(&title), (80, 6)).map_err(e)?;
+        title
+            .draw_text(
+                &format!("level {level}"),
+                &("sans-serif", 18).into_text_style(&title),
+                (80, 6),
+            )
+            .map_err(e)?;
         draw_layout(&Layout::new(level), &body.margin(4, 4, 4, 4))?;
     }
     root.present().map_err(e)
@@ -214,34 +290,74 @@ fn figure_1(stem: &Path) -> Result<String> {
     for level in levels {
         let l = Layout::new(level);
         let r = reference(level);
-        let _ = writeln!(table, "{level},{}x{},{},{},{:.3},{}", l.height, l.width, l.goal_sites.len(), l.doors.len(), r.oracle, r.blind_tour.map_or("".into(), |t| format!("{t:.3}")));
+        let _ = writeln!(
+            table,
+            "{level},{}x{},{},{},{:.3},{}",
+            l.height,
+            l.width,
+            l.goal_sites.len(),
+            l.doors.len(),
+            r.oracle,
+            r.blind_tour.map_or("".into(), |t| format!("{t:.3}"))
+        );
     }
     Ok(table)
 }
 
 /// Episode curves: `curve` names the curve of a row, `panel_of` its panel (None: skip the row).
-fn episode_panels(episodes: &DataFrame, x_column: &str, panel_of: &dyn Fn(usize) -> Option<(String, Level)>, curve: &dyn Fn(usize) -> String, style: &dyn Fn(&str) -> (RGBColor, bool), table: &mut Table) -> Result<Vec<Panel>> {
+fn episode_panels(
+    episodes: &DataFrame,
+    x_column: &str,
+    panel_of: &dyn Fn(usize) -> Option<(String, Level)>,
+    curve: &dyn Fn(usize) -> String,
+    style: &dyn Fn(&str) -> (RGBColor, bool),
+    table: &mut Table,
+) -> Result<Vec<Panel>> {
     let seeds = column_strings(episodes, "seed")?;
     let xs = column_f64(episodes, x_column)?;
     let ys = column_f64(episodes, "steps_to_goal")?;
     let mut by_panel: BTreeMap<String, (Level, Samples)> = BTreeMap::new();
     for i in 0..episodes.height() {
         if let Some((name, level)) = panel_of(i) {
-            by_panel.entry(name).or_insert_with(|| (level, Samples::default())).1.push(&curve(i), &seeds[i], xs[i], ys[i]);
+            by_panel
+                .entry(name)
+                .or_insert_with(|| (level, Samples::default()))
+                .1
+                .push(&curve(i), &seeds[i], xs[i], ys[i]);
         }
     }
     Ok(by_panel
         .into_iter()
-        .map(|(name, (level, samples))| panel(name, "environment steps", "steps to goal", &samples, references(level), style, table))
+        .map(|(name, (level, samples))| {
+            panel(
+                name,
+                "environment steps",
+                "steps to goal",
+                &samples,
+                references(level),
+                style,
+                table,
+            )
+        })
         .collect())
 }
 
 /// Draws one figure into `reports_dir`; returns the files written.
-pub fn draw_figure(figure: &str, sweep_file: Option<&Path>, runs_dir: &Path, reports_dir: &Path, profile: Option<&str>) -> Result<Vec<PathBuf>> {
+pub fn draw_figure(
+    figure: &str,
+    sweep_file: Option<&Path>,
+    runs_dir: &Path,
+    reports_dir: &Path,
+    profile: Option<&str>,
+) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(reports_dir).with_context(|| format!("creating {}", reports_dir.display()))?;
     let stem = reports_dir.join(format!("figure-{figure}"));
-    let sweep_file = sweep_file.map(Path::to_path_buf).or_else(|| default_sweep(figure).map(PathBuf::from));
-    let window = format!("each point: mean steps to goal of the episodes ending in a window of 1/{BINS} of training; line: mean over seeds; band: min-max over seeds");
+    let sweep_file = sweep_file
+        .map(Path::to_path_buf)
+        .or_else(|| default_sweep(figure).map(PathBuf::from));
+    let window = format!(
+        "each point: mean steps to goal of the episodes ending in a window of 1/{BINS} of training; line: mean over seeds; band: min-max over seeds"
+    );
     let mut table = Table::new();
     let csv = match figure {
         "1" => figure_1(&stem)?,
@@ -249,56 +365,137 @@ pub fn draw_figure(figure: &str, sweep_file: Option<&Path>, runs_dir: &Path, rep
             let data = load(figure, sweep_file.as_deref().expect("a sweep"), runs_dir, profile)?;
             let e = &data.episodes;
             let channels = column_strings(e, "channels")?;
-            let levels: Vec<Level> = column_strings(e, "level")?.iter().map(|l| l.parse().unwrap_or(Level::L1)).collect();
+            let levels: Vec<Level> = column_strings(e, "level")?
+                .iter()
+                .map(|l| l.parse().unwrap_or(Level::L1))
+                .collect();
             let (panels, title, x) = match figure {
                 "2" => {
                     let memory = column_strings(e, "memory")?;
-                    let panel_of = |i: usize| Some((if memory[i] == "0" { "feed-forward".to_owned() } else { format!("LSTM-{}", memory[i]) }, levels[i]));
-                    let panels = episode_panels(e, "global_step", &panel_of, &|i| channels[i].clone(), &variant_style, &mut table)?;
+                    let panel_of = |i: usize| {
+                        Some((
+                            if memory[i] == "0" {
+                                "feed-forward".to_owned()
+                            } else {
+                                format!("LSTM-{}", memory[i])
+                            },
+                            levels[i],
+                        ))
+                    };
+                    let panels = episode_panels(
+                        e,
+                        "global_step",
+                        &panel_of,
+                        &|i| channels[i].clone(),
+                        &variant_style,
+                        &mut table,
+                    )?;
                     (panels, "Figure 2: global view, level 1", "global_step")
                 }
                 "3" => {
                     let schedule = column_strings(e, "schedule")?;
-                    let panel_of = |i: usize| (levels[i] != Level::L1).then(|| (format!("level {}", levels[i]), levels[i]));
-                    let curve = |i: usize| if schedule[i] == "curriculum" { format!("{} curriculum", channels[i]) } else { format!("{} scratch", channels[i]) };
+                    let panel_of = |i: usize| {
+                        (levels[i] != Level::L1).then(|| (format!("level {}", levels[i]), levels[i]))
+                    };
+                    let curve = |i: usize| {
+                        if schedule[i] == "curriculum" {
+                            format!("{} curriculum", channels[i])
+                        } else {
+                            format!("{} scratch", channels[i])
+                        }
+                    };
                     let style = |label: &str| {
                         let (color, bold) = variant_style(label.split(' ').next().unwrap_or(""));
                         (if label.ends_with("scratch") { BLUE } else { color }, bold)
                     };
                     let panels = episode_panels(e, "stage_step", &panel_of, &curve, &style, &mut table)?;
-                    (panels, "Figure 3: global view, LSTM-32, curriculum against from scratch", "stage_step")
+                    (
+                        panels,
+                        "Figure 3: global view, LSTM-32, curriculum against from scratch",
+                        "stage_step",
+                    )
                 }
                 "4" => {
                     let panel_of = |i: usize| Some((format!("level {}", levels[i]), levels[i]));
-                    let panels = episode_panels(e, "stage_step", &panel_of, &|i| channels[i].clone(), &variant_style, &mut table)?;
-                    (panels, "Figure 4: local view, curriculum over levels 0-3", "stage_step")
+                    let panels = episode_panels(
+                        e,
+                        "stage_step",
+                        &panel_of,
+                        &|i| channels[i].clone(),
+                        &variant_style,
+                        &mut table,
+                    )?;
+                    (
+                        panels,
+                        "Figure 4: local view, curriculum over levels 0-3",
+                        "stage_step",
+                    )
                 }
                 _ => {
                     let teacher = column_strings(e, "teacher")?;
                     let panel_of = |i: usize| Some((format!("level {}", levels[i]), levels[i]));
-                    let curve = |i: usize| if Channels::LA.to_string() == channels[i] { "LA (alone)".to_owned() } else { format!("{} {} teacher", channels[i], teacher[i]) };
-                    let style = |label: &str| if label.contains("opposite") { (PURPLE, false) } else { variant_style(label.split(' ').next().unwrap_or("")) };
+                    let curve = |i: usize| {
+                        if Channels::LA.to_string() == channels[i] {
+                            "LA (alone)".to_owned()
+                        } else {
+                            format!("{} {} teacher", channels[i], teacher[i])
+                        }
+                    };
+                    let style = |label: &str| {
+                        if label.contains("opposite") {
+                            (PURPLE, false)
+                        } else {
+                            variant_style(label.split(' ').next().unwrap_or(""))
+                        }
+                    };
                     let panels = episode_panels(e, "global_step", &panel_of, &curve, &style, &mut table)?;
-                    (panels, "Appendix: negatively correlated (opposite-goal) teacher, global view", "global_step")
+                    (
+                        panels,
+                        "Appendix: negatively correlated (opposite-goal) teacher, global view",
+                        "global_step",
+                    )
                 }
             };
-            let caption = format!("{title}. x: {}. {window}.", if x == "stage_step" { "steps within the level" } else { "training steps" });
-            save(&stem, &caption, &Content::Panels(&panels), (PANEL_SIZE.0 * panels.len().max(1) as u32, PANEL_SIZE.1))?;
+            let caption = format!(
+                "{title}. x: {}. {window}.",
+                if x == "stage_step" {
+                    "steps within the level"
+                } else {
+                    "training steps"
+                }
+            );
+            save(
+                &stem,
+                &caption,
+                &Content::Panels(&panels),
+                (PANEL_SIZE.0 * panels.len().max(1) as u32, PANEL_SIZE.1),
+            )?;
             table.0
         }
         "transfer" => {
             let data = load(figure, sweep_file.as_deref().expect("a sweep"), runs_dir, profile)?;
             let v = &data.evaluations;
-            let (levels, channels, shown, seeds) = (column_strings(v, "level")?, column_strings(v, "channels")?, column_strings(v, "teacher_shown")?, column_strings(v, "seed")?);
+            let (levels, channels, shown, seeds) = (
+                column_strings(v, "level")?,
+                column_strings(v, "channels")?,
+                column_strings(v, "teacher_shown")?,
+                column_strings(v, "seed")?,
+            );
             let success = column_f64(v, "success_rate")?;
             let mut groups: BTreeMap<(String, String), BTreeMap<String, f64>> = BTreeMap::new();
             for i in 0..v.height() {
                 if levels[i] == "rooms9" {
-                    groups.entry((channels[i].clone(), shown[i].clone())).or_default().insert(seeds[i].clone(), success[i]);
+                    groups
+                        .entry((channels[i].clone(), shown[i].clone()))
+                        .or_default()
+                        .insert(seeds[i].clone(), success[i]);
                 }
             }
             if groups.is_empty() {
-                bail!("the transfer sweep has no rooms9 evaluation yet (its last stage); finish it with `obslearn sweep {}`", sweep_file.unwrap().display());
+                bail!(
+                    "the transfer sweep has no rooms9 evaluation yet (its last stage); finish it with `obslearn sweep {}`",
+                    sweep_file.unwrap().display()
+                );
             }
             let bars: Vec<Bar> = groups
                 .iter()
@@ -306,34 +503,92 @@ pub fn draw_figure(figure: &str, sweep_file: Option<&Path>, runs_dir: &Path, rep
                     let vals: Vec<f64> = per_seed.values().copied().collect();
                     let (mean, low, high) = spread(&vals);
                     let label = format!("{c}, teacher {}", if s == "true" { "shown" } else { "hidden" });
-                    table.row("rooms9", &label, &FinalValue { seeds: vals.len(), mean, min: low, max: high });
-                    Bar { label, color: if s == "true" { GREEN } else { RED }, mean, low, high }
+                    table.row(
+                        "rooms9",
+                        &label,
+                        &FinalValue {
+                            seeds: vals.len(),
+                            mean,
+                            min: low,
+                            max: high,
+                        },
+                    );
+                    Bar {
+                        label,
+                        color: if s == "true" { GREEN } else { RED },
+                        mean,
+                        low,
+                        high,
+                    }
                 })
                 .collect();
             let caption = "Zero-shot transfer to rooms9 (no learning): success rate over evaluation episodes; bar: mean over seeds, whisker: min-max.";
-            save(&stem, caption, &Content::Bars { title: "Transfer to rooms9", y_label: "success rate", bars: &bars }, PANEL_SIZE)?;
+            save(
+                &stem,
+                caption,
+                &Content::Bars {
+                    title: "Transfer to rooms9",
+                    y_label: "success rate",
+                    bars: &bars,
+                },
+                PANEL_SIZE,
+            )?;
             table.0
         }
         "masking" => {
             let data = load(figure, sweep_file.as_deref().expect("a sweep"), runs_dir, profile)?;
             let v = &data.evaluations;
-            let (stages, shown, seeds) = (column_strings(v, "stage")?, column_strings(v, "teacher_shown")?, column_strings(v, "seed")?);
+            let (stages, shown, seeds) = (
+                column_strings(v, "stage")?,
+                column_strings(v, "teacher_shown")?,
+                column_strings(v, "seed")?,
+            );
             let (xs, success) = (column_f64(v, "global_step")?, column_f64(v, "success_rate")?);
-            let last = stages.iter().filter_map(|s| s.parse::<u32>().ok()).max().unwrap_or(0).to_string();
+            let last = stages
+                .iter()
+                .filter_map(|s| s.parse::<u32>().ok())
+                .max()
+                .unwrap_or(0)
+                .to_string();
             let mut samples = Samples::default();
             for i in 0..v.height() {
                 if stages[i] == last {
-                    samples.push(if shown[i] == "true" { "teacher shown" } else { "teacher masked" }, &seeds[i], xs[i], success[i]);
+                    samples.push(
+                        if shown[i] == "true" {
+                            "teacher shown"
+                        } else {
+                            "teacher masked"
+                        },
+                        &seeds[i],
+                        xs[i],
+                        success[i],
+                    );
                 }
             }
             let style = |label: &str| (if label.contains("shown") { GREEN } else { RED }, true);
-            let p = panel("masking stage (p = 0.25, 0.5, 0.75, 1.0 by quarters)".into(), "environment steps", "success rate", &samples, vec![], &style, &mut table);
+            let p = panel(
+                "masking stage (p = 0.25, 0.5, 0.75, 1.0 by quarters)".into(),
+                "environment steps",
+                "success rate",
+                &samples,
+                vec![],
+                &style,
+                &mut table,
+            );
             let caption = "Teacher-masking curriculum: evaluation success with the teacher shown and masked during the masking stage; line: mean over seeds; band: min-max.";
-            save(&stem, caption, &Content::Panels(std::slice::from_ref(&p)), PANEL_SIZE)?;
+            save(
+                &stem,
+                caption,
+                &Content::Panels(std::slice::from_ref(&p)),
+                PANEL_SIZE,
+            )?;
             table.0
         }
         other => bail!("no figure `{other}`; the figures are {}", FIGURES.join(", ")),
     };
     std::fs::write(stem.with_extension("csv"), csv)?;
-    Ok(["png", "svg", "csv"].iter().map(|e| stem.with_extension(e)).collect())
+    Ok(["png", "svg", "csv"]
+        .iter()
+        .map(|e| stem.with_extension(e))
+        .collect())
 }

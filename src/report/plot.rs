@@ -43,8 +43,12 @@ static FONT: Once = Once::new();
 /// The font is compiled in (DejaVu Sans, assets/), so figures do not depend on fontconfig.
 fn register_font() {
     FONT.call_once(|| {
-        plotters::style::register_font("sans-serif", FontStyle::Normal, include_bytes!("../../assets/DejaVuSans.ttf"))
-            .unwrap_or_else(|_| panic!("the bundled font is valid"));
+        plotters::style::register_font(
+            "sans-serif",
+            FontStyle::Normal,
+            include_bytes!("../../assets/DejaVuSans.ttf"),
+        )
+        .unwrap_or_else(|_| panic!("the bundled font is valid"));
     });
 }
 
@@ -53,7 +57,11 @@ fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
 }
 
 fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &Panel) -> Result<()> {
-    let x_max = panel.curves.iter().flat_map(|c| c.points.iter().map(|p| p.0)).fold(1.0, f64::max);
+    let x_max = panel
+        .curves
+        .iter()
+        .flat_map(|c| c.points.iter().map(|p| p.0))
+        .fold(1.0, f64::max);
     let y_top = panel
         .curves
         .iter()
@@ -72,18 +80,33 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &Panel) 
         .configure_mesh()
         .x_desc(&panel.x_label)
         .y_desc(&panel.y_label)
-        .x_label_formatter(&|x| if *x >= 1e6 { format!("{:.1}M", x / 1e6) } else { format!("{:.0}k", x / 1e3) })
+        .x_label_formatter(&|x| {
+            if *x >= 1e6 {
+                format!("{:.1}M", x / 1e6)
+            } else {
+                format!("{:.0}k", x / 1e3)
+            }
+        })
         .label_style(("sans-serif", 13))
         .draw()
         .map_err(err)?;
     for curve in &panel.curves {
         let mut band: Vec<(f64, f64)> = curve.points.iter().map(|p| (p.0, p.3)).collect();
         band.extend(curve.points.iter().rev().map(|p| (p.0, p.2)));
-        chart.draw_series(std::iter::once(Polygon::new(band, curve.color.mix(0.15)))).map_err(err)?;
-        let width = if curve.bold { 3 } else { 1 };
-        let color = if curve.bold { curve.color.to_rgba() } else { curve.color.mix(0.75) };
         chart
-            .draw_series(LineSeries::new(curve.points.iter().map(|p| (p.0, p.1)), color.stroke_width(width)))
+            .draw_series(std::iter::once(Polygon::new(band, curve.color.mix(0.15))))
+            .map_err(err)?;
+        let width = if curve.bold { 3 } else { 1 };
+        let color = if curve.bold {
+            curve.color.to_rgba()
+        } else {
+            curve.color.mix(0.75)
+        };
+        chart
+            .draw_series(LineSeries::new(
+                curve.points.iter().map(|p| (p.0, p.1)),
+                color.stroke_width(width),
+            ))
             .map_err(err)?
             .label(&curve.label)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(width)));
@@ -91,7 +114,12 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &Panel) 
     for (label, y) in &panel.references {
         let grey = RGBColor(90, 90, 90);
         chart
-            .draw_series(DashedLineSeries::new(vec![(0.0, *y), (x_max, *y)], 6, 4, grey.stroke_width(1)))
+            .draw_series(DashedLineSeries::new(
+                vec![(0.0, *y), (x_max, *y)],
+                6,
+                4,
+                grey.stroke_width(1),
+            ))
             .map_err(err)?
             .label(format!("{label} ({y:.1})"))
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], grey.stroke_width(1)));
@@ -107,7 +135,12 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &Panel) 
     Ok(())
 }
 
-fn draw_bars<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, title: &str, y_label: &str, bars: &[Bar]) -> Result<()> {
+fn draw_bars<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    title: &str,
+    y_label: &str,
+    bars: &[Bar],
+) -> Result<()> {
     let n = bars.len().max(1);
     let mut chart = ChartBuilder::on(area)
         .caption(title, ("sans-serif", 20))
@@ -123,7 +156,11 @@ fn draw_bars<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, title: &str, y_l
         .x_labels(n * 2 + 1)
         .x_label_formatter(&|x| {
             let i = (x - 0.5).round();
-            if (x - 0.5 - i).abs() < 1e-6 && i >= 0.0 { labels.get(i as usize).cloned().unwrap_or_default() } else { String::new() }
+            if (x - 0.5 - i).abs() < 1e-6 && i >= 0.0 {
+                labels.get(i as usize).cloned().unwrap_or_default()
+            } else {
+                String::new()
+            }
         })
         .y_desc(y_label)
         .label_style(("sans-serif", 12))
@@ -131,9 +168,17 @@ fn draw_bars<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, title: &str, y_l
         .map_err(err)?;
     for (i, bar) in bars.iter().enumerate() {
         let x = i as f64;
-        chart.draw_series(std::iter::once(Rectangle::new([(x + 0.15, 0.0), (x + 0.85, bar.mean)], bar.color.filled()))).map_err(err)?;
         chart
-            .draw_series(std::iter::once(PathElement::new(vec![(x + 0.5, bar.low), (x + 0.5, bar.high)], BLACK.stroke_width(2))))
+            .draw_series(std::iter::once(Rectangle::new(
+                [(x + 0.15, 0.0), (x + 0.85, bar.mean)],
+                bar.color.filled(),
+            )))
+            .map_err(err)?;
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                vec![(x + 0.5, bar.low), (x + 0.5, bar.high)],
+                BLACK.stroke_width(2),
+            )))
             .map_err(err)?;
     }
     Ok(())
@@ -142,16 +187,30 @@ fn draw_bars<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, title: &str, y_l
 /// What a figure holds: curve panels side by side, or one bar chart.
 pub enum Content<'a> {
     Panels(&'a [Panel]),
-    Bars { title: &'a str, y_label: &'a str, bars: &'a [Bar] },
+    Bars {
+        title: &'a str,
+        y_label: &'a str,
+        bars: &'a [Bar],
+    },
 }
 
-fn draw_content<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, caption: &str, content: &Content) -> Result<()> {
+fn draw_content<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    caption: &str,
+    content: &Content,
+) -> Result<()> {
     root.fill(&WHITE).map_err(err)?;
     let (body, footer) = root.split_vertically(root.dim_in_pixel().1 - 30);
-    footer.draw_text(caption, &("sans-serif", 13).into_text_style(&footer), (10, 8)).map_err(err)?;
+    footer
+        .draw_text(caption, &("sans-serif", 13).into_text_style(&footer), (10, 8))
+        .map_err(err)?;
     match content {
         Content::Panels(panels) => {
-            for (area, panel) in body.split_evenly((1, panels.len().max(1))).iter().zip(panels.iter()) {
+            for (area, panel) in body
+                .split_evenly((1, panels.len().max(1)))
+                .iter()
+                .zip(panels.iter())
+            {
                 draw_panel(area, panel)?;
             }
         }
@@ -170,7 +229,15 @@ pub fn use_bundled_font() {
 pub fn save(stem: &Path, caption: &str, content: &Content, size: (u32, u32)) -> Result<()> {
     register_font();
     let size = (size.0, size.1 + 30);
-    draw_content(BitMapBackend::new(&stem.with_extension("png"), size).into_drawing_area(), caption, content)?;
-    draw_content(SVGBackend::new(&stem.with_extension("svg"), size).into_drawing_area(), caption, content)?;
+    draw_content(
+        BitMapBackend::new(&stem.with_extension("png"), size).into_drawing_area(),
+        caption,
+        content,
+    )?;
+    draw_content(
+        SVGBackend::new(&stem.with_extension("svg"), size).into_drawing_area(),
+        caption,
+        content,
+    )?;
     Ok(())
 }

@@ -22,7 +22,10 @@ pub struct Collected {
 pub fn table_paths(runs_dir: &Path, sweep_name: &str, profile: Option<&str>) -> (PathBuf, PathBuf) {
     let dir = runs_dir.join(sweep_name);
     let p = profile.unwrap_or("default");
-    (dir.join(format!("{p}.episodes.parquet")), dir.join(format!("{p}.evaluations.parquet")))
+    (
+        dir.join(format!("{p}.episodes.parquet")),
+        dir.join(format!("{p}.evaluations.parquet")),
+    )
 }
 
 pub fn collect(sweep: &Sweep, runs_dir: &Path) -> Result<Collected> {
@@ -49,5 +52,11 @@ pub fn collect(sweep: &Sweep, runs_dir: &Path) -> Result<Collected> {
     std::fs::create_dir_all(runs_dir.join(&sweep.name))?;
     write_parquet(&mut episodes, &episodes_path)?;
     write_parquet(&mut evaluations, &evaluations_path)?;
-    Ok(Collected { episodes, evaluations, episodes_path, evaluations_path, incomplete })
+    Ok(Collected {
+        episodes,
+        evaluations,
+        episodes_path,
+        evaluations_path,
+        incomplete,
+    })
 }

@@ -68,7 +68,10 @@ pub struct EvaluationConfig {
 
 impl Default for EvaluationConfig {
     fn default() -> Self {
-        Self { every: 100_000, episodes: 100 }
+        Self {
+            every: 100_000,
+            episodes: 100,
+        }
     }
 }
 
@@ -117,14 +120,20 @@ impl Experiment {
             return Err("threads: must be at least 1".into());
         }
         if !(0.0..=1.0).contains(&self.teacher.noise) {
-            return Err(format!("teacher.noise: {} is not a probability", self.teacher.noise));
+            return Err(format!(
+                "teacher.noise: {} is not a probability",
+                self.teacher.noise
+            ));
         }
         let l = &self.learner;
         if l.num_envs == 0 || l.t_max == 0 || l.workers == 0 {
             return Err("learner: num_envs, t_max and workers must be at least 1".into());
         }
         if !(l.learning_rate > 0.0) {
-            return Err(format!("learner.learning_rate: {} must be positive", l.learning_rate));
+            return Err(format!(
+                "learner.learning_rate: {} must be positive",
+                l.learning_rate
+            ));
         }
         if self.evaluation.episodes == 0 || self.evaluation.every == 0 {
             return Err("evaluation: every and episodes must be at least 1".into());
@@ -132,13 +141,18 @@ impl Experiment {
         let mut shape = None;
         for (i, stage) in self.curriculum.iter().enumerate() {
             if stage.learn && stage.steps == 0 {
-                return Err(format!("curriculum[{i}].steps: a learning stage needs a positive number of steps"));
+                return Err(format!(
+                    "curriculum[{i}].steps: a learning stage needs a positive number of steps"
+                ));
             }
             if let Some(p) = stage.masking.iter().find(|p| !(0.0..=1.0).contains(*p)) {
                 return Err(format!("curriculum[{i}].masking: {p} is not a probability"));
             }
             if i == 0 && !stage.learn {
-                return Err("curriculum[0].learn: the first stage must learn (there is nothing to evaluate yet)".into());
+                return Err(
+                    "curriculum[0].learn: the first stage must learn (there is nothing to evaluate yet)"
+                        .into(),
+                );
             }
             if stage.step_limit == Some(0) {
                 return Err(format!("curriculum[{i}].step_limit: must be at least 1"));

@@ -43,7 +43,10 @@ struct ProgressFile {
 pub enum JobState {
     Pending,
     /// `done` of `stages` finished.
-    Partial { done: usize, stages: usize },
+    Partial {
+        done: usize,
+        stages: usize,
+    },
     Done,
     Failed(String),
     /// The folder holds a job with another config under this id (never mixed).
@@ -68,7 +71,8 @@ fn stored_config(sweep: &Sweep, job: &Job) -> serde_json::Value {
 
 fn config_matches(dir: &Path, job: &Job) -> Result<bool> {
     let text = fs::read_to_string(dir.join("config.json"))?;
-    let stored: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("{}/config.json is corrupted", dir.display()))?;
+    let stored: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}/config.json is corrupted", dir.display()))?;
     Ok(stored["config"] == serde_json::to_value(&job.config)?)
 }
 
@@ -86,7 +90,14 @@ pub fn job_state(dir: &Path, job: &Job) -> JobState {
         return JobState::Failed(why);
     }
     let done = read_progress(dir).map_or(0, |p| p.stages.len());
-    if done == 0 { JobState::Pending } else { JobState::Partial { done, stages: job.config.curriculum.len() } }
+    if done == 0 {
+        JobState::Pending
+    } else {
+        JobState::Partial {
+            done,
+            stages: job.config.curriculum.len(),
+        }
+    }
 }
 
 fn read_progress(dir: &Path) -> Result<ProgressFile> {
@@ -94,7 +105,8 @@ fn read_progress(dir: &Path) -> Result<ProgressFile> {
     if !path.exists() {
         return Ok(ProgressFile::default());
     }
-    serde_json::from_str(&fs::read_to_string(&path)?).with_context(|| format!("{} is corrupted", path.display()))
+    serde_json::from_str(&fs::read_to_string(&path)?)
+        .with_context(|| format!("{} is corrupted", path.display()))
 }
 
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
@@ -107,7 +119,10 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 
 fn sha256_file(path: &Path) -> Result<String> {
     let bytes = fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    Ok(Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect())
+    Ok(Sha256::digest(&bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect())
 }
 
 /// Every file under `dir`, relative, sorted.
@@ -116,7 +131,11 @@ fn files_under(dir: &Path) -> Result<Vec<PathBuf>> {
     for entry in fs::read_dir(dir)? {
         let path = entry?.path();
         if path.is_dir() {
-            out.extend(files_under(&path)?.into_iter().map(|p| Path::new(path.file_name().expect("name")).join(p)));
+            out.extend(
+                files_under(&path)?
+                    .into_iter()
+                    .map(|p| Path::new(path.file_name().expect("name")).join(p)),
+            );
         } else {
             out.push(PathBuf::from(path.file_name().expect("name")));
         }
@@ -137,9 +156,13 @@ fn verified_stages(dir: &Path, say: &mut dyn FnMut(String)) -> Result<ProgressFi
         .iter()
         .enumerate()
         .position(|(k, files)| {
-            let bad = files.iter().find(|(name, hash)| sha256_file(&stage_dir(dir, k).join(name)).ok().as_ref() != Some(hash));
+            let bad = files
+                .iter()
+                .find(|(name, hash)| sha256_file(&stage_dir(dir, k).join(name)).ok().as_ref() != Some(hash));
             if let Some((name, _)) = bad {
-                say(format!("stage {k}: {name} is missing or corrupted; redoing from stage {k}"));
+                say(format!(
+                    "stage {k}: {name} is missing or corrupted; redoing from stage {k}"
+                ));
             }
             bad.is_some()
         })
@@ -150,7 +173,11 @@ fn verified_stages(dir: &Path, say: &mut dyn FnMut(String)) -> Result<ProgressFi
 
 /// Takes the job folder's lock, waiting a little for a process that is just dying.
 fn lock(dir: &Path) -> Result<File> {
-    let file = File::options().create(true).truncate(false).write(true).open(dir.join("lock"))?;
+    let file = File::options()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(dir.join("lock"))?;
     let deadline = Instant::now() + Duration::from_secs(20);
     loop {
         match file.try_lock() {
@@ -175,23 +202,38 @@ pub struct JobProgress {
 }
 
 fn hostname() -> String {
-    fs::read_to_string("/etc/hostname").map(|h| h.trim().to_owned()).unwrap_or_else(|_| "unknown".into())
+    fs::read_to_string("/etc/hostname")
+        .map(|h| h.trim().to_owned())
+        .unwrap_or_else(|_| "unknown".into())
 }
 
 /// Runs (or resumes) `job`; `report` hears progress. Finished jobs return at once.
-pub fn run_job(sweep: &Sweep, job: &Job, runs_dir: &Path, report: &mut dyn FnMut(&JobProgress), say: &mut dyn FnMut(String)) -> Result<()> {
+pub fn run_job(
+    sweep: &Sweep,
+    job: &Job,
+    runs_dir: &Path,
+    report: &mut dyn FnMut(&JobProgress),
+    say: &mut dyn FnMut(String),
+) -> Result<()> {
     let dir = job_dir(runs_dir, sweep, job);
     fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let _lock = lock(&dir)?;
     if dir.join("config.json").exists() {
         if !config_matches(&dir, job)? {
-            bail!("{} holds a job with a different config under id {}; move it away to rerun", dir.display(), job.id);
+            bail!(
+                "{} holds a job with a different config under id {}; move it away to rerun",
+                dir.display(),
+                job.id
+            );
         }
         if dir.join("DONE").exists() {
             return Ok(());
         }
     } else {
-        write_atomic(&dir.join("config.json"), &serde_json::to_vec_pretty(&stored_config(sweep, job))?)?;
+        write_atomic(
+            &dir.join("config.json"),
+            &serde_json::to_vec_pretty(&stored_config(sweep, job))?,
+        )?;
     }
     let _ = fs::remove_file(dir.join("FAILED"));
     let result = run_stages(&dir, job, report, say);
@@ -201,7 +243,12 @@ pub fn run_job(sweep: &Sweep, job: &Job, runs_dir: &Path, report: &mut dyn FnMut
     result
 }
 
-fn run_stages(dir: &Path, job: &Job, report: &mut dyn FnMut(&JobProgress), say: &mut dyn FnMut(String)) -> Result<()> {
+fn run_stages(
+    dir: &Path,
+    job: &Job,
+    report: &mut dyn FnMut(&JobProgress),
+    say: &mut dyn FnMut(String),
+) -> Result<()> {
     let config = &job.config;
     let started = Instant::now();
     backend::set_threads(config.threads)?;
@@ -215,14 +262,24 @@ fn run_stages(dir: &Path, job: &Job, report: &mut dyn FnMut(&JobProgress), say: 
         Agent::new(config.learner.clone(), obs_shape, device.clone(), init_seed(0))
     } else {
         say(format!("resuming after stage {}", resume_from - 1));
-        checkpoint::load(&stage_dir(dir, resume_from - 1).join("checkpoint"), config.learner.clone(), obs_shape, device.clone())?
+        checkpoint::load(
+            &stage_dir(dir, resume_from - 1).join("checkpoint"),
+            config.learner.clone(),
+            obs_shape,
+            device.clone(),
+        )?
     };
     let total = config.total_steps();
-    let mut steps_before: u64 = config.curriculum[..resume_from].iter().filter(|s| s.learn).map(|s| s.steps).sum();
+    let mut steps_before: u64 = config.curriculum[..resume_from]
+        .iter()
+        .filter(|s| s.learn)
+        .map(|s| s.steps)
+        .sum();
     // Episodes are numbered over the whole job, so a resumed job continues the count.
     let mut episode_count: u64 = 0;
     for k in 0..resume_from {
-        episode_count += crate::results::read_parquet(&stage_dir(dir, k).join(EPISODES_FILE))?.height() as u64;
+        episode_count +=
+            crate::results::read_parquet(&stage_dir(dir, k).join(EPISODES_FILE))?.height() as u64;
     }
     for (k, stage) in config.curriculum.iter().enumerate().skip(resume_from) {
         let out = stage_dir(dir, k);
@@ -232,13 +289,24 @@ fn run_stages(dir: &Path, job: &Job, report: &mut dyn FnMut(&JobProgress), say: 
         fs::create_dir_all(&out)?;
         let world = config.world(stage);
         if stage.learn && k > 0 && !stage.carry {
-            let fresh = Agent::new(config.learner.clone(), agent.obs_shape, device.clone(), init_seed(k));
-            agent = Agent { global_step: agent.global_step, ..fresh };
+            let fresh = Agent::new(
+                config.learner.clone(),
+                agent.obs_shape,
+                device.clone(),
+                init_seed(k),
+            );
+            agent = Agent {
+                global_step: agent.global_step,
+                ..fresh
+            };
         }
         let level = stage.level.to_string();
         let mut episodes: Vec<EpisodeRow> = Vec::new();
         let mut evaluations: Vec<EvaluationRow> = Vec::new();
-        let evaluate_now = |model: &crate::learner::model::ActorCritic, global_step: u64, index: u64, rows: &mut Vec<EvaluationRow>| {
+        let evaluate_now = |model: &crate::learner::model::ActorCritic,
+                            global_step: u64,
+                            index: u64,
+                            rows: &mut Vec<EvaluationRow>| {
             let acting = burn::module::Module::valid(model);
             let mut shown = vec![true];
             if config.channels.shows_teacher() {
@@ -246,7 +314,14 @@ fn run_stages(dir: &Path, job: &Job, report: &mut dyn FnMut(&JobProgress), say: 
             }
             for teacher_shown in shown {
                 let seed = Rng::derive(config.seed, "eval", (k as u64) << 32 | index).next_u64();
-                let e = evaluate(&acting, &device, &world, config.evaluation.episodes, !teacher_shown, seed);
+                let e = evaluate(
+                    &acting,
+                    &device,
+                    &world,
+                    config.evaluation.episodes,
+                    !teacher_shown,
+                    seed,
+                );
                 rows.push(EvaluationRow {
                     stage: k as u32,
                     level: level.clone(),
@@ -259,7 +334,12 @@ fn run_stages(dir: &Path, job: &Job, report: &mut dyn FnMut(&JobProgress), say: 
             }
         };
         if stage.learn {
-            let spec = StageSpec { world: world.clone(), steps: stage.steps, masking: stage.masking.clone(), seed: Rng::derive(config.seed, "stage", k as u64).next_u64() };
+            let spec = StageSpec {
+                world: world.clone(),
+                steps: stage.steps,
+                masking: stage.masking.clone(),
+                seed: Rng::derive(config.seed, "stage", k as u64).next_u64(),
+            };
             let mut recent = RecentEpisodes::new(100);
             let stage_start = agent.global_step;
             let mut next_eval = config.evaluation.every;
@@ -280,7 +360,12 @@ fn run_stages(dir: &Path, job: &Job, report: &mut dyn FnMut(&JobProgress), say: 
                     episode_count += 1;
                 }
                 if p.stage_step >= next_eval && p.stage_step < stage.steps {
-                    evaluate_now(p.model, p.global_step, next_eval / config.evaluation.every, &mut evaluations);
+                    evaluate_now(
+                        p.model,
+                        p.global_step,
+                        next_eval / config.evaluation.every,
+                        &mut evaluations,
+                    );
                     next_eval += config.evaluation.every;
                 }
                 if last_report.elapsed() > Duration::from_millis(250) {
@@ -299,13 +384,27 @@ fn run_stages(dir: &Path, job: &Job, report: &mut dyn FnMut(&JobProgress), say: 
             steps_before += stage.steps;
         }
         evaluate_now(&agent.model, agent.global_step, u64::MAX >> 32, &mut evaluations);
-        write_parquet(&mut episodes_frame(&job.id, &job.labels, &episodes)?, &out.join(EPISODES_FILE))?;
-        write_parquet(&mut evaluations_frame(&job.id, &job.labels, &evaluations)?, &out.join(EVALUATIONS_FILE))?;
+        write_parquet(
+            &mut episodes_frame(&job.id, &job.labels, &episodes)?,
+            &out.join(EPISODES_FILE),
+        )?;
+        write_parquet(
+            &mut evaluations_frame(&job.id, &job.labels, &evaluations)?,
+            &out.join(EVALUATIONS_FILE),
+        )?;
         checkpoint::save(&agent, &out.join("checkpoint"))?;
         if config.recorded_episodes > 0 {
             let acting = burn::module::Module::valid(&agent.model);
             let seed = Rng::derive(config.seed, "record", k as u64).next_u64();
-            crate::recording::record_episodes(&acting, &device, &world, config.recorded_episodes, false, seed, &out.join(RECORDING_FILE))?;
+            crate::recording::record_episodes(
+                &acting,
+                &device,
+                &world,
+                config.recorded_episodes,
+                false,
+                seed,
+                &out.join(RECORDING_FILE),
+            )?;
         }
         let files = files_under(&out)?
             .into_iter()

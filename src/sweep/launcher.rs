@@ -23,7 +23,12 @@ pub struct Summary {
 
 /// The command line that runs job `index` of `sweep` alone (also what a Slurm array task runs).
 pub fn run_job_args(sweep: &Sweep, index: usize, runs_dir: &Path) -> Vec<String> {
-    let mut args = vec!["run-job".to_owned(), sweep.path.display().to_string(), "--index".to_owned(), index.to_string()];
+    let mut args = vec![
+        "run-job".to_owned(),
+        sweep.path.display().to_string(),
+        "--index".to_owned(),
+        index.to_string(),
+    ];
     args.extend(["--runs-dir".to_owned(), runs_dir.display().to_string()]);
     if let Some(p) = &sweep.profile {
         args.extend(["--profile".to_owned(), p.clone()]);
@@ -35,7 +40,11 @@ fn spawn(sweep: &Sweep, index: usize, runs_dir: &Path, log: &Path) -> Result<Chi
     let exe = std::env::current_exe().context("finding the obslearn executable")?;
     let stderr = std::fs::File::create(log).with_context(|| format!("creating {}", log.display()))?;
     let mut command = Command::new(exe);
-    command.args(run_job_args(sweep, index, runs_dir)).arg("--progress-json").stdout(Stdio::piped()).stderr(stderr);
+    command
+        .args(run_job_args(sweep, index, runs_dir))
+        .arg("--progress-json")
+        .stdout(Stdio::piped())
+        .stderr(stderr);
     // A job dies with the launcher, so an interrupted sweep leaves no orphan writing results.
     #[cfg(target_os = "linux")]
     unsafe {
@@ -49,7 +58,9 @@ fn spawn(sweep: &Sweep, index: usize, runs_dir: &Path, log: &Path) -> Result<Chi
 }
 
 fn bar_style(template: &str) -> ProgressStyle {
-    ProgressStyle::with_template(template).expect("valid template").progress_chars("=> ")
+    ProgressStyle::with_template(template)
+        .expect("valid template")
+        .progress_chars("=> ")
 }
 
 /// Runs every job of `sweep` not yet done, `parallel` at a time.
@@ -59,11 +70,21 @@ pub fn run_sweep(sweep: &Sweep, runs_dir: &Path, parallel: usize, show_progress:
     for job in &sweep.jobs {
         match job_state(&job_dir(runs_dir, sweep, job), job) {
             JobState::Done => summary.skipped += 1,
-            JobState::Mismatch => summary.failed.push((job.index, format!("{} holds another config under this id", job_dir(runs_dir, sweep, job).display()))),
+            JobState::Mismatch => summary.failed.push((
+                job.index,
+                format!(
+                    "{} holds another config under this id",
+                    job_dir(runs_dir, sweep, job).display()
+                ),
+            )),
             _ => queue.push_back(job),
         }
     }
-    let multi = if show_progress { MultiProgress::new() } else { MultiProgress::with_draw_target(indicatif::ProgressDrawTarget::hidden()) };
+    let multi = if show_progress {
+        MultiProgress::new()
+    } else {
+        MultiProgress::with_draw_target(indicatif::ProgressDrawTarget::hidden())
+    };
     let total_steps: u64 = queue.iter().map(|j| j.config.total_steps()).sum();
     let overall = multi.add(ProgressBar::new(total_steps.max(1)));
     overall.set_style(bar_style("sweep {prefix} [{bar:30}] {percent}% {msg} eta {eta}"));
@@ -89,7 +110,13 @@ pub fn run_sweep(sweep: &Sweep, runs_dir: &Path, parallel: usize, show_progress:
                 for line in BufReader::new(stdout).lines().map_while(Result::ok) {
                     if let Ok(p) = serde_json::from_str::<JobProgress>(&line) {
                         bar.set_position(p.step);
-                        bar.set_message(format!("stage {}/{} {:.0} steps/s, recent {:.1} steps to goal", p.stage + 1, p.stages, p.steps_per_second, p.recent_steps));
+                        bar.set_message(format!(
+                            "stage {}/{} {:.0} steps/s, recent {:.1} steps to goal",
+                            p.stage + 1,
+                            p.stages,
+                            p.steps_per_second,
+                            p.recent_steps
+                        ));
                         let done = *finished_steps.lock().expect("counter");
                         overall.set_position(done + p.step);
                         last = p.step;
@@ -117,11 +144,23 @@ pub fn run_sweep(sweep: &Sweep, runs_dir: &Path, parallel: usize, show_progress:
                         summary.done += 1;
                     } else {
                         let log = std::fs::read_to_string(dir.join("stderr.log")).unwrap_or_default();
-                        let why = log.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("no message").to_owned();
-                        mark_failed(&dir, &format!("{why}\n(exit status {status}; full log in stderr.log)\n"))?;
+                        let why = log
+                            .lines()
+                            .rev()
+                            .find(|l| !l.trim().is_empty())
+                            .unwrap_or("no message")
+                            .to_owned();
+                        mark_failed(
+                            &dir,
+                            &format!("{why}\n(exit status {status}; full log in stderr.log)\n"),
+                        )?;
                         summary.failed.push((index, why));
                     }
-                    overall.set_message(format!("{} done, {} failed, {pending} to go", summary.done, summary.failed.len()));
+                    overall.set_message(format!(
+                        "{} done, {} failed, {pending} to go",
+                        summary.done,
+                        summary.failed.len()
+                    ));
                 }
             }
         }

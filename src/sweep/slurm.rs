@@ -29,7 +29,11 @@ fn array_spec(indices: &[usize]) -> String {
         while i + 1 < indices.len() && indices[i + 1] == indices[i] + 1 {
             i += 1;
         }
-        parts.push(if indices[i] == start { start.to_string() } else { format!("{start}-{}", indices[i]) });
+        parts.push(if indices[i] == start {
+            start.to_string()
+        } else {
+            format!("{start}-{}", indices[i])
+        });
         i += 1;
     }
     parts.join(",")
@@ -41,7 +45,12 @@ fn absolute(path: &Path) -> Result<PathBuf> {
 
 /// The sbatch script for the jobs of `sweep` not done, or None when all are done.
 pub fn sbatch_script(sweep: &Sweep, runs_dir: &Path, options: &SlurmOptions) -> Result<Option<String>> {
-    let todo: Vec<usize> = sweep.jobs.iter().filter(|j| job_state(&job_dir(runs_dir, sweep, j), j) != JobState::Done).map(|j| j.index).collect();
+    let todo: Vec<usize> = sweep
+        .jobs
+        .iter()
+        .filter(|j| job_state(&job_dir(runs_dir, sweep, j), j) != JobState::Done)
+        .map(|j| j.index)
+        .collect();
     if todo.is_empty() {
         return Ok(None);
     }
@@ -56,24 +65,52 @@ pub fn sbatch_script(sweep: &Sweep, runs_dir: &Path, options: &SlurmOptions) -> 
     s.push_str(&format!("#SBATCH --job-name=obslearn-{}\n", sweep.name));
     let cap = options.max_parallel.map(|n| format!("%{n}")).unwrap_or_default();
     s.push_str(&format!("#SBATCH --array={}{cap}\n", array_spec(&todo)));
-    s.push_str(&format!("#SBATCH --cpus-per-task={}\n", options.cpus_per_task.max(1)));
+    s.push_str(&format!(
+        "#SBATCH --cpus-per-task={}\n",
+        options.cpus_per_task.max(1)
+    ));
     if let Some(p) = &options.partition {
         s.push_str(&format!("#SBATCH --partition={p}\n"));
     }
     if let Some(t) = &options.time {
         s.push_str(&format!("#SBATCH --time={t}\n"));
     }
-    s.push_str(&format!("#SBATCH --output={}/%A_%a.out\n#SBATCH --error={}/%A_%a.err\n", logs.display(), logs.display()));
+    s.push_str(&format!(
+        "#SBATCH --output={}/%A_%a.out\n#SBATCH --error={}/%A_%a.err\n",
+        logs.display(),
+        logs.display()
+    ));
     for line in &sweep.sbatch {
-        s.push_str(&format!("#SBATCH {}\n", line.trim_start_matches("#SBATCH").trim()));
+        s.push_str(&format!(
+            "#SBATCH {}\n",
+            line.trim_start_matches("#SBATCH").trim()
+        ));
     }
-    s.push_str("# A preempted or timed-out task resumes from its job's last finished stage when resubmitted.\n");
-    s.push_str(&format!("exec {} {}\n", exe.display(), args.iter().map(|a| if a.starts_with('$') { format!("\"{a}\"") } else { format!("'{a}'") }).collect::<Vec<_>>().join(" ")));
+    s.push_str(
+        "# A preempted or timed-out task resumes from its job's last finished stage when resubmitted.\n",
+    );
+    s.push_str(&format!(
+        "exec {} {}\n",
+        exe.display(),
+        args.iter()
+            .map(|a| if a.starts_with('$') {
+                format!("\"{a}\"")
+            } else {
+                format!("'{a}'")
+            })
+            .collect::<Vec<_>>()
+            .join(" ")
+    ));
     Ok(Some(s))
 }
 
 /// Writes the script under `runs/<sweep>/slurm/`, submits it with sbatch, records the job id.
-pub fn submit(sweep: &Sweep, runs_dir: &Path, options: &SlurmOptions, dry_run: bool) -> Result<Option<String>> {
+pub fn submit(
+    sweep: &Sweep,
+    runs_dir: &Path,
+    options: &SlurmOptions,
+    dry_run: bool,
+) -> Result<Option<String>> {
     let Some(script) = sbatch_script(sweep, runs_dir, options)? else {
         println!("every job of {} is done; nothing to submit", sweep.name);
         return Ok(None);
@@ -84,19 +121,38 @@ pub fn submit(sweep: &Sweep, runs_dir: &Path, options: &SlurmOptions, dry_run: b
     }
     let dir = runs_dir.join(&sweep.name).join("slurm");
     fs::create_dir_all(&dir)?;
-    let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH)?.as_secs();
+    let stamp = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)?
+        .as_secs();
     let path = dir.join(format!("submit-{stamp}.sbatch"));
     fs::write(&path, &script)?;
-    let out = Command::new("sbatch").arg("--parsable").arg(&path).output().context("running sbatch (is Slurm installed and SLURM_CONF set?)")?;
+    let out = Command::new("sbatch")
+        .arg("--parsable")
+        .arg(&path)
+        .output()
+        .context("running sbatch (is Slurm installed and SLURM_CONF set?)")?;
     if !out.status.success() {
-        bail!("sbatch refused {}: {}", path.display(), String::from_utf8_lossy(&out.stderr).trim());
+        bail!(
+            "sbatch refused {}: {}",
+            path.display(),
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
     }
-    let id = String::from_utf8_lossy(&out.stdout).trim().split(';').next().unwrap_or("").to_owned();
+    let id = String::from_utf8_lossy(&out.stdout)
+        .trim()
+        .split(';')
+        .next()
+        .unwrap_or("")
+        .to_owned();
     let record = dir.join("jobs.txt");
     let mut previous = fs::read_to_string(&record).unwrap_or_default();
     previous.push_str(&format!("{id} {}\n", path.display()));
     fs::write(&record, previous)?;
-    println!("submitted Slurm array job {id} ({}); `obslearn status {}` follows it", path.display(), sweep.path.display());
+    println!(
+        "submitted Slurm array job {id} ({}); `obslearn status {}` follows it",
+        path.display(),
+        sweep.path.display()
+    );
     Ok(Some(id))
 }
 

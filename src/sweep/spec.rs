@@ -81,7 +81,9 @@ pub struct Sweep {
 
 /// Line (1-based) of the first `key:` in `text`, for error messages.
 fn line_of(text: &str, key: &str) -> Option<usize> {
-    text.lines().position(|l| l.trim_start().starts_with(&format!("{key}:"))).map(|i| i + 1)
+    text.lines()
+        .position(|l| l.trim_start().starts_with(&format!("{key}:")))
+        .map(|i| i + 1)
 }
 
 fn at_line(file: &Path, text: &str, key: &str) -> String {
@@ -114,10 +116,13 @@ fn validation_error(file: &Path, text: &str, message: &str) -> anyhow::Error {
 
 /// Reads and checks an experiment file; errors name the file, line and key.
 pub fn load_experiment(path: &Path) -> Result<Experiment> {
-    let text = fs::read_to_string(path).with_context(|| format!("cannot read experiment file {}", path.display()))?;
+    let text = fs::read_to_string(path)
+        .with_context(|| format!("cannot read experiment file {}", path.display()))?;
     let de = serde_norway::Deserializer::from_str(&text);
     let experiment: Experiment = serde_path_to_error::deserialize(de).map_err(|e| yaml_error(path, e))?;
-    experiment.validate().map_err(|e| validation_error(path, &text, &e))?;
+    experiment
+        .validate()
+        .map_err(|e| validation_error(path, &text, &e))?;
     Ok(experiment)
 }
 
@@ -130,7 +135,9 @@ fn set_path(config: &mut Json, path: &str, value: Json) -> Result<()> {
     match path {
         "memory" => return set_path(config, "learner.memory", value),
         "level" => {
-            let stages = config["curriculum"].as_array_mut().ok_or_else(|| anyhow!("the experiment has no curriculum"))?;
+            let stages = config["curriculum"]
+                .as_array_mut()
+                .ok_or_else(|| anyhow!("the experiment has no curriculum"))?;
             for stage in stages {
                 stage["level"] = value.clone();
             }
@@ -156,9 +163,13 @@ fn set_path(config: &mut Json, path: &str, value: Json) -> Result<()> {
                 map.get_mut(*part).expect("checked")
             }
             Json::Array(items) => {
-                let k: usize = part.parse().map_err(|_| anyhow!("`{part}` should be a list index"))?;
+                let k: usize = part
+                    .parse()
+                    .map_err(|_| anyhow!("`{part}` should be a list index"))?;
                 let len = items.len();
-                let item = items.get_mut(k).ok_or_else(|| anyhow!("index {k} is past the end of a list of {len}"))?;
+                let item = items
+                    .get_mut(k)
+                    .ok_or_else(|| anyhow!("index {k} is past the end of a list of {len}"))?;
                 if last {
                     *item = value;
                     return Ok(());
@@ -187,7 +198,9 @@ fn label_of(value: &Yaml) -> String {
 }
 
 fn choices(axis: &str, values: &Yaml) -> Result<Vec<Choice>> {
-    let values = values.as_sequence().ok_or_else(|| anyhow!("an axis needs a list of values"))?;
+    let values = values
+        .as_sequence()
+        .ok_or_else(|| anyhow!("an axis needs a list of values"))?;
     if values.is_empty() {
         bail!("the axis expands to nothing (empty list)");
     }
@@ -195,9 +208,15 @@ fn choices(axis: &str, values: &Yaml) -> Result<Vec<Choice>> {
         .iter()
         .map(|v| match v {
             Yaml::Mapping(m) if m.contains_key("set") => {
-                let label = m.get("label").map(label_of).ok_or_else(|| anyhow!("a `set` value needs a `label`"))?;
+                let label = m
+                    .get("label")
+                    .map(label_of)
+                    .ok_or_else(|| anyhow!("a `set` value needs a `label`"))?;
                 if let Some(extra) = m.keys().find(|k| !matches!(k.as_str(), Some("label" | "set"))) {
-                    bail!("unknown key `{}` in an axis value (expected label, set)", label_of(extra));
+                    bail!(
+                        "unknown key `{}` in an axis value (expected label, set)",
+                        label_of(extra)
+                    );
                 }
                 let sets = m["set"]
                     .as_mapping()
@@ -207,7 +226,10 @@ fn choices(axis: &str, values: &Yaml) -> Result<Vec<Choice>> {
                     .collect::<Result<_>>()?;
                 Ok(Choice { label, sets })
             }
-            plain => Ok(Choice { label: label_of(plain), sets: vec![(axis.to_owned(), yaml_to_json(plain)?)] }),
+            plain => Ok(Choice {
+                label: label_of(plain),
+                sets: vec![(axis.to_owned(), yaml_to_json(plain)?)],
+            }),
         })
         .collect()
 }
@@ -225,7 +247,12 @@ fn job_id(config: &Experiment) -> String {
     let mut hasher = Sha256::new();
     hasher.update(env!("CARGO_PKG_VERSION").as_bytes());
     hasher.update(serde_json::to_vec(config).expect("serialisable config"));
-    hasher.finalize().iter().take(6).map(|b| format!("{b:02x}")).collect()
+    hasher
+        .finalize()
+        .iter()
+        .take(6)
+        .map(|b| format!("{b:02x}"))
+        .collect()
 }
 
 fn scale_steps(steps: u64, scale: f64) -> u64 {
@@ -234,24 +261,45 @@ fn scale_steps(steps: u64, scale: f64) -> u64 {
 
 /// Reads a sweep file and expands it under `profile` (or its default profile).
 pub fn load_sweep(path: &Path, profile: Option<&str>) -> Result<Sweep> {
-    let text = fs::read_to_string(path).with_context(|| format!("cannot read sweep file {}", path.display()))?;
+    let text =
+        fs::read_to_string(path).with_context(|| format!("cannot read sweep file {}", path.display()))?;
     let de = serde_norway::Deserializer::from_str(&text);
     let file: SweepFile = serde_path_to_error::deserialize(de).map_err(|e| yaml_error(path, e))?;
-    let name = path.file_stem().and_then(|s| s.to_str()).ok_or_else(|| anyhow!("{}: no file name", path.display()))?.to_owned();
+    let name = path
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .ok_or_else(|| anyhow!("{}: no file name", path.display()))?
+        .to_owned();
     let base_path = path.parent().unwrap_or(Path::new(".")).join(&file.experiment);
-    let base = load_experiment(&base_path).with_context(|| format!("{}: the base experiment", at_line(path, &text, "experiment")))?;
+    let base = load_experiment(&base_path)
+        .with_context(|| format!("{}: the base experiment", at_line(path, &text, "experiment")))?;
 
     let profile_name = profile.map(str::to_owned).or(file.default_profile.clone());
     let chosen = match &profile_name {
         None => None,
         Some(p) => Some(file.profiles.get(p).cloned().ok_or_else(|| {
-            anyhow!("{}: no profile `{p}` (this sweep has: {:?})", at_line(path, &text, "profiles"), file.profiles.keys().collect::<Vec<_>>())
+            anyhow!(
+                "{}: no profile `{p}` (this sweep has: {:?})",
+                at_line(path, &text, "profiles"),
+                file.profiles.keys().collect::<Vec<_>>()
+            )
         })?),
     };
-    if file.seeds.is_empty() || chosen.as_ref().and_then(|p| p.seeds.as_ref()).is_some_and(Vec::is_empty) {
-        bail!("{}: the seed list is empty, so the sweep expands to nothing", at_line(path, &text, "seeds"));
+    if file.seeds.is_empty()
+        || chosen
+            .as_ref()
+            .and_then(|p| p.seeds.as_ref())
+            .is_some_and(Vec::is_empty)
+    {
+        bail!(
+            "{}: the seed list is empty, so the sweep expands to nothing",
+            at_line(path, &text, "seeds")
+        );
     }
-    let seeds = chosen.as_ref().and_then(|p| p.seeds.clone()).unwrap_or(file.seeds.clone());
+    let seeds = chosen
+        .as_ref()
+        .and_then(|p| p.seeds.clone())
+        .unwrap_or(file.seeds.clone());
 
     let mut axes = Vec::new();
     let mut axis_choices = Vec::new();
@@ -284,7 +332,8 @@ pub fn load_sweep(path: &Path, profile: Option<&str>) -> Result<Sweep> {
         for (a, &pick) in picks.iter().enumerate() {
             let choice = &axis_choices[a][pick];
             for (key, value) in &choice.sets {
-                set_path(&mut config, key, value.clone()).map_err(|e| anyhow!("{}: {e}", at_line(path, &text, &axes[a])))?;
+                set_path(&mut config, key, value.clone())
+                    .map_err(|e| anyhow!("{}: {e}", at_line(path, &text, &axes[a])))?;
             }
             labels.push((axes[a].clone(), choice.label.clone()));
         }
@@ -293,21 +342,49 @@ pub fn load_sweep(path: &Path, profile: Option<&str>) -> Result<Sweep> {
         let describe = |key: &str| at_line(path, &text, key);
         let mut experiment: Experiment = serde_path_to_error::deserialize(config).map_err(|e| {
             let key = e.path().to_string();
-            let axis = axes.iter().find(|a| key.starts_with(a.as_str()) || (a.as_str() == "memory" && key == "learner.memory"));
-            anyhow!("{}: job {labels:?}: `{key}`: {}", describe(axis.map_or("axes", |a| a.as_str())), e.into_inner())
+            let axis = axes
+                .iter()
+                .find(|a| key.starts_with(a.as_str()) || (a.as_str() == "memory" && key == "learner.memory"));
+            anyhow!(
+                "{}: job {labels:?}: `{key}`: {}",
+                describe(axis.map_or("axes", |a| a.as_str())),
+                e.into_inner()
+            )
         })?;
         if let Some(p) = &chosen {
             for stage in &mut experiment.curriculum {
-                stage.steps = if stage.learn { scale_steps(stage.steps, p.steps_scale) } else { 0 };
+                stage.steps = if stage.learn {
+                    scale_steps(stage.steps, p.steps_scale)
+                } else {
+                    0
+                };
             }
             experiment.evaluation.every = scale_steps(experiment.evaluation.every, p.steps_scale);
         }
-        experiment.validate().map_err(|e| anyhow!("{}: job {labels:?}: {e}", describe("axes")))?;
+        experiment
+            .validate()
+            .map_err(|e| anyhow!("{}: job {labels:?}: {e}", describe("axes")))?;
         let id = job_id(&experiment);
         if let Some(twin) = jobs.iter().find(|j| j.id == id) {
-            bail!("{}: jobs {:?} and {labels:?} resolve to the same config", describe("axes"), twin.labels);
+            bail!(
+                "{}: jobs {:?} and {labels:?} resolve to the same config",
+                describe("axes"),
+                twin.labels
+            );
         }
-        jobs.push(Job { index: flat, id, labels, config: experiment });
+        jobs.push(Job {
+            index: flat,
+            id,
+            labels,
+            config: experiment,
+        });
     }
-    Ok(Sweep { name, path: path.to_owned(), profile: profile_name, axes, jobs, sbatch: file.sbatch })
+    Ok(Sweep {
+        name,
+        path: path.to_owned(),
+        profile: profile_name,
+        axes,
+        jobs,
+        sbatch: file.sbatch,
+    })
 }

@@ -38,7 +38,9 @@ impl BatchEnv {
     pub fn new(config: WorldConfig, n: usize, seed: u64) -> Self {
         let layout = Layout::new(config.level);
         let writer = ObservationWriter::new(&config, &layout);
-        let envs = (0..n).map(|i| Env::new(Rng::derive(seed, "env", i as u64))).collect();
+        let envs = (0..n)
+            .map(|i| Env::new(Rng::derive(seed, "env", i as u64)))
+            .collect();
         let mut batch = Self {
             obs: vec![0.0; n * writer.len()],
             writer,
@@ -58,7 +60,12 @@ impl BatchEnv {
     /// Starts a fresh episode in every environment.
     pub fn reset_all(&mut self) {
         let len = self.writer.len();
-        for ((env, shown), obs) in self.envs.iter_mut().zip(&mut self.shown).zip(self.obs.chunks_mut(len)) {
+        for ((env, shown), obs) in self
+            .envs
+            .iter_mut()
+            .zip(&mut self.shown)
+            .zip(self.obs.chunks_mut(len))
+        {
             env.reset(&self.layout, &self.config.teacher, self.mask_probability);
             self.writer.write_full(&self.layout, env, obs, shown);
         }
@@ -114,9 +121,18 @@ impl BatchEnv {
         assert_eq!(actions.len(), self.envs.len(), "one action per environment");
         self.finished.clear();
         let len = self.writer.len();
-        let items = self.envs.iter_mut().zip(&mut self.shown).zip(self.obs.chunks_mut(len));
+        let items = self
+            .envs
+            .iter_mut()
+            .zip(&mut self.shown)
+            .zip(self.obs.chunks_mut(len));
         for (i, ((env, shown), obs)) in items.enumerate() {
-            let result = env.step(&self.layout, &self.config.teacher, self.config.step_limit, actions[i]);
+            let result = env.step(
+                &self.layout,
+                &self.config.teacher,
+                self.config.step_limit,
+                actions[i],
+            );
             self.rewards[i] = result.reward;
             self.dones[i] = result.done;
             if result.done {

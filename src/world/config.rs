@@ -90,7 +90,11 @@ fn default_teacher_start() -> TeacherStart {
 
 impl Default for TeacherConfig {
     fn default() -> Self {
-        Self { noise: 0.0, goal: TeacherGoal::Same, start: TeacherStart::SpawnRoom }
+        Self {
+            noise: 0.0,
+            goal: TeacherGoal::Same,
+            start: TeacherStart::SpawnRoom,
+        }
     }
 }
 

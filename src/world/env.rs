@@ -28,7 +28,15 @@ pub struct StepResult {
 
 impl Env {
     pub fn new(rng: Rng) -> Self {
-        Self { rng, learner: 0, teacher: 0, goal_site: 0, teacher_site: 0, steps: 0, teacher_masked: false }
+        Self {
+            rng,
+            learner: 0,
+            teacher: 0,
+            goal_site: 0,
+            teacher_site: 0,
+            steps: 0,
+            teacher_masked: false,
+        }
     }
 
     pub fn goal(&self, layout: &Layout) -> usize {
@@ -40,7 +48,9 @@ impl Env {
     pub fn reset(&mut self, layout: &Layout, teacher: &TeacherConfig, mask_probability: f64) {
         self.learner = layout.spawn_cells[self.rng.below(layout.spawn_cells.len())];
         let learner_on_site = layout.goal_sites.contains(&self.learner);
-        let mut pick = self.rng.below(layout.goal_sites.len() - usize::from(learner_on_site));
+        let mut pick = self
+            .rng
+            .below(layout.goal_sites.len() - usize::from(learner_on_site));
         self.goal_site = layout
             .goal_sites
             .iter()
@@ -58,7 +68,9 @@ impl Env {
             TeacherStart::OnLearner => self.learner,
             TeacherStart::SpawnRoom => {
                 let goal_in_spawn = layout.spawn_cells.contains(&goal);
-                let mut k = self.rng.below(layout.spawn_cells.len() - usize::from(goal_in_spawn));
+                let mut k = self
+                    .rng
+                    .below(layout.spawn_cells.len() - usize::from(goal_in_spawn));
                 *layout
                     .spawn_cells
                     .iter()
@@ -83,10 +95,22 @@ impl Env {
 
     /// Moves the learner by `action` and the teacher along its shortest path.
     #[inline]
-    pub fn step(&mut self, layout: &Layout, teacher: &TeacherConfig, step_limit: u32, action: usize) -> StepResult {
+    pub fn step(
+        &mut self,
+        layout: &Layout,
+        teacher: &TeacherConfig,
+        step_limit: u32,
+        action: usize,
+    ) -> StepResult {
         self.steps += 1;
         self.learner = layout.next[self.learner * ACTIONS + action];
-        self.teacher = teacher_move(layout, &mut self.rng, self.teacher, self.teacher_site, teacher.noise);
+        self.teacher = teacher_move(
+            layout,
+            &mut self.rng,
+            self.teacher,
+            self.teacher_site,
+            teacher.noise,
+        );
         let reached_goal = self.learner == self.goal(layout);
         StepResult {
             reward: if reached_goal { 1.0 } else { 0.0 },
@@ -139,7 +163,11 @@ mod tests {
                         assert!(steps <= dist[start], "{level}: overshoot");
                     }
                     assert_eq!(steps, dist[start]);
-                    assert_eq!(teacher_move(&layout, &mut rng, cell, site, 0.0), goal, "stays on goal");
+                    assert_eq!(
+                        teacher_move(&layout, &mut rng, cell, site, 0.0),
+                        goal,
+                        "stays on goal"
+                    );
                 }
             }
         }
@@ -148,7 +176,10 @@ mod tests {
     #[test]
     fn opposite_teacher_walks_to_the_opposite_site() {
         let layout = Layout::new(Level::L3);
-        let teacher = TeacherConfig { goal: TeacherGoal::Opposite, ..Default::default() };
+        let teacher = TeacherConfig {
+            goal: TeacherGoal::Opposite,
+            ..Default::default()
+        };
         let mut env = Env::new(Rng::new(11));
         for _ in 0..200 {
             env.reset(&layout, &teacher, 0.0);
@@ -177,16 +208,26 @@ mod tests {
         }
         // Sites in room (0,0) are excluded when the learner spawns on them (4 of 25 cells each).
         for (i, &c) in goal_counts.iter().enumerate() {
-            let p = if i < 4 { (21.0 / 25.0) / 8.0 + (3.0 / 25.0) / 7.0 } else { (21.0 / 25.0) / 8.0 + (4.0 / 25.0) / 7.0 };
+            let p = if i < 4 {
+                (21.0 / 25.0) / 8.0 + (3.0 / 25.0) / 7.0
+            } else {
+                (21.0 / 25.0) / 8.0 + (4.0 / 25.0) / 7.0
+            };
             let expected = 40_000.0 * p;
-            assert!((c as f64 - expected).abs() < 5.0 * expected.sqrt(), "site {i}: {c} vs {expected}");
+            assert!(
+                (c as f64 - expected).abs() < 5.0 * expected.sqrt(),
+                "site {i}: {c} vs {expected}"
+            );
         }
     }
 
     #[test]
     fn teacher_on_learner_option() {
         let layout = Layout::new(Level::L2);
-        let teacher = TeacherConfig { start: TeacherStart::OnLearner, ..Default::default() };
+        let teacher = TeacherConfig {
+            start: TeacherStart::OnLearner,
+            ..Default::default()
+        };
         let mut env = Env::new(Rng::new(9));
         for _ in 0..100 {
             env.reset(&layout, &teacher, 0.0);

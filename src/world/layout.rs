@@ -137,7 +137,12 @@ impl Layout {
                 }
             }
             let (bottom, right) = (top + ROOM - 1, left + ROOM - 1);
-            goal_sites.extend([cell(top, left), cell(top, right), cell(bottom, left), cell(bottom, right)]);
+            goal_sites.extend([
+                cell(top, left),
+                cell(top, right),
+                cell(bottom, left),
+                cell(bottom, right),
+            ]);
         }
         let mut doors = Vec::new();
         for &(rr, rc) in &rooms {
@@ -151,7 +156,9 @@ impl Layout {
         for &d in &doors {
             wall[d] = false;
         }
-        let spawn_cells = (1..=ROOM).flat_map(|r| (1..=ROOM).map(move |c| cell(r, c))).collect();
+        let spawn_cells = (1..=ROOM)
+            .flat_map(|r| (1..=ROOM).map(move |c| cell(r, c)))
+            .collect();
 
         let mut next = vec![0; height * width * ACTIONS];
         for r in 0..height {
@@ -159,7 +166,11 @@ impl Layout {
                 for (a, (dr, dc)) in MOVES.iter().enumerate() {
                     let (nr, nc) = (r as isize + dr, c as isize + dc);
                     let inside = nr >= 0 && nc >= 0 && (nr as usize) < height && (nc as usize) < width;
-                    let target = if inside { cell(nr as usize, nc as usize) } else { cell(r, c) };
+                    let target = if inside {
+                        cell(nr as usize, nc as usize)
+                    } else {
+                        cell(r, c)
+                    };
                     next[cell(r, c) * ACTIONS + a] = if wall[target] { cell(r, c) } else { target };
                 }
             }
@@ -175,7 +186,11 @@ impl Layout {
             next,
             distance_to_site: Vec::new(),
         };
-        layout.distance_to_site = layout.goal_sites.iter().map(|&s| layout.distances_from(s)).collect();
+        layout.distance_to_site = layout
+            .goal_sites
+            .iter()
+            .map(|&s| layout.distances_from(s))
+            .collect();
         layout
     }
 

@@ -42,7 +42,12 @@ pub struct ObservationWriter {
 impl ObservationWriter {
     pub fn new(config: &WorldConfig, layout: &Layout) -> Self {
         let [_, h, w] = shape(config, layout);
-        Self { view: config.view, radius: config.local_radius, channels: config.channels, plane_len: h * w }
+        Self {
+            view: config.view,
+            radius: config.local_radius,
+            channels: config.channels,
+            plane_len: h * w,
+        }
     }
 
     pub fn len(&self) -> usize {
@@ -103,7 +108,10 @@ impl ObservationWriter {
         let targets = self.targets(layout, env);
         let side = 2 * self.radius + 1;
         let (lr, lc) = layout.row_col(env.learner);
-        let (top, left) = (lr as isize - self.radius as isize, lc as isize - self.radius as isize);
+        let (top, left) = (
+            lr as isize - self.radius as isize,
+            lc as isize - self.radius as isize,
+        );
         let (walls, rest) = obs.split_at_mut(self.plane_len);
         rest.fill(0.0);
         for wr in 0..side {
@@ -136,7 +144,10 @@ impl ObservationWriter {
                 WALL | LEARNER => false,
                 _ => unreachable!(),
             };
-            out.push_str(&format!("plane {name}{}\n", if hidden { " — hidden by the variant" } else { "" }));
+            out.push_str(&format!(
+                "plane {name}{}\n",
+                if hidden { " — hidden by the variant" } else { "" }
+            ));
             for row in obs[plane * self.plane_len..(plane + 1) * self.plane_len].chunks(side_w) {
                 out.extend(row.iter().map(|&v| if v > 0.5 { '1' } else { '.' }));
                 out.push('\n');

@@ -18,18 +18,27 @@ const MAX_EXACT_SITES: usize = 20;
 
 pub fn reference(level: Level) -> Reference {
     let layout = Layout::new(level);
-    Reference { level, oracle: oracle(&layout), blind_tour: blind_tour(&layout) }
+    Reference {
+        level,
+        oracle: oracle(&layout),
+        blind_tour: blind_tour(&layout),
+    }
 }
 
 /// Sites the goal can be drawn from when the learner spawns on `spawn`.
 fn candidate_sites(layout: &Layout, spawn: usize) -> Vec<usize> {
-    (0..layout.goal_sites.len()).filter(|&s| layout.goal_sites[s] != spawn).collect()
+    (0..layout.goal_sites.len())
+        .filter(|&s| layout.goal_sites[s] != spawn)
+        .collect()
 }
 
 pub fn oracle(layout: &Layout) -> f64 {
     let per_spawn = layout.spawn_cells.iter().map(|&spawn| {
         let sites = candidate_sites(layout, spawn);
-        let total: f64 = sites.iter().map(|&s| f64::from(layout.distance_to_site[s][spawn])).sum();
+        let total: f64 = sites
+            .iter()
+            .map(|&s| f64::from(layout.distance_to_site[s][spawn]))
+            .sum();
         total / sites.len() as f64
     });
     per_spawn.sum::<f64>() / layout.spawn_cells.len() as f64
@@ -41,10 +50,18 @@ pub fn blind_tour(layout: &Layout) -> Option<f64> {
     }
     let per_spawn = layout.spawn_cells.iter().map(|&spawn| {
         let sites = candidate_sites(layout, spawn);
-        let from_spawn: Vec<u32> = sites.iter().map(|&s| u32::from(layout.distance_to_site[s][spawn])).collect();
+        let from_spawn: Vec<u32> = sites
+            .iter()
+            .map(|&s| u32::from(layout.distance_to_site[s][spawn]))
+            .collect();
         let between: Vec<Vec<u32>> = sites
             .iter()
-            .map(|&a| sites.iter().map(|&b| u32::from(layout.distance_to_site[b][layout.goal_sites[a]])).collect())
+            .map(|&a| {
+                sites
+                    .iter()
+                    .map(|&b| u32::from(layout.distance_to_site[b][layout.goal_sites[a]]))
+                    .collect()
+            })
             .collect();
         f64::from(min_latency(&from_spawn, &between)) / sites.len() as f64
     });
@@ -73,5 +90,8 @@ fn min_latency(from_start: &[u32], between: &[Vec<u32>]) -> u32 {
             }
         }
     }
-    (0..n).map(|l| best[full * n + l]).min().expect("at least one site")
+    (0..n)
+        .map(|l| best[full * n + l])
+        .min()
+        .expect("at least one site")
 }

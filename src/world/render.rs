@@ -49,14 +49,19 @@ pub fn render_layout(layout: &Layout, path: &Path) -> Result<()> {
         Some("png") => {
             let root = BitMapBackend::new(path, size).into_drawing_area();
             draw_layout(layout, &root)?;
-            root.present().with_context(|| format!("writing {}", path.display()))?;
+            root.present()
+                .with_context(|| format!("writing {}", path.display()))?;
         }
         Some("svg") => {
             let root = SVGBackend::new(path, size).into_drawing_area();
             draw_layout(layout, &root)?;
-            root.present().with_context(|| format!("writing {}", path.display()))?;
+            root.present()
+                .with_context(|| format!("writing {}", path.display()))?;
         }
-        _ => bail!("{}: the picture's file name must end in .png or .svg", path.display()),
+        _ => bail!(
+            "{}: the picture's file name must end in .png or .svg",
+            path.display()
+        ),
     }
     Ok(())
 }

@@ -1,0 +1,145 @@
+//! Every figure drawn from small sweeps shaped like the paper's: files, sizes, tables.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn obslearn(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_obslearn"))
+        .args(args)
+        .current_dir(repo())
+        .output()
+        .unwrap()
+}
+
+fn png_size(path: &Path) -> (u32, u32) {
+    let bytes = std::fs::read(path).unwrap();
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{} is a PNG", path.display());
+    let be = |i: usize| u32::from_be_bytes(bytes[i..i + 4].try_into().unwrap());
+    (be(16), be(20))
+}
+
+fn check_svg(path: &Path, width: u32) {
+    let text = std::fs::read_to_string(path).unwrap();
+    assert!(
+        text.contains("<svg") && text.trim_end().ends_with("</svg>"),
+        "{} is an SVG",
+        path.display()
+    );
+    assert!(
+        text.contains(&format!("width=\"{width}\"")),
+        "{}: width {width}",
+        path.display()
+    );
+}
+
+/// Rows of the CSV beside a figure, without the header.
+fn table(dir: &Path, figure: &str) -> Vec<Vec<String>> {
+    let text = std::fs::read_to_string(dir.join(format!("figure-{figure}.csv"))).unwrap();
+    text.lines()
+        .skip(1)
+        .map(|l| l.split(',').map(str::to_owned).collect())
+        .collect()
+}
+
+fn draw(figure: &str, sweep: &str, runs: &Path, out: &Path) {
+    let run = obslearn(&[
+        "sweep",
+        sweep,
+        "--jobs",
+        "2",
+        "--runs-dir",
+        runs.to_str().unwrap(),
+    ]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let report = obslearn(&[
+        "report",
+        "--figure",
+        figure,
+        "--sweep",
+        sweep,
+        "--runs-dir",
+        runs.to_str().unwrap(),
+        "--output-dir",
+        out.to_str().unwrap(),
+    ]);
+    assert!(
+        report.status.success(),
+        "figure {figure}: {}",
+        String::from_utf8_lossy(&report.stderr)
+    );
+}
+
+#[test]
+fn every_figure_is_drawn_with_its_table() {
+    let root = std::env::temp_dir().join(format!("obslearn-report-{}", std::process::id()));
+    let (runs, out) = (root.join("runs"), root.join("reports"));
+
+    let missing = obslearn(&[
+        "report",
+        "--figure",
+        "2",
+        "--sweep",
+        "tests/fixtures/global_view.yaml",
+        "--runs-dir",
+        runs.to_str().unwrap(),
+    ]);
+    assert!(!missing.status.success());
+    assert!(
+        String::from_utf8_lossy(&missing.stderr).contains("obslearn sweep tests/fixtures/global_view.yaml"),
+        "says what to run"
+    );
+
+    let one = obslearn(&["report", "--figure", "1", "--output-dir", out.to_str().unwrap()]);
+    assert!(one.status.success());
+    assert_eq!(png_size(&out.join("figure-1.png")), (1200, 270));
+    check_svg(&out.join("figure-1.svg"), 1200);
+    assert_eq!(table(&out, "1").len(), 5, "five levels");
+
+    draw("2", "tests/fixtures/global_view.yaml", &runs, &out);
+    assert_eq!(png_size(&out.join("figure-2.png")), (1280, 510));
+    check_svg(&out.join("figure-2.svg"), 1280);
+    let rows = table(&out, "2");
+    assert_eq!(rows.len(), 8, "2 panels x 4 variants: {rows:?}");
+    assert!(rows.iter().all(|r| r[2] == "2"), "two seeds per curve");
+    assert!(
+        rows.iter().any(|r| r[0] == "feed-forward" && r[1] == "LAT")
+            && rows.iter().any(|r| r[0] == "LSTM-8" && r[1] == "LAGT")
+    );
+
+    draw("3", "tests/fixtures/curriculum.yaml", &runs, &out);
+    let rows = table(&out, "3");
+    assert_eq!(rows.len(), 8, "2 levels x (2 curriculum + 2 scratch): {rows:?}");
+    assert!(rows.iter().any(|r| r[0] == "level 3" && r[1] == "LAT scratch"));
+    assert!(rows.iter().any(|r| r[0] == "level 2" && r[1] == "LA curriculum"));
+
+    draw("4", "tests/fixtures/local_view.yaml", &runs, &out);
+    assert_eq!(png_size(&out.join("figure-4.png")), (4 * 640, 510));
+    assert_eq!(table(&out, "4").len(), 16, "4 levels x 4 variants");
+
+    draw("transfer", "tests/fixtures/transfer_rooms9.yaml", &runs, &out);
+    let rows = table(&out, "transfer");
+    assert_eq!(rows.len(), 4, "2 variants x teacher shown/hidden: {rows:?}");
+    assert!(rows.iter().all(|r| r[0] == "rooms9" && r[2] == "2"));
+    png_size(&out.join("figure-transfer.png"));
+
+    draw("masking", "tests/fixtures/teacher_masking.yaml", &runs, &out);
+    let rows = table(&out, "masking");
+    assert_eq!(
+        rows.iter().map(|r| r[1].as_str()).collect::<Vec<_>>(),
+        vec!["teacher masked", "teacher shown"]
+    );
+
+    draw("opposite", "tests/fixtures/opposite_teacher.yaml", &runs, &out);
+    let rows = table(&out, "opposite");
+    assert!(
+        rows.iter().any(|r| r[1] == "LAT opposite teacher")
+            && rows.iter().any(|r| r[1] == "LAT same teacher")
+            && rows.iter().any(|r| r[1] == "LA (alone)"),
+        "{rows:?}"
+    );
+    let _ = std::fs::remove_dir_all(root);
+}
