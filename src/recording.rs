@@ -40,7 +40,7 @@ fn centre(layout: &Layout, cell: usize) -> [f32; 2] {
 /// The canvas as RGB: walls dark, visited cells tinted, goal gold, teacher green, learner red.
 fn grid_image(layout: &Layout, visited: &[bool], goal: usize, learner: usize, teacher: usize) -> Vec<u8> {
     let mut rgb = Vec::with_capacity(layout.cells() * 3);
-    for cell in 0..layout.cells() {
+    for (cell, &seen) in visited.iter().enumerate() {
         let color = if cell == learner {
             [220, 40, 40]
         } else if cell == teacher {
@@ -49,7 +49,7 @@ fn grid_image(layout: &Layout, visited: &[bool], goal: usize, learner: usize, te
             [235, 180, 20]
         } else if layout.wall[cell] {
             [60, 60, 70]
-        } else if visited[cell] {
+        } else if seen {
             [255, 215, 215]
         } else {
             [250, 250, 250]

@@ -19,23 +19,42 @@ fn tiny(memory: usize) -> LearnerConfig {
     }
 }
 
-fn short_run(seed: u64, memory: usize) -> (f64, usize) {
-    let args = TrainArgs {
-        world: WorldConfig {
-            step_limit: 20,
-            ..WorldConfig::new(Level::L1, View::Global, Channels::LAT)
-        },
-        learner: tiny(memory),
-        steps: 4_000,
-        seed,
-        threads: 1,
-        backend: Backend::Flex,
-        save: None,
-    };
-    let s = train(&args, false).unwrap();
-    (s.mean_steps, s.episodes)
+/// One short training run in its own process, as sweeps run jobs; returns its summary line.
+fn short_run(seed: u64, memory: usize) -> String {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_obslearn"))
+        .args([
+            "train",
+            "--channels",
+            "LAT",
+            "--steps",
+            "4000",
+            "--num-envs",
+            "8",
+            "--hidden",
+            "16",
+            "--conv2-stride",
+            "2",
+            "--threads",
+            "1",
+        ])
+        .args(["--seed", &seed.to_string(), "--memory", &memory.to_string()])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    // The throughput at the end of the line is timing, not a result.
+    text.lines()
+        .last()
+        .unwrap()
+        .split(';')
+        .take(2)
+        .collect::<Vec<_>>()
+        .join(";")
 }
 
+/// Bit-identity holds per process with a fixed thread count, which is how jobs run. (Two
+/// trainings running at once in one process were seen to differ in the last digits; some state
+/// inside burn is process-wide.)
 #[test]
 fn same_seed_same_training_different_seed_differs() {
     for memory in [0, 8] {

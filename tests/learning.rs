@@ -8,6 +8,14 @@ use obslearn::learner::{Algorithm, Backend, LearnerConfig};
 use obslearn::world::reference::reference;
 use obslearn::world::{Channels, Level, View, WorldConfig};
 
+/// The tests train one at a time: two trainings at once in one process interfere inside burn
+/// (see the A3C module), and each wants both cores anyway.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
 fn run(channels: Channels, steps: u64, seed: u64, learner: LearnerConfig) -> TrainSummary {
     let args = TrainArgs {
         world: WorldConfig::new(Level::L1, View::Global, channels),
@@ -25,8 +33,10 @@ fn run(channels: Channels, steps: u64, seed: u64, learner: LearnerConfig) -> Tra
 
 #[test]
 fn goal_visible_learner_comes_near_the_oracle() {
+    let _one_at_a_time = serial();
     let oracle = reference(Level::L1).oracle;
-    let s = run(Channels::LAG, 500_000, 1, LearnerConfig::default());
+    // PyTorch A2C of the same size on this machine: 13.8 steps at 400k, 10.1 at 700k, 9.7 at 1M.
+    let s = run(Channels::LAG, 800_000, 1, LearnerConfig::default());
     assert!(s.episodes > 5_000);
     assert!(
         s.mean_steps <= 1.5 * oracle,
@@ -37,6 +47,7 @@ fn goal_visible_learner_comes_near_the_oracle() {
 
 #[test]
 fn teacher_helps_when_the_goal_is_hidden() {
+    let _one_at_a_time = serial();
     let alone = run(Channels::LA, 500_000, 2, LearnerConfig::default());
     let with_teacher = run(Channels::LAT, 500_000, 2, LearnerConfig::default());
     assert!(
@@ -49,6 +60,7 @@ fn teacher_helps_when_the_goal_is_hidden() {
 
 #[test]
 fn asynchronous_workers_learn_too() {
+    let _one_at_a_time = serial();
     let learner = LearnerConfig {
         algorithm: Algorithm::A3c,
         workers: 2,

@@ -63,21 +63,26 @@ pub fn train(
                         &mut step,
                     );
                     steps_taken.fetch_add((rollout.batch * rollout.steps) as u64, Ordering::Relaxed);
-                    let (loss, mut stats) =
-                        rollout_loss(&local, &rollout, config, obs_shape, &train_device, &mut returns);
-                    if !stats.policy_loss.is_finite() || !stats.value_loss.is_finite() {
-                        let _ = sender.send(Report::Failed(format!(
-                            "the loss became non-finite at step {step}"
-                        )));
-                        break;
-                    }
-                    let (grads, norm) = clipped_gradients(loss, &local, config.max_grad_norm);
-                    stats.grad_norm = norm;
-                    {
+                    let stats = {
+                        // Gradients are taken one worker at a time: concurrent backward passes in
+                        // one process were seen to interfere inside burn's autodiff. Acting stays
+                        // parallel, and each gradient still comes from the worker's own, possibly
+                        // stale, copy of the parameters, as in A3C.
                         let mut guard = shared.lock().expect("shared parameters");
+                        let (loss, mut stats) =
+                            rollout_loss(&local, &rollout, config, obs_shape, &train_device, &mut returns);
+                        if !stats.policy_loss.is_finite() || !stats.value_loss.is_finite() {
+                            let _ = sender.send(Report::Failed(format!(
+                                "the loss became non-finite at step {step}"
+                            )));
+                            break;
+                        }
+                        let (grads, norm) = clipped_gradients(loss, &local, config.max_grad_norm);
+                        stats.grad_norm = norm;
                         let (model, optimizer) = &mut *guard;
                         *model = optimizer.step(config.learning_rate, model.clone(), grads);
-                    }
+                        stats
+                    };
                     if sender.send(Report::Update(episodes.clone(), stats)).is_err() {
                         break;
                     }

@@ -25,9 +25,14 @@ pub struct Agent {
 impl Agent {
     /// A freshly initialised learner; `seed` fixes the initial weights.
     pub fn new(config: LearnerConfig, obs_shape: [usize; 3], device: Device, seed: u64) -> Self {
+        // burn's seed is process-wide: seeding and initialising must not interleave with another
+        // thread doing the same, or the weights depend on the race.
+        static INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
+        let guard = INIT.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
         device.seed(seed);
         let train_device = device.clone().autodiff();
         let model = ActorCritic::new(&config, obs_shape, &train_device);
+        drop(guard);
         let optimizer = rmsprop(&config);
         Self {
             config,

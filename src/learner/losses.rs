@@ -11,11 +11,11 @@ pub fn n_step_returns(rewards: &[f32], dones: &[bool], bootstrap: &[f32], gamma:
     out.resize(rewards.len(), 0.0);
     let mut running = bootstrap.to_vec();
     for t in (0..rewards.len() / batch).rev() {
-        for b in 0..batch {
+        for (b, ret) in running.iter_mut().enumerate() {
             let i = t * batch + b;
             let continues = if dones[i] { 0.0 } else { 1.0 };
-            running[b] = rewards[i] + gamma * continues * running[b];
-            out[i] = running[b];
+            *ret = rewards[i] + gamma * continues * *ret;
+            out[i] = *ret;
         }
     }
 }

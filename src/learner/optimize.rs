@@ -62,7 +62,10 @@ pub fn rollout_loss(
                 if t > 0 {
                     state = reset_finished(state, &rollout.dones[(t - 1) * batch..t * batch], device);
                 }
-                let x_t = features.clone().slice([t..t + 1]).reshape([batch, width]);
+                let x_t = features
+                    .clone()
+                    .slice([t..t + 1, 0..batch, 0..width])
+                    .reshape([batch, width]);
                 let (h, next) = model.recur(x_t, state);
                 hidden.push(h);
                 state = next;

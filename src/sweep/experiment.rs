@@ -129,7 +129,7 @@ impl Experiment {
         if l.num_envs == 0 || l.t_max == 0 || l.workers == 0 {
             return Err("learner: num_envs, t_max and workers must be at least 1".into());
         }
-        if !(l.learning_rate > 0.0) {
+        if l.learning_rate.is_nan() || l.learning_rate <= 0.0 {
             return Err(format!(
                 "learner.learning_rate: {} must be positive",
                 l.learning_rate

@@ -283,8 +283,8 @@ mod tests {
         for level in Level::ALL {
             let l = Layout::new(level);
             let d = l.distances_from(l.spawn_cells[0]);
-            for c in 0..l.cells() {
-                assert_eq!(l.wall[c], d[c] == UNREACHABLE, "{level} cell {:?}", l.row_col(c));
+            for (c, &dist) in d.iter().enumerate() {
+                assert_eq!(l.wall[c], dist == UNREACHABLE, "{level} cell {:?}", l.row_col(c));
             }
         }
     }
