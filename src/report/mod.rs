@@ -43,6 +43,7 @@ pub fn default_sweep(figure: &str) -> Option<&'static str> {
 const RED: RGBColor = RGBColor(200, 30, 30);
 const GREEN: RGBColor = RGBColor(20, 150, 50);
 const BLUE: RGBColor = RGBColor(30, 80, 200);
+const LIGHT_BLUE: RGBColor = RGBColor(110, 170, 240);
 const PURPLE: RGBColor = RGBColor(140, 60, 170);
 
 /// Red alone, green with the teacher; bold when the goal is visible.
@@ -406,7 +407,16 @@ pub fn draw_figure(
                     };
                     let style = |label: &str| {
                         let (color, bold) = variant_style(label.split(' ').next().unwrap_or(""));
-                        (if label.ends_with("scratch") { BLUE } else { color }, bold)
+                        // From-scratch baselines are blue: dark with the teacher, light without.
+                        let scratch = if color == GREEN { BLUE } else { LIGHT_BLUE };
+                        (
+                            if label.ends_with("scratch") {
+                                scratch
+                            } else {
+                                color
+                            },
+                            bold,
+                        )
                     };
                     let panels = episode_panels(e, "stage_step", &panel_of, &curve, &style, &mut table)?;
                     (
@@ -502,7 +512,7 @@ pub fn draw_figure(
                 .map(|((c, s), per_seed)| {
                     let vals: Vec<f64> = per_seed.values().copied().collect();
                     let (mean, low, high) = spread(&vals);
-                    let label = format!("{c}, teacher {}", if s == "true" { "shown" } else { "hidden" });
+                    let label = format!("{c} teacher {}", if s == "true" { "shown" } else { "hidden" });
                     table.row(
                         "rooms9",
                         &label,

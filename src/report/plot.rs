@@ -80,12 +80,11 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &Panel) 
         .configure_mesh()
         .x_desc(&panel.x_label)
         .y_desc(&panel.y_label)
-        .x_label_formatter(&|x| {
-            if *x >= 1e6 {
-                format!("{:.1}M", x / 1e6)
-            } else {
-                format!("{:.0}k", x / 1e3)
-            }
+        .x_label_formatter(&|x| match *x {
+            x if x >= 1e6 => format!("{:.1}M", x / 1e6),
+            x if x >= 1e4 => format!("{:.0}k", x / 1e3),
+            x if x >= 1e3 => format!("{:.1}k", x / 1e3),
+            x => format!("{x:.0}"),
         })
         .label_style(("sans-serif", 13))
         .draw()
