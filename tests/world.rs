@@ -185,7 +185,7 @@ fn episodes_end_on_goal_or_step_limit() {
     config.step_limit = 20;
     let mut env = BatchEnv::new(config, 16, 3);
     let mut rng = Rng::new(4);
-    let mut counts = vec![0u32; 16];
+    let mut counts = [0u32; 16];
     for _ in 0..5000 {
         let goals: Vec<usize> = env.envs().iter().map(|e| e.goal(&env.layout)).collect();
         let actions: Vec<usize> = (0..16).map(|_| rng.below(4)).collect();
