@@ -1,8 +1,25 @@
 # Convenience recipes; each wraps one obslearn command and holds no logic of its own.
+# `cargo install just`, then `just --list`.
 
 # Run the tests (the same command CI runs).
 test:
     cargo test --release
+
+# Run sweeps/NAME.yaml (extra flags go to `obslearn sweep`, e.g. --profile paper --jobs 2).
+sweep NAME *ARGS:
+    cargo run --release -- sweep sweeps/{{NAME}}.yaml {{ARGS}}
+
+# State of every job of sweeps/NAME.yaml.
+status NAME *ARGS:
+    cargo run --release -- status sweeps/{{NAME}}.yaml {{ARGS}}
+
+# Gather sweeps/NAME.yaml into parquet tables.
+collect NAME *ARGS:
+    cargo run --release -- collect sweeps/{{NAME}}.yaml {{ARGS}}
+
+# Draw figure N (1, 2, 3, 4, transfer, masking, opposite).
+report N *ARGS:
+    cargo run --release -- report --figure {{N}} {{ARGS}}
 
 # Train one learner on level 1 (see `obslearn train --help`).
 train *ARGS:
@@ -19,3 +36,6 @@ reference:
 # Throughput benchmarks.
 bench-world:
     cargo run --release -- bench world
+
+bench-train:
+    cargo run --release -- bench train
