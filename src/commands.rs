@@ -256,13 +256,7 @@ pub fn run_job(
             }
         } else {
             bar.set_position(p.step);
-            bar.set_message(format!(
-                "stage {}/{} {:.0} steps/s, recent {:.1} steps to goal",
-                p.stage + 1,
-                p.stages,
-                p.steps_per_second,
-                p.recent_steps
-            ));
+            bar.set_message(p.message());
         }
     };
     let mut say = |m: String| eprintln!("job {index} ({}): {m}", job.id);

@@ -13,11 +13,11 @@ use anyhow::{Context, Result};
 use burn::prelude::Device;
 use rerun::{Image, LineStrips2D, Points2D, RecordingStream, RecordingStreamBuilder, Scalars, TextLog};
 
+use crate::learner::evaluate::evaluation_actor;
 use crate::learner::model::ActorCritic;
-use crate::learner::rollout::Actor;
 use crate::world::layout::ACTION_NAMES;
 use crate::world::observation::PLANES;
-use crate::world::{BatchEnv, Layout, Rng, WorldConfig};
+use crate::world::{Layout, WorldConfig};
 
 /// The rerun crate version the files are written with; the viewer of this version (or the next)
 /// opens them: `pip install rerun-sdk==0.36.3 && rerun FILE.rrd`.
@@ -119,13 +119,10 @@ pub fn record_episodes(
     let rec = RecordingStreamBuilder::new("obslearn")
         .save(path)
         .with_context(|| format!("creating {}", path.display()))?;
-    let mut env = BatchEnv::new(world.clone(), 1, seed);
-    env.set_mask_probability(if teacher_masked { 1.0 } else { 0.0 });
-    env.reset_all();
-    let layout = env.layout.clone();
-    let [_, h, w] = env.obs_shape();
+    let mut actor = evaluation_actor(model, device, world, 1, teacher_masked, seed);
+    let layout = actor.env.layout.clone();
+    let [_, h, w] = actor.env.obs_shape();
     let logger = Logger { rec, layout: &layout };
-    let mut actor = Actor::new(env, model, Rng::derive(seed, "record-actions", 0), device);
     let mut summary = RecordingSummary {
         episodes: 0,
         steps: 0,

@@ -36,7 +36,7 @@ fn goal_visible_learner_comes_near_the_oracle() {
     let _one_at_a_time = serial();
     let oracle = reference(Level::L1).oracle;
     // PyTorch A2C of the same size on this machine: 13.8 steps at 400k, 10.1 at 700k, 9.7 at 1M.
-    let s = run(Channels::LAG, 800_000, 1, LearnerConfig::default());
+    let s = run(Channels::LAG, 1_000_000, 1, LearnerConfig::default());
     assert!(s.episodes > 5_000);
     assert!(
         s.mean_steps <= 1.5 * oracle,

@@ -13,6 +13,21 @@ pub struct Evaluation {
     pub success_rate: f64,
 }
 
+/// `n` fresh environments, all with the teacher masked or all with it shown, and an actor.
+pub fn evaluation_actor(
+    model: &ActorCritic,
+    device: &Device,
+    world: &WorldConfig,
+    n: usize,
+    teacher_masked: bool,
+    seed: u64,
+) -> Actor {
+    let mut env = BatchEnv::new(world.clone(), n, seed);
+    env.set_mask_probability(if teacher_masked { 1.0 } else { 0.0 });
+    env.reset_all();
+    Actor::new(env, model, Rng::derive(seed, "eval-actions", 0), device)
+}
+
 /// Runs `episodes` episodes (one per environment, in parallel) with actions sampled from
 /// `model`'s policy; `teacher_masked` hides the teacher in every episode.
 pub fn evaluate(
@@ -23,10 +38,7 @@ pub fn evaluate(
     teacher_masked: bool,
     seed: u64,
 ) -> Evaluation {
-    let mut env = BatchEnv::new(world.clone(), episodes, seed);
-    env.set_mask_probability(if teacher_masked { 1.0 } else { 0.0 });
-    env.reset_all();
-    let mut actor = Actor::new(env, model, Rng::derive(seed, "eval-actions", 0), device);
+    let mut actor = evaluation_actor(model, device, world, episodes, teacher_masked, seed);
     let mut first: Vec<Option<(u32, bool)>> = vec![None; episodes];
     while first.iter().any(Option::is_none) {
         actor.act(model);

@@ -168,6 +168,8 @@ impl Table {
         Self("panel,curve,seeds,final_mean,final_min,final_max\n".to_owned())
     }
     fn row(&mut self, panel: &str, curve: &str, v: &FinalValue) {
+        // Labels are free text; keep the CSV's columns intact.
+        let (panel, curve) = (panel.replace(',', ";"), curve.replace(',', ";"));
         let _ = writeln!(
             self.0,
             "{panel},{curve},{},{:.3},{:.3},{:.3}",
@@ -577,7 +579,7 @@ pub fn draw_figure(
             }
             let style = |label: &str| (if label.contains("shown") { GREEN } else { RED }, true);
             let p = panel(
-                "masking stage (p = 0.25, 0.5, 0.75, 1.0 by quarters)".into(),
+                "masking stage (p = 0.25 / 0.5 / 0.75 / 1.0 by quarters)".into(),
                 "environment steps",
                 "success rate",
                 &samples,

@@ -201,6 +201,19 @@ pub struct JobProgress {
     pub recent_steps: f64,
 }
 
+impl JobProgress {
+    /// The progress bar's message.
+    pub fn message(&self) -> String {
+        format!(
+            "stage {}/{} {:.0} steps/s, recent {:.1} steps to goal",
+            self.stage + 1,
+            self.stages,
+            self.steps_per_second,
+            self.recent_steps
+        )
+    }
+}
+
 fn hostname() -> String {
     fs::read_to_string("/etc/hostname")
         .map(|h| h.trim().to_owned())

@@ -110,13 +110,7 @@ pub fn run_sweep(sweep: &Sweep, runs_dir: &Path, parallel: usize, show_progress:
                 for line in BufReader::new(stdout).lines().map_while(Result::ok) {
                     if let Ok(p) = serde_json::from_str::<JobProgress>(&line) {
                         bar.set_position(p.step);
-                        bar.set_message(format!(
-                            "stage {}/{} {:.0} steps/s, recent {:.1} steps to goal",
-                            p.stage + 1,
-                            p.stages,
-                            p.steps_per_second,
-                            p.recent_steps
-                        ));
+                        bar.set_message(p.message());
                         let done = *finished_steps.lock().expect("counter");
                         overall.set_position(done + p.step);
                         last = p.step;
