@@ -319,19 +319,21 @@ fn episode_panels(
     let seeds = column_strings(episodes, "seed")?;
     let xs = column_f64(episodes, x_column)?;
     let ys = column_f64(episodes, "steps_to_goal")?;
-    let mut by_panel: BTreeMap<String, (Level, Samples)> = BTreeMap::new();
+    // Panels in the order they first appear (the sweep's job order: feed-forward before LSTM,
+    // level 0 before level 1).
+    let mut by_panel: Vec<(String, Level, Samples)> = Vec::new();
     for i in 0..episodes.height() {
         if let Some((name, level)) = panel_of(i) {
-            by_panel
-                .entry(name)
-                .or_insert_with(|| (level, Samples::default()))
-                .1
-                .push(&curve(i), &seeds[i], xs[i], ys[i]);
+            let k = by_panel.iter().position(|p| p.0 == name).unwrap_or_else(|| {
+                by_panel.push((name, level, Samples::default()));
+                by_panel.len() - 1
+            });
+            by_panel[k].2.push(&curve(i), &seeds[i], xs[i], ys[i]);
         }
     }
     Ok(by_panel
         .into_iter()
-        .map(|(name, (level, samples))| {
+        .map(|(name, level, samples)| {
             panel(
                 name,
                 "environment steps",
