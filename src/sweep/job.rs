@@ -445,7 +445,7 @@ fn run_stages(
     Ok(())
 }
 
-/// Parses the error text of a job that died without writing `FAILED` (a panic, a kill).
+/// Marks a job that died without writing `FAILED` itself (a panic, a kill) as failed with `why`.
 pub fn mark_failed(dir: &Path, why: &str) -> Result<()> {
     if !dir.join("DONE").exists() {
         write_atomic(&dir.join("FAILED"), why.as_bytes()).map_err(|e| anyhow!("{e:#}"))?;

@@ -106,17 +106,14 @@ pub fn run_sweep(sweep: &Sweep, runs_dir: &Path, parallel: usize, show_progress:
             bar.set_prefix(format!("{:>3} {}", job.index, label.join(" ")));
             let (overall, finished_steps) = (overall.clone(), finished_steps.clone());
             let reader = std::thread::spawn(move || {
-                let mut last = 0;
                 for line in BufReader::new(stdout).lines().map_while(Result::ok) {
                     if let Ok(p) = serde_json::from_str::<JobProgress>(&line) {
                         bar.set_position(p.step);
                         bar.set_message(p.message());
                         let done = *finished_steps.lock().expect("counter");
                         overall.set_position(done + p.step);
-                        last = p.step;
                     }
                 }
-                let _ = last;
                 bar.finish_and_clear();
             });
             running.push((job.index, child, dir, reader));
