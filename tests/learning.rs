@@ -1,7 +1,8 @@
 //! The learner learns: steps to goal near the reference within a fixed budget, and the paper's
 //! central claim (a visible teacher helps when the goal is hidden).
 //!
-//! These need release builds (`cargo test --release`); each runs for a minute or two.
+//! These need release builds (`cargo test --release`); together they take about 25 minutes on
+//! two cores.
 
 use obslearn::commands::{TrainArgs, TrainSummary, train};
 use obslearn::learner::{Algorithm, Backend, LearnerConfig};
@@ -61,16 +62,19 @@ fn teacher_helps_when_the_goal_is_hidden() {
 #[test]
 fn asynchronous_workers_learn_too() {
     let _one_at_a_time = serial();
+    // A3C is not bit-reproducible (updates land in scheduler order), so the budget leaves a
+    // margin: 150k steps gave 6.1-6.9 steps here, where 120k with 16 envs per worker once
+    // ended at 8.8 (threshold 8.43).
     let learner = LearnerConfig {
         algorithm: Algorithm::A3c,
         workers: 2,
-        num_envs: 16,
+        num_envs: 8,
         ..LearnerConfig::default()
     };
     let args = TrainArgs {
         world: WorldConfig::new(Level::L0, View::Global, Channels::LAG),
         learner,
-        steps: 120_000,
+        steps: 150_000,
         seed: 3,
         threads: 1,
         backend: Backend::Flex,
