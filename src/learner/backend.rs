@@ -32,9 +32,23 @@ pub fn set_threads(threads: usize) -> Result<()> {
     if threads == 0 {
         bail!("threads must be at least 1");
     }
+    keep_freed_memory();
     // A second call (tests in one process) finds the pool already built; that is fine.
     let _ = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build_global();
     Ok(())
+}
+
+/// Every update allocates and frees the same few large tensors. glibc's defaults hand blocks
+/// over 128 KiB straight back to the kernel, so each update paid page faults and zeroing for
+/// fresh pages (about 8% of the profile); keeping freed memory in the process avoids that
+/// (`obslearn bench train`: 10-15% more steps/s on global level 1).
+fn keep_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only changes allocator thresholds; 32 MiB is glibc's largest mmap threshold.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
+    }
 }
