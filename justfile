@@ -39,3 +39,9 @@ bench-world:
 
 bench-train:
     cargo run --release -- bench train
+
+# Against the PyTorch baseline (needs `pip install torch`): one 2-thread job, then a sweep's
+# two 1-thread jobs at once.
+bench-pytorch:
+    cargo run --release -- bench train --vs-pytorch
+    cargo run --release -- bench train --vs-pytorch --jobs 2 --threads 1

@@ -2,6 +2,8 @@
 
 use std::time::Instant;
 
+use serde::{Deserialize, Serialize};
+
 use crate::world::{BatchEnv, Channels, Level, Rng, View, WorldConfig};
 
 pub fn median(mut xs: Vec<f64>) -> f64 {
@@ -84,31 +86,179 @@ pub fn train_steps_per_second(
     Ok(median(rates))
 }
 
-/// `obslearn bench train`: FF and LSTM-32, global level 1 and local view level 3.
-pub fn bench_train(threads: usize, runs: usize, steps: u64) -> anyhow::Result<()> {
-    crate::learner::backend::set_threads(threads)?;
+/// What `obslearn bench train` measures.
+#[derive(Clone, Debug)]
+pub struct TrainBench {
+    pub threads: usize,
+    pub runs: usize,
+    pub steps: u64,
+    /// Identical benchmark processes at once; their figures add up (the sweep-level figure).
+    pub jobs: usize,
+    /// Also run `benches/pytorch_baseline.py` with this Python, the same shapes and threads.
+    pub pytorch: Option<String>,
+    /// Print one JSON object per row instead of the table (what `jobs` reads back).
+    pub json: bool,
+}
+
+/// One measured configuration of `bench train`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TrainRow {
+    pub world: String,
+    pub memory: usize,
+    pub steps_per_second: f64,
+}
+
+/// The worlds `bench train` measures: global view level 1 and local view level 3.
+fn bench_worlds() -> [(&'static str, WorldConfig); 2] {
+    [
+        (
+            "global-l1",
+            WorldConfig::new(Level::L1, View::Global, Channels::LAGT),
+        ),
+        ("local", WorldConfig::new(Level::L3, View::Local, Channels::LAGT)),
+    ]
+}
+
+const BENCH_MEMORIES: [usize; 2] = [0, 32];
+
+/// obslearn's rows, measured in this process.
+fn obslearn_rows(bench: &TrainBench) -> anyhow::Result<Vec<TrainRow>> {
+    crate::learner::backend::set_threads(bench.threads)?;
+    let mut rows = Vec::new();
+    for (name, world) in bench_worlds() {
+        for memory in BENCH_MEMORIES {
+            let learner = crate::learner::LearnerConfig {
+                memory,
+                ..Default::default()
+            };
+            rows.push(TrainRow {
+                world: name.into(),
+                memory,
+                steps_per_second: train_steps_per_second(&world, &learner, bench.steps, bench.runs)?,
+            });
+        }
+    }
+    Ok(rows)
+}
+
+/// The PyTorch baseline's command line for the same shapes, batch, unroll and threads.
+fn pytorch_command(bench: &TrainBench, python: &str) -> std::process::Command {
+    let defaults = crate::learner::LearnerConfig::default();
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/pytorch_baseline.py");
+    let mut command = std::process::Command::new(python);
+    command.arg(script).args([
+        format!("--threads={}", bench.threads),
+        format!("--runs={}", bench.runs),
+        format!("--steps={}", bench.steps),
+        format!("--batch={}", defaults.num_envs),
+        format!("--t-max={}", defaults.t_max),
+    ]);
+    for (name, world) in bench_worlds() {
+        let [p, h, w] = BatchEnv::new(world, 1, 0).obs_shape();
+        command.arg(format!("--shape={name}:{p}:{h}:{w}"));
+    }
+    for memory in BENCH_MEMORIES {
+        command.arg(format!("--memory={memory}"));
+    }
+    command
+}
+
+/// This benchmark again as a child process that prints JSON rows.
+fn obslearn_command(bench: &TrainBench) -> anyhow::Result<std::process::Command> {
+    let mut command = std::process::Command::new(std::env::current_exe()?);
+    command.args(["bench", "train", "--json", "--jobs=1"]).args([
+        format!("--threads={}", bench.threads),
+        format!("--runs={}", bench.runs),
+        format!("--steps={}", bench.steps),
+    ]);
+    Ok(command)
+}
+
+/// Runs `jobs` copies of `command` at once and adds up their rows.
+fn concurrent_rows(
+    mut command: impl FnMut() -> std::process::Command,
+    jobs: usize,
+) -> anyhow::Result<Vec<TrainRow>> {
+    use anyhow::Context;
+    let children = (0..jobs)
+        .map(|_| {
+            let mut c = command();
+            let program = c.get_program().to_string_lossy().into_owned();
+            c.stdout(std::process::Stdio::piped())
+                .spawn()
+                .with_context(|| format!("could not start `{program}`"))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let mut total: Vec<TrainRow> = Vec::new();
+    for child in children {
+        let output = child.wait_with_output()?;
+        if !output.status.success() {
+            anyhow::bail!("a benchmark process failed ({})", output.status);
+        }
+        let rows = String::from_utf8_lossy(&output.stdout)
+            .lines()
+            .map(serde_json::from_str::<TrainRow>)
+            .collect::<Result<Vec<_>, _>>()
+            .context("unreadable benchmark output")?;
+        if total.is_empty() {
+            total = rows;
+        } else {
+            for (sum, row) in total.iter_mut().zip(rows) {
+                sum.steps_per_second += row.steps_per_second;
+            }
+        }
+    }
+    Ok(total)
+}
+
+/// `obslearn bench train`: FF and LSTM-32, global level 1 and local view level 3, optionally
+/// against the PyTorch baseline measured in the same run.
+pub fn bench_train(bench: &TrainBench) -> anyhow::Result<()> {
+    let ours = if bench.jobs == 1 {
+        obslearn_rows(bench)?
+    } else {
+        concurrent_rows(|| obslearn_command(bench).expect("own executable"), bench.jobs)?
+    };
+    if bench.json {
+        for row in &ours {
+            println!("{}", serde_json::to_string(row)?);
+        }
+        return Ok(());
+    }
+    let theirs = match &bench.pytorch {
+        Some(python) => Some(concurrent_rows(|| pytorch_command(bench, python), bench.jobs)?),
+        None => None,
+    };
     let defaults = crate::learner::LearnerConfig::default();
     println!(
-        "training throughput (A2C, {} envs, t_max {}, flex backend, {threads} threads), env-steps/s, median of {runs} runs of {steps} steps:",
-        defaults.num_envs, defaults.t_max
+        "training throughput (A2C, {} envs, t_max {}, flex backend), env-steps/s: {} job(s) at once, {} thread(s) each, median of {} runs of {} steps{}",
+        defaults.num_envs,
+        defaults.t_max,
+        bench.jobs,
+        bench.threads,
+        bench.runs,
+        bench.steps,
+        if bench.jobs > 1 {
+            ", summed over the jobs"
+        } else {
+            ""
+        }
     );
-    println!("{:<22} {:>14} {:>14}", "world", "feed-forward", "LSTM-32");
-    for (name, level, view) in [
-        ("global, level 1", Level::L1, View::Global),
-        ("local, level 3", Level::L3, View::Local),
-    ] {
-        let world = WorldConfig::new(level, view, Channels::LAGT);
-        let ff = train_steps_per_second(&world, &defaults, steps, runs)?;
-        let lstm = train_steps_per_second(
-            &world,
-            &crate::learner::LearnerConfig {
-                memory: 32,
-                ..defaults.clone()
-            },
-            steps,
-            runs,
-        )?;
-        println!("{name:<22} {ff:>14.0} {lstm:>14.0}");
+    print!("{:<12} {:>8} {:>12}", "world", "memory", "obslearn");
+    if theirs.is_some() {
+        print!(" {:>12} {:>8}", "pytorch", "ratio");
+    }
+    println!();
+    for (i, row) in ours.iter().enumerate() {
+        print!(
+            "{:<12} {:>8} {:>12.0}",
+            row.world, row.memory, row.steps_per_second
+        );
+        if let Some(theirs) = &theirs {
+            let baseline = theirs[i].steps_per_second;
+            print!(" {baseline:>12.0} {:>7.2}x", row.steps_per_second / baseline);
+        }
+        println!();
     }
     Ok(())
 }

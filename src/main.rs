@@ -208,6 +208,7 @@ enum WorldCommand {
 enum BenchCommand {
     /// Training steps per second, acting and learning included (FF and LSTM, global and local).
     Train {
+        /// CPU threads of each job's backend.
         #[arg(long, default_value_t = 2)]
         threads: usize,
         #[arg(long, default_value_t = 3)]
@@ -215,6 +216,20 @@ enum BenchCommand {
         /// Environment steps per run.
         #[arg(long, default_value_t = 25_600)]
         steps: u64,
+        /// Run this many benchmark processes at once and add up their figures: the throughput of
+        /// a sweep running that many jobs (e.g. `--jobs 2 --threads 1` on a 2-core machine).
+        #[arg(long, default_value_t = 1)]
+        jobs: usize,
+        /// Also run the PyTorch baseline (benches/pytorch_baseline.py, needs `pip install torch`)
+        /// with the same shapes, jobs and threads, and print the ratio.
+        #[arg(long)]
+        vs_pytorch: bool,
+        /// The Python that has torch, for --vs-pytorch.
+        #[arg(long, default_value = "python3")]
+        python: String,
+        /// Print JSON rows instead of the table.
+        #[arg(long, hide = true)]
+        json: bool,
     },
     /// Environment steps per second, observations included, one thread.
     World {
@@ -365,8 +380,24 @@ fn main() -> ExitCode {
         ),
         Command::Reference { json } => obslearn::commands::print_reference(json),
         Command::Bench {
-            command: BenchCommand::Train { threads, runs, steps },
-        } => obslearn::bench::bench_train(threads, runs, steps),
+            command:
+                BenchCommand::Train {
+                    threads,
+                    runs,
+                    steps,
+                    jobs,
+                    vs_pytorch,
+                    python,
+                    json,
+                },
+        } => obslearn::bench::bench_train(&obslearn::bench::TrainBench {
+            threads,
+            runs,
+            steps,
+            jobs: jobs.max(1),
+            pytorch: vs_pytorch.then_some(python),
+            json,
+        }),
         Command::Bench {
             command: BenchCommand::World { batch, runs },
         } => {
