@@ -432,3 +432,18 @@ pub fn report(
     }
     Ok(())
 }
+
+/// `obslearn verify`: the paper's findings as checks over the collected tables.
+pub fn verify(sweeps_dir: &Path, runs_dir: &Path, profile: Option<&str>) -> Result<()> {
+    println!(
+        "the paper's findings against {} (sweeps in {}, profile {}):",
+        runs_dir.display(),
+        sweeps_dir.display(),
+        profile.unwrap_or("each sweep's default")
+    );
+    let checks = crate::report::verify::verify(sweeps_dir, runs_dir, profile);
+    if !crate::report::verify::print_checks(&checks) {
+        anyhow::bail!("not every finding holds (or none could be checked); see the FAIL and NOT RUN lines");
+    }
+    Ok(())
+}

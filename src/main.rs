@@ -165,6 +165,19 @@ enum Command {
         #[arg(long, default_value = "reports")]
         output_dir: PathBuf,
     },
+    /// Check the paper's findings against the collected results: each claim with its numbers
+    /// and PASS or FAIL (exit status 1 if any fails or none could be checked).
+    Verify {
+        /// Profile of the sweeps (their default_profile if absent), e.g. quick or paper.
+        #[arg(long)]
+        profile: Option<String>,
+        #[arg(long, default_value = "runs")]
+        runs_dir: PathBuf,
+        /// Folder of the sweep files (global_view.yaml, curriculum.yaml, local_view.yaml,
+        /// transfer_rooms9.yaml, teacher_masking.yaml).
+        #[arg(long, default_value = "sweeps")]
+        sweeps_dir: PathBuf,
+    },
     /// Print throughput figures.
     Bench {
         #[command(subcommand)]
@@ -378,6 +391,11 @@ fn main() -> ExitCode {
             &runs_dir,
             &output_dir,
         ),
+        Command::Verify {
+            profile,
+            runs_dir,
+            sweeps_dir,
+        } => obslearn::commands::verify(&sweeps_dir, &runs_dir, profile.as_deref()),
         Command::Reference { json } => obslearn::commands::print_reference(json),
         Command::Bench {
             command:

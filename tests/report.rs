@@ -141,5 +141,46 @@ fn every_figure_is_drawn_with_its_table() {
             && rows.iter().any(|r| r[1] == "LA (alone)"),
         "{rows:?}"
     );
+
+    // The findings as checks over the same small runs: every claim is there with the numbers
+    // of the figures' tables, and the exit status follows the outcomes.
+    let verify = obslearn(&[
+        "verify",
+        "--sweeps-dir",
+        "tests/fixtures",
+        "--runs-dir",
+        runs.to_str().unwrap(),
+    ]);
+    let text = String::from_utf8_lossy(&verify.stdout);
+    let lines: Vec<&str> = text.lines().collect();
+    let claims = lines
+        .iter()
+        .filter(|l| l.starts_with("PASS") || l.starts_with("FAIL"));
+    // 2 panels x 2 (fig. 2), 2 levels x (1 + 3) (fig. 3), 3 levels x 2 (fig. 4), 2 (rooms9), 1.
+    assert_eq!(claims.count(), 4 + 8 + 6 + 2 + 1, "{text}");
+    assert!(!text.contains("NOT RUN"), "{text}");
+    let lat = table(&out, "2")
+        .into_iter()
+        .find(|r| r[0] == "feed-forward" && r[1] == "LAT")
+        .unwrap();
+    let lat_mean: f64 = lat[3].parse().unwrap();
+    let claim = lines
+        .iter()
+        .position(|l| l.contains("global view level 1, feed-forward: with the teacher (LAT)"))
+        .expect("the feed-forward goal-hidden claim");
+    let shown: f64 = lines[claim + 1]
+        .trim()
+        .strip_prefix("LAT ")
+        .unwrap()
+        .split(' ')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(
+        (shown - lat_mean).abs() < 0.006,
+        "{shown} against the table's {lat_mean}"
+    );
+    assert_eq!(verify.status.success(), !text.contains("FAIL"), "{text}");
     let _ = std::fs::remove_dir_all(root);
 }

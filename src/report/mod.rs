@@ -6,6 +6,7 @@
 //! min and max over seeds).
 
 pub mod plot;
+pub mod verify;
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -159,22 +160,47 @@ fn curve_points(per_seed: &BTreeMap<String, Vec<(f64, f64)>>) -> (Vec<(f64, f64,
     )
 }
 
-/// Rows of the CSV beside a figure.
+/// One curve's final value and its binned points (x, mean, min, max over seeds).
+#[derive(Clone, Debug)]
+pub struct CurveSummary {
+    pub panel: String,
+    pub curve: String,
+    pub value: FinalValue,
+    pub points: Vec<(f64, f64, f64, f64)>,
+}
+
+/// Every curve of a figure: what its CSV holds, and what `obslearn verify` checks.
 #[derive(Default)]
-struct Table(String);
+pub struct Table(pub Vec<CurveSummary>);
 
 impl Table {
-    fn new() -> Self {
-        Self("panel,curve,seeds,final_mean,final_min,final_max\n".to_owned())
+    fn row(&mut self, panel: &str, curve: &str, value: &FinalValue, points: Vec<(f64, f64, f64, f64)>) {
+        self.0.push(CurveSummary {
+            panel: panel.to_owned(),
+            curve: curve.to_owned(),
+            value: value.clone(),
+            points,
+        });
     }
-    fn row(&mut self, panel: &str, curve: &str, v: &FinalValue) {
-        // Labels are free text; keep the CSV's columns intact.
-        let (panel, curve) = (panel.replace(',', ";"), curve.replace(',', ";"));
-        let _ = writeln!(
-            self.0,
-            "{panel},{curve},{},{:.3},{:.3},{:.3}",
-            v.seeds, v.mean, v.min, v.max
-        );
+
+    /// The curve `curve` of panel `panel`.
+    pub fn get(&self, panel: &str, curve: &str) -> Option<&CurveSummary> {
+        self.0.iter().find(|r| r.panel == panel && r.curve == curve)
+    }
+
+    fn to_csv(&self) -> String {
+        let mut csv = "panel,curve,seeds,final_mean,final_min,final_max\n".to_owned();
+        for r in &self.0 {
+            // Labels are free text; keep the CSV's columns intact.
+            let (panel, curve) = (r.panel.replace(',', ";"), r.curve.replace(',', ";"));
+            let v = &r.value;
+            let _ = writeln!(
+                csv,
+                "{panel},{curve},{},{:.3},{:.3},{:.3}",
+                v.seeds, v.mean, v.min, v.max
+            );
+        }
+        csv
     }
 }
 
@@ -202,7 +228,7 @@ fn panel(
         .iter()
         .map(|(label, per_seed)| {
             let (points, fin) = curve_points(per_seed);
-            table.row(&title, label, &fin);
+            table.row(&title, label, &fin, points.clone());
             let (color, bold) = style(label);
             Curve {
                 label: label.clone(),
@@ -357,15 +383,36 @@ pub fn draw_figure(
 ) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(reports_dir).with_context(|| format!("creating {}", reports_dir.display()))?;
     let stem = reports_dir.join(format!("figure-{figure}"));
+    let csv = if figure == "1" {
+        figure_1(&stem)?
+    } else {
+        figure_table(figure, sweep_file, runs_dir, profile, Some(&stem))?.to_csv()
+    };
+    std::fs::write(stem.with_extension("csv"), csv)?;
+    Ok(["png", "svg", "csv"]
+        .iter()
+        .map(|e| stem.with_extension(e))
+        .collect())
+}
+
+/// The curves of a data figure (2, 3, 4, transfer, masking, opposite) from the collected
+/// tables; drawn to `stem`.png/.svg when a stem is given.
+pub fn figure_table(
+    figure: &str,
+    sweep_file: Option<&Path>,
+    runs_dir: &Path,
+    profile: Option<&str>,
+    stem: Option<&Path>,
+) -> Result<Table> {
     let sweep_file = sweep_file
         .map(Path::to_path_buf)
         .or_else(|| default_sweep(figure).map(PathBuf::from));
     let window = format!(
         "each point: mean steps to goal of the episodes ending in a window of 1/{BINS} of training; line: mean over seeds; band: min-max over seeds"
     );
-    let mut table = Table::new();
-    let csv = match figure {
-        "1" => figure_1(&stem)?,
+    let mut table = Table::default();
+    match figure {
+        "1" => bail!("figure 1 is drawn from the layouts, not from results"),
         "2" | "3" | "4" | "opposite" => {
             let data = load(figure, sweep_file.as_deref().expect("a sweep"), runs_dir, profile)?;
             let e = &data.episodes;
@@ -478,13 +525,14 @@ pub fn draw_figure(
                     "training steps"
                 }
             );
-            save(
-                &stem,
-                &caption,
-                &Content::Panels(&panels),
-                (PANEL_SIZE.0 * panels.len().max(1) as u32, PANEL_SIZE.1),
-            )?;
-            table.0
+            if let Some(stem) = stem {
+                save(
+                    stem,
+                    &caption,
+                    &Content::Panels(&panels),
+                    (PANEL_SIZE.0 * panels.len().max(1) as u32, PANEL_SIZE.1),
+                )?;
+            }
         }
         "transfer" => {
             let data = load(figure, sweep_file.as_deref().expect("a sweep"), runs_dir, profile)?;
@@ -526,6 +574,7 @@ pub fn draw_figure(
                             min: low,
                             max: high,
                         },
+                        Vec::new(),
                     );
                     Bar {
                         label,
@@ -537,17 +586,18 @@ pub fn draw_figure(
                 })
                 .collect();
             let caption = "Zero-shot transfer to rooms9 (no learning): success rate over evaluation episodes; bar: mean over seeds, whisker: min-max.";
-            save(
-                &stem,
-                caption,
-                &Content::Bars {
-                    title: "Transfer to rooms9",
-                    y_label: "success rate",
-                    bars: &bars,
-                },
-                PANEL_SIZE,
-            )?;
-            table.0
+            if let Some(stem) = stem {
+                save(
+                    stem,
+                    caption,
+                    &Content::Bars {
+                        title: "Transfer to rooms9",
+                        y_label: "success rate",
+                        bars: &bars,
+                    },
+                    PANEL_SIZE,
+                )?;
+            }
         }
         "masking" => {
             let data = load(figure, sweep_file.as_deref().expect("a sweep"), runs_dir, profile)?;
@@ -590,19 +640,16 @@ pub fn draw_figure(
                 &mut table,
             );
             let caption = "Teacher-masking curriculum: evaluation success with the teacher shown and masked during the masking stage; line: mean over seeds; band: min-max.";
-            save(
-                &stem,
-                caption,
-                &Content::Panels(std::slice::from_ref(&p)),
-                PANEL_SIZE,
-            )?;
-            table.0
+            if let Some(stem) = stem {
+                save(
+                    stem,
+                    caption,
+                    &Content::Panels(std::slice::from_ref(&p)),
+                    PANEL_SIZE,
+                )?;
+            }
         }
         other => bail!("no figure `{other}`; the figures are {}", FIGURES.join(", ")),
-    };
-    std::fs::write(stem.with_extension("csv"), csv)?;
-    Ok(["png", "svg", "csv"]
-        .iter()
-        .map(|e| stem.with_extension(e))
-        .collect())
+    }
+    Ok(table)
 }
