@@ -254,6 +254,12 @@ enum BenchCommand {
 }
 
 fn main() -> ExitCode {
+    // `obslearn sweep --dry-run | head` should stop quietly, as other command-line tools do.
+    #[cfg(unix)]
+    // SAFETY: restores the default SIGPIPE action before any thread is started.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     let result = match cli.command {
         Command::World {
