@@ -147,7 +147,7 @@ pub fn train(args: &TrainArgs, show_progress: bool) -> Result<TrainSummary> {
 
 /// `obslearn sweep --dry-run`: the job table.
 pub fn print_job_table(sweep: &crate::sweep::Sweep, runs_dir: &Path) {
-    use crate::sweep::job::{job_dir, job_state};
+    use crate::sweep::job::{JobState, is_running, job_dir, job_state};
     println!(
         "sweep {} (profile {}): {} jobs",
         sweep.name,
@@ -177,18 +177,17 @@ pub fn print_job_table(sweep: &crate::sweep::Sweep, runs_dir: &Path) {
                 }
             })
             .collect();
-        let state = job_state(&job_dir(runs_dir, sweep, job), job);
-        let kind = state
-            .to_string()
-            .split([' ', ':'])
-            .next()
-            .unwrap_or("")
-            .to_owned();
-        *counts.entry(kind).or_insert(0usize) += 1;
+        let dir = job_dir(runs_dir, sweep, job);
+        let state = job_state(&dir, job);
+        let running = matches!(state, JobState::Pending | JobState::Partial { .. }) && is_running(&dir);
+        *counts
+            .entry(if running { "running" } else { state.kind() })
+            .or_insert(0usize) += 1;
         println!(
-            "{line}  {:>10}  {}  {state}",
+            "{line}  {:>10}  {}  {state}{}",
             job.config.total_steps(),
-            stages.join(">")
+            stages.join(">"),
+            if running { ", running" } else { "" }
         );
     }
     let counts: Vec<String> = counts.iter().map(|(k, n)| format!("{n} {k}")).collect();

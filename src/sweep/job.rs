@@ -65,6 +65,27 @@ impl std::fmt::Display for JobState {
     }
 }
 
+impl JobState {
+    /// One word for counts: pending, partial, done, failed, mismatch.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            JobState::Pending => "pending",
+            JobState::Partial { .. } => "partial",
+            JobState::Done => "done",
+            JobState::Failed(_) => "failed",
+            JobState::Mismatch => "mismatch",
+        }
+    }
+}
+
+/// Whether a process holds the job folder's lock right now (the job is being run).
+pub fn is_running(dir: &Path) -> bool {
+    match File::options().write(true).open(dir.join("lock")) {
+        Ok(file) => file.try_lock().is_err(),
+        Err(_) => false,
+    }
+}
+
 fn stored_config(sweep: &Sweep, job: &Job) -> serde_json::Value {
     json!({ "sweep": sweep.name, "profile": sweep.profile, "index": job.index, "id": job.id, "labels": job.labels, "config": job.config })
 }
@@ -451,4 +472,21 @@ pub fn mark_failed(dir: &Path, why: &str) -> Result<()> {
         write_atomic(&dir.join("FAILED"), why.as_bytes()).map_err(|e| anyhow!("{e:#}"))?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_held_lock_reads_as_running() {
+        let dir = std::env::temp_dir().join(format!("obslearn-lock-{}", std::process::id()));
+        fs::create_dir_all(&dir).unwrap();
+        assert!(!is_running(&dir), "no lock file yet");
+        let held = lock(&dir).unwrap();
+        assert!(is_running(&dir));
+        drop(held);
+        assert!(!is_running(&dir), "released");
+        let _ = fs::remove_dir_all(dir);
+    }
 }
