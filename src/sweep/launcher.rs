@@ -39,7 +39,7 @@ pub fn run_job_args(sweep: &Sweep, index: usize, runs_dir: &Path) -> Vec<String>
 fn spawn(sweep: &Sweep, index: usize, runs_dir: &Path, log: &Path) -> Result<Child> {
     let exe = std::env::current_exe().context("finding the obslearn executable")?;
     let stderr = std::fs::File::create(log).with_context(|| format!("creating {}", log.display()))?;
-    let mut command = Command::new(exe);
+    let mut command = Command::new(&exe);
     command
         .args(run_job_args(sweep, index, runs_dir))
         .arg("--progress-json")
@@ -54,7 +54,12 @@ fn spawn(sweep: &Sweep, index: usize, runs_dir: &Path, log: &Path) -> Result<Chi
             Ok(())
         });
     }
-    command.spawn().context("starting a job process")
+    command.spawn().with_context(|| {
+        format!(
+            "starting a job process ({}); if obslearn was rebuilt or moved while the sweep ran, run the sweep again: it resumes",
+            exe.display()
+        )
+    })
 }
 
 fn bar_style(template: &str) -> ProgressStyle {
