@@ -100,7 +100,8 @@ fn every_figure_is_drawn_with_its_table() {
     assert_eq!(table(&out, "1").len(), 5, "five levels");
 
     draw("2", "tests/fixtures/global_view.yaml", &runs, &out);
-    assert_eq!(png_size(&out.join("figure-2.png")), (1280, 510));
+    // Panels of 640x480, then the caption: two lines of 16 px plus 14.
+    assert_eq!(png_size(&out.join("figure-2.png")), (1280, 480 + 46));
     check_svg(&out.join("figure-2.svg"), 1280);
     let rows = table(&out, "2");
     assert_eq!(rows.len(), 8, "2 panels x 4 variants: {rows:?}");

@@ -57,11 +57,15 @@ fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
 }
 
 fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &Panel) -> Result<()> {
-    let x_max = panel
-        .curves
-        .iter()
-        .flat_map(|c| c.points.iter().map(|p| p.0))
-        .fold(1.0, f64::max);
+    let xs = || panel.curves.iter().flat_map(|c| c.points.iter().map(|p| p.0));
+    let x_max = xs().fold(1.0, f64::max);
+    // Data that starts late (a last stage, plotted in global steps) gets the axis to itself.
+    let x_first = xs().fold(x_max, f64::min);
+    let x_min = if x_first > 0.25 * x_max {
+        x_first - 0.05 * (x_max - x_first)
+    } else {
+        0.0
+    };
     let y_top = panel
         .curves
         .iter()
@@ -74,13 +78,15 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &Panel) 
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(55)
-        .build_cartesian_2d(0.0..x_max, 0.0..y_top)
+        .build_cartesian_2d(x_min..x_max, 0.0..y_top)
         .map_err(err)?;
     chart
         .configure_mesh()
         .x_desc(&panel.x_label)
         .y_desc(&panel.y_label)
-        .x_label_formatter(&|x| match *x {
+        .x_label_formatter(&|x: &f64| match *x {
+            // Two decimals where the axis spans less than a million (a late stage alone).
+            x if x >= 1e6 && x_max - x_min < 1e6 => format!("{:.2}M", x / 1e6),
             x if x >= 1e6 => format!("{:.1}M", x / 1e6),
             x if x >= 1e4 => format!("{:.0}k", x / 1e3),
             x if x >= 1e3 => format!("{:.1}k", x / 1e3),
@@ -114,7 +120,7 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &Panel) 
         let grey = RGBColor(90, 90, 90);
         chart
             .draw_series(DashedLineSeries::new(
-                vec![(0.0, *y), (x_max, *y)],
+                vec![(x_min, *y), (x_max, *y)],
                 6,
                 4,
                 grey.stroke_width(1),
@@ -199,10 +205,18 @@ fn draw_content<DB: DrawingBackend>(
     content: &Content,
 ) -> Result<()> {
     root.fill(&WHITE).map_err(err)?;
-    let (body, footer) = root.split_vertically(root.dim_in_pixel().1 - 30);
-    footer
-        .draw_text(caption, &("sans-serif", 13).into_text_style(&footer), (10, 8))
-        .map_err(err)?;
+    let (width, height) = root.dim_in_pixel();
+    let lines = caption_lines(caption, width);
+    let (body, footer) = root.split_vertically(height - footer_height(lines.len()));
+    for (i, line) in lines.iter().enumerate() {
+        footer
+            .draw_text(
+                line,
+                &("sans-serif", 13).into_text_style(&footer),
+                (10, 8 + CAPTION_LINE * i as i32),
+            )
+            .map_err(err)?;
+    }
     match content {
         Content::Panels(panels) => {
             for (area, panel) in body
@@ -224,10 +238,37 @@ pub fn use_bundled_font() {
     register_font();
 }
 
-/// Writes `stem.png` and `stem.svg`.
+/// Pixels per caption line, and a conservative width of one character at size 13.
+const CAPTION_LINE: i32 = 16;
+const CAPTION_CHAR: u32 = 7;
+
+/// The caption broken at spaces into lines that fit `width`.
+fn caption_lines(caption: &str, width: u32) -> Vec<String> {
+    let max_chars = ((width.saturating_sub(20)) / CAPTION_CHAR).max(20) as usize;
+    let mut lines: Vec<String> = Vec::new();
+    for word in caption.split(' ') {
+        match lines.last_mut() {
+            Some(line) if line.len() + 1 + word.len() <= max_chars => {
+                line.push(' ');
+                line.push_str(word);
+            }
+            _ => lines.push(word.to_owned()),
+        }
+    }
+    lines
+}
+
+fn footer_height(lines: usize) -> u32 {
+    14 + CAPTION_LINE as u32 * lines as u32
+}
+
+/// Writes `stem.png` and `stem.svg`: `size` for the content, plus the caption's lines below.
 pub fn save(stem: &Path, caption: &str, content: &Content, size: (u32, u32)) -> Result<()> {
     register_font();
-    let size = (size.0, size.1 + 30);
+    let size = (
+        size.0,
+        size.1 + footer_height(caption_lines(caption, size.0).len()),
+    );
     draw_content(
         BitMapBackend::new(&stem.with_extension("png"), size).into_drawing_area(),
         caption,
