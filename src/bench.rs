@@ -249,14 +249,19 @@ pub fn bench_train(bench: &TrainBench) -> anyhow::Result<()> {
         print!(" {:>12} {:>8}", "pytorch", "ratio");
     }
     println!();
-    for (i, row) in ours.iter().enumerate() {
+    for row in &ours {
         print!(
             "{:<12} {:>8} {:>12.0}",
             row.world, row.memory, row.steps_per_second
         );
-        if let Some(theirs) = &theirs {
-            let baseline = theirs[i].steps_per_second;
-            print!(" {baseline:>12.0} {:>7.2}x", row.steps_per_second / baseline);
+        let baseline = theirs.as_ref().and_then(|theirs| {
+            theirs
+                .iter()
+                .find(|t| t.world == row.world && t.memory == row.memory)
+        });
+        if let Some(baseline) = baseline {
+            let rate = baseline.steps_per_second;
+            print!(" {rate:>12.0} {:>7.2}x", row.steps_per_second / rate);
         }
         println!();
     }

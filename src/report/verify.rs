@@ -74,22 +74,17 @@ fn compare(
     }
 }
 
-fn clearly_below(table: &Table, panel: &str, setting: &str) -> Check {
-    compare(
-        table,
-        format!("goal hidden, {setting}: with the teacher (LAT) clearly below alone (LA)"),
-        panel,
-        ("LAT", "LA"),
-        |lat, la| {
-            (
-                lat <= CLEARLY_BELOW * la,
-                format!(
-                    "LAT {lat:.2} steps, LA {la:.2}; needs LAT <= {CLEARLY_BELOW} x LA = {:.2}",
-                    CLEARLY_BELOW * la
-                ),
-            )
-        },
-    )
+/// LAT's final steps to goal (`lat`, a curve of `panel`) clearly below LA's (`la`).
+fn clearly_below(table: &Table, claim: String, panel: &str, (lat, la): (&str, &str)) -> Check {
+    compare(table, claim, panel, (lat, la), |lat, la| {
+        (
+            lat <= CLEARLY_BELOW * la,
+            format!(
+                "LAT {lat:.2} steps, LA {la:.2}; needs LAT <= {CLEARLY_BELOW} x LA = {:.2}",
+                CLEARLY_BELOW * la
+            ),
+        )
+    })
 }
 
 fn within_margin(table: &Table, panel: &str, setting: &str) -> Check {
@@ -113,7 +108,12 @@ fn global_view_checks(table: &Table) -> Vec<Check> {
     let mut checks = Vec::new();
     for panel in panels(table) {
         let setting = format!("global view level 1, {panel}");
-        checks.push(clearly_below(table, &panel, &setting));
+        checks.push(clearly_below(
+            table,
+            format!("goal hidden, {setting}: with the teacher (LAT) clearly below alone (LA)"),
+            &panel,
+            ("LAT", "LA"),
+        ));
         checks.push(within_margin(table, &panel, &setting));
     }
     checks
@@ -145,20 +145,11 @@ fn curriculum_checks(table: &Table) -> Vec<Check> {
     let mut checks = Vec::new();
     for level in [Level::L2, Level::L3] {
         let panel = format!("level {level}");
-        checks.push(compare(
+        checks.push(clearly_below(
             table,
             format!("goal hidden, global curriculum level {level}: LAT clearly below LA"),
             &panel,
             ("LAT curriculum", "LA curriculum"),
-            |lat, la| {
-                (
-                    lat <= CLEARLY_BELOW * la,
-                    format!(
-                        "LAT {lat:.2} steps, LA {la:.2}; needs LAT <= {:.2}",
-                        CLEARLY_BELOW * la
-                    ),
-                )
-            },
         ));
         let target = TARGET_OVER_ORACLE * reference(level).oracle;
         // LA cannot reach twice the oracle on these levels (its best is the blind tour).
