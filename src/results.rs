@@ -42,44 +42,26 @@ fn key_columns(job_id: &str, labels: &[(String, String)], height: usize) -> Vec<
     columns
 }
 
+/// One column of `rows`, `value` of each.
+fn column<R, T>(name: &str, rows: &[R], value: impl Fn(&R) -> T) -> Column
+where
+    Series: NamedFrom<Vec<T>, [T]>,
+{
+    Column::new(name.into(), rows.iter().map(value).collect::<Vec<T>>())
+}
+
 pub fn episodes_frame(job_id: &str, labels: &[(String, String)], rows: &[EpisodeRow]) -> Result<DataFrame> {
     let mut columns = key_columns(job_id, labels, rows.len());
     columns.extend([
-        Column::new("stage".into(), rows.iter().map(|r| r.stage).collect::<Vec<_>>()),
-        Column::new(
-            "level".into(),
-            rows.iter().map(|r| r.level.clone()).collect::<Vec<_>>(),
-        ),
-        Column::new(
-            "global_step".into(),
-            rows.iter().map(|r| r.global_step).collect::<Vec<_>>(),
-        ),
-        Column::new(
-            "stage_step".into(),
-            rows.iter().map(|r| r.stage_step).collect::<Vec<_>>(),
-        ),
-        Column::new(
-            "episode".into(),
-            rows.iter().map(|r| r.episode).collect::<Vec<_>>(),
-        ),
-        Column::new(
-            "steps_to_goal".into(),
-            rows.iter().map(|r| r.steps_to_goal).collect::<Vec<_>>(),
-        ),
-        Column::new(
-            "success".into(),
-            rows.iter().map(|r| r.success).collect::<Vec<_>>(),
-        ),
-        Column::new(
-            "return".into(),
-            rows.iter()
-                .map(|r| if r.success { 1.0 } else { 0.0 })
-                .collect::<Vec<f64>>(),
-        ),
-        Column::new(
-            "teacher_masked".into(),
-            rows.iter().map(|r| r.teacher_masked).collect::<Vec<_>>(),
-        ),
+        column("stage", rows, |r| r.stage),
+        column("level", rows, |r| r.level.clone()),
+        column("global_step", rows, |r| r.global_step),
+        column("stage_step", rows, |r| r.stage_step),
+        column("episode", rows, |r| r.episode),
+        column("steps_to_goal", rows, |r| r.steps_to_goal),
+        column("success", rows, |r| r.success),
+        column("return", rows, |r| if r.success { 1.0 } else { 0.0 }),
+        column("teacher_masked", rows, |r| r.teacher_masked),
     ]);
     Ok(DataFrame::new(rows.len(), columns)?)
 }
@@ -91,31 +73,13 @@ pub fn evaluations_frame(
 ) -> Result<DataFrame> {
     let mut columns = key_columns(job_id, labels, rows.len());
     columns.extend([
-        Column::new("stage".into(), rows.iter().map(|r| r.stage).collect::<Vec<_>>()),
-        Column::new(
-            "level".into(),
-            rows.iter().map(|r| r.level.clone()).collect::<Vec<_>>(),
-        ),
-        Column::new(
-            "global_step".into(),
-            rows.iter().map(|r| r.global_step).collect::<Vec<_>>(),
-        ),
-        Column::new(
-            "teacher_shown".into(),
-            rows.iter().map(|r| r.teacher_shown).collect::<Vec<_>>(),
-        ),
-        Column::new(
-            "episodes".into(),
-            rows.iter().map(|r| r.episodes).collect::<Vec<_>>(),
-        ),
-        Column::new(
-            "mean_steps".into(),
-            rows.iter().map(|r| r.mean_steps).collect::<Vec<_>>(),
-        ),
-        Column::new(
-            "success_rate".into(),
-            rows.iter().map(|r| r.success_rate).collect::<Vec<_>>(),
-        ),
+        column("stage", rows, |r| r.stage),
+        column("level", rows, |r| r.level.clone()),
+        column("global_step", rows, |r| r.global_step),
+        column("teacher_shown", rows, |r| r.teacher_shown),
+        column("episodes", rows, |r| r.episodes),
+        column("mean_steps", rows, |r| r.mean_steps),
+        column("success_rate", rows, |r| r.success_rate),
     ]);
     Ok(DataFrame::new(rows.len(), columns)?)
 }

@@ -112,68 +112,49 @@ const GOOD_EXPERIMENT: &str = "view: global\nchannels: LAT\ncurriculum:\n  - { l
 #[test]
 fn bad_input_names_file_line_and_key() {
     let dir = scratch("bad");
-    let sweep = "experiment: exp.yaml\naxes:\n  channels: [LA, LAT]\n";
-
-    let e = load_error(
-        &dir,
-        "view: global\nchannels: LAT\nlerning_rate: 3\ncurriculum:\n  - { level: 1, steps: 1000 }\n",
-        sweep,
-    );
-    assert!(
-        e.contains("exp.yaml") && e.contains("lerning_rate") && e.contains("line 3"),
-        "{e}"
-    );
-
-    let e = load_error(
-        &dir,
-        GOOD_EXPERIMENT,
-        "experiment: exp.yaml\naxes:\n  channels: [LA, LTA]\n",
-    );
-    assert!(
-        e.contains("sweep.yaml") && e.contains("line 3") && e.contains("channels") && e.contains("LTA"),
-        "{e}"
-    );
-
-    let e = load_error(
-        &dir,
-        "view: global\nchannels: LAT\ncurriculum:\n  - { level: 1, steps: -5 }\n",
-        sweep,
-    );
-    assert!(
-        e.contains("exp.yaml") && e.contains("steps") && e.contains("line 4"),
-        "{e}"
-    );
-
-    let e = load_error(
-        &dir,
-        GOOD_EXPERIMENT,
-        "experiment: exp.yaml\naxes:\n  channels: []\n",
-    );
-    assert!(
-        e.contains("line 3") && e.contains("channels") && e.contains("nothing"),
-        "{e}"
-    );
-
-    let e = load_error(
-        &dir,
-        GOOD_EXPERIMENT,
-        "experiment: missing.yaml\naxes:\n  channels: [LA]\n",
-    );
-    assert!(e.contains("missing.yaml") && e.contains("line 1"), "{e}");
-
-    let e = load_error(
-        &dir,
-        GOOD_EXPERIMENT,
-        "experiment: exp.yaml\naxes:\n  learner.lr: [0.1]\n",
-    );
-    assert!(e.contains("line 3") && e.contains("lr"), "{e}");
-
-    let e = load_error(
-        &dir,
-        GOOD_EXPERIMENT,
-        "experiment: exp.yaml\naxis:\n  channels: [LA]\n",
-    );
-    assert!(e.contains("sweep.yaml") && e.contains("axis"), "{e}");
+    let two_channels = "experiment: exp.yaml\naxes:\n  channels: [LA, LAT]\n";
+    // (experiment, sweep, what the error must name)
+    let cases: [(&str, &str, &[&str]); 7] = [
+        (
+            "view: global\nchannels: LAT\nlerning_rate: 3\ncurriculum:\n  - { level: 1, steps: 1000 }\n",
+            two_channels,
+            &["exp.yaml", "lerning_rate", "line 3"],
+        ),
+        (
+            GOOD_EXPERIMENT,
+            "experiment: exp.yaml\naxes:\n  channels: [LA, LTA]\n",
+            &["sweep.yaml", "line 3", "channels", "LTA"],
+        ),
+        (
+            "view: global\nchannels: LAT\ncurriculum:\n  - { level: 1, steps: -5 }\n",
+            two_channels,
+            &["exp.yaml", "steps", "line 4"],
+        ),
+        (
+            GOOD_EXPERIMENT,
+            "experiment: exp.yaml\naxes:\n  channels: []\n",
+            &["line 3", "channels", "nothing"],
+        ),
+        (
+            GOOD_EXPERIMENT,
+            "experiment: missing.yaml\naxes:\n  channels: [LA]\n",
+            &["missing.yaml", "line 1"],
+        ),
+        (
+            GOOD_EXPERIMENT,
+            "experiment: exp.yaml\naxes:\n  learner.lr: [0.1]\n",
+            &["line 3", "lr"],
+        ),
+        (
+            GOOD_EXPERIMENT,
+            "experiment: exp.yaml\naxis:\n  channels: [LA]\n",
+            &["sweep.yaml", "axis"],
+        ),
+    ];
+    for (experiment, sweep, names) in cases {
+        let e = load_error(&dir, experiment, sweep);
+        assert!(names.iter().all(|n| e.contains(n)), "{e} should name {names:?}");
+    }
 
     // The command line exits non-zero and writes nothing.
     let runs = dir.join("runs");
