@@ -1,20 +1,18 @@
 //! Learner mechanics that need no long training: reproducibility and checkpoints.
 
 use obslearn::commands::{TrainArgs, train};
-use obslearn::learner::{Agent, Backend, LearnerConfig, NetworkConfig, checkpoint};
+use obslearn::learner::{Agent, Backend, LearnerConfig, checkpoint};
 use obslearn::world::{Channels, Level, View, WorldConfig};
+
+mod common;
+use common::{scratch, tiny_network};
 
 fn tiny(memory: usize) -> LearnerConfig {
     LearnerConfig {
         num_envs: 8,
         t_max: 5,
         memory,
-        network: NetworkConfig {
-            conv1_channels: 4,
-            conv2_channels: 4,
-            conv2_stride: 2,
-            hidden: 16,
-        },
+        network: tiny_network(),
         ..Default::default()
     }
 }
@@ -66,7 +64,7 @@ fn same_seed_same_training_different_seed_differs() {
 
 #[test]
 fn checkpoint_round_trip_and_shape_mismatch() {
-    let dir = std::env::temp_dir().join(format!("obslearn-ckpt-{}", std::process::id()));
+    let dir = scratch("checkpoint");
     let args = TrainArgs {
         world: WorldConfig::new(Level::L1, View::Global, Channels::LAG),
         learner: tiny(0),

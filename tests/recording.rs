@@ -1,8 +1,11 @@
 //! Recordings read back with rerun's own decoder.
 
-use obslearn::learner::{Agent, LearnerConfig, NetworkConfig};
+use obslearn::learner::{Agent, LearnerConfig};
 use obslearn::recording::{read_recording, record_episodes};
 use obslearn::world::{BatchEnv, Channels, Level, View, WorldConfig};
+
+mod common;
+use common::tiny_network;
 
 #[test]
 fn recording_has_the_entities_and_one_row_per_step() {
@@ -12,12 +15,7 @@ fn recording_has_the_entities_and_one_row_per_step() {
     };
     let config = LearnerConfig {
         memory: 8,
-        network: NetworkConfig {
-            conv1_channels: 4,
-            conv2_channels: 4,
-            conv2_stride: 2,
-            hidden: 16,
-        },
+        network: tiny_network(),
         ..Default::default()
     };
     let device = burn::prelude::Device::flex();

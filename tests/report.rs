@@ -1,19 +1,9 @@
 //! Every figure drawn from small sweeps shaped like the paper's: files, sizes, tables.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::Path;
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn obslearn(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_obslearn"))
-        .args(args)
-        .current_dir(repo())
-        .output()
-        .unwrap()
-}
+mod common;
+use common::{obslearn, scratch};
 
 fn png_size(path: &Path) -> (u32, u32) {
     let bytes = std::fs::read(path).unwrap();
@@ -75,7 +65,7 @@ fn draw(figure: &str, sweep: &str, runs: &Path, out: &Path) {
 
 #[test]
 fn every_figure_is_drawn_with_its_table() {
-    let root = std::env::temp_dir().join(format!("obslearn-report-{}", std::process::id()));
+    let root = scratch("report");
     let (runs, out) = (root.join("runs"), root.join("reports"));
 
     let missing = obslearn(&[

@@ -9,13 +9,8 @@ use obslearn::sweep::collect::collect;
 use obslearn::sweep::load_sweep;
 use polars::prelude::*;
 
-fn obslearn(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_obslearn"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .unwrap()
-}
+mod common;
+use common::{obslearn, repo, scratch};
 
 #[test]
 #[ignore = "needs a running Slurm; run through .ci/slurm-test.sh"]
@@ -24,13 +19,9 @@ fn slurm_array_matches_a_local_run() {
         std::env::var("OBSLEARN_SLURM").is_ok(),
         "run through .ci/slurm-test.sh"
     );
-    let root = std::env::temp_dir().join(format!("obslearn-slurm-{}", std::process::id()));
+    let root = scratch("slurm");
     let (local, cluster): (PathBuf, PathBuf) = (root.join("local"), root.join("cluster"));
-    let sweep = load_sweep(
-        &PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("sweeps/smoke.yaml"),
-        None,
-    )
-    .unwrap();
+    let sweep = load_sweep(&repo().join("sweeps/smoke.yaml"), None).unwrap();
 
     let out = obslearn(&[
         "sweep",

@@ -1,7 +1,7 @@
 //! Sweeps: expansion, bad input, resume after a kill, the collected table.
 
 use std::fs;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
@@ -11,24 +11,8 @@ use obslearn::sweep::job::{JobState, job_dir, job_state};
 use obslearn::sweep::load_sweep;
 use polars::prelude::*;
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("obslearn-test-{name}-{}", std::process::id()));
-    let _ = fs::remove_dir_all(&dir);
-    fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn obslearn(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_obslearn"))
-        .args(args)
-        .current_dir(repo())
-        .output()
-        .unwrap()
-}
+mod common;
+use common::{obslearn, repo, scratch};
 
 #[test]
 fn expansion_counts_and_stable_ids() {
