@@ -197,7 +197,7 @@ pub fn print_job_table(sweep: &crate::sweep::Sweep, runs_dir: &Path) {
 /// `obslearn sweep`: runs the jobs not done; an error if any failed.
 pub fn run_sweep(sweep: &crate::sweep::Sweep, runs_dir: &Path, parallel: usize) -> Result<()> {
     let started = std::time::Instant::now();
-    let summary = crate::sweep::launcher::run_sweep(sweep, runs_dir, parallel, true)?;
+    let summary = crate::sweep::launcher::run_sweep(sweep, runs_dir, parallel)?;
     println!(
         "sweep {}: {} done, {} skipped (already done), {} failed, in {:.1} s",
         sweep.name,

@@ -6,13 +6,13 @@ use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
 use super::job::{JobProgress, JobState, job_dir, job_state, mark_failed};
-use super::spec::Sweep;
+use super::spec::{Job, Sweep};
 
 #[derive(Debug, Default, Clone, PartialEq)]
 pub struct Summary {
@@ -62,14 +62,20 @@ fn spawn(sweep: &Sweep, index: usize, runs_dir: &Path, log: &Path) -> Result<Chi
     })
 }
 
+/// `channels=LA memory=0 seed=1`.
+fn labels_line(job: &Job) -> String {
+    let labels: Vec<String> = job.labels.iter().map(|(k, v)| format!("{k}={v}")).collect();
+    labels.join(" ")
+}
+
 fn bar_style(template: &str) -> ProgressStyle {
     ProgressStyle::with_template(template)
         .expect("valid template")
         .progress_chars("=> ")
 }
 
-/// Runs every job of `sweep` not yet done, `parallel` at a time.
-pub fn run_sweep(sweep: &Sweep, runs_dir: &Path, parallel: usize, show_progress: bool) -> Result<Summary> {
+/// Runs every job of `sweep` not yet done, `parallel` at a time, with progress on stderr.
+pub fn run_sweep(sweep: &Sweep, runs_dir: &Path, parallel: usize) -> Result<Summary> {
     let mut summary = Summary::default();
     let mut queue = VecDeque::new();
     for job in &sweep.jobs {
@@ -85,17 +91,31 @@ pub fn run_sweep(sweep: &Sweep, runs_dir: &Path, parallel: usize, show_progress:
             _ => queue.push_back(job),
         }
     }
-    let multi = if show_progress {
-        MultiProgress::new()
-    } else {
-        MultiProgress::with_draw_target(indicatif::ProgressDrawTarget::hidden())
-    };
+    // indicatif hides the bars when stderr is not a terminal.
+    let multi = MultiProgress::new();
     let total_steps: u64 = queue.iter().map(|j| j.config.total_steps()).sum();
     let overall = multi.add(ProgressBar::new(total_steps.max(1)));
     overall.set_style(bar_style("sweep {prefix} [{bar:30}] {percent}% {msg} eta {eta}"));
     overall.set_prefix(sweep.name.clone());
+    // A line per finished job: above the bars on a terminal, alone in a log file (bars hidden).
+    let say = |line: String| {
+        if multi.is_hidden() {
+            eprintln!("{line}");
+        } else {
+            let _ = multi.println(line);
+        }
+    };
+    if multi.is_hidden() {
+        say(format!(
+            "sweep {}: {} jobs to run, {} at a time, {} already done",
+            sweep.name,
+            queue.len(),
+            parallel.max(1),
+            summary.skipped
+        ));
+    }
     let finished_steps = Arc::new(Mutex::new(0u64));
-    let mut running: Vec<(usize, Child, PathBuf, std::thread::JoinHandle<()>)> = Vec::new();
+    let mut running: Vec<(usize, Child, PathBuf, Instant, std::thread::JoinHandle<()>)> = Vec::new();
     let mut pending = queue.len();
     loop {
         while running.len() < parallel.max(1) && !queue.is_empty() {
@@ -107,8 +127,7 @@ pub fn run_sweep(sweep: &Sweep, runs_dir: &Path, parallel: usize, show_progress:
             let stdout = child.stdout.take().expect("piped stdout");
             let bar = multi.add(ProgressBar::new(job.config.total_steps().max(1)));
             bar.set_style(bar_style("  job {prefix} [{bar:25}] {pos}/{len} {msg}"));
-            let label: Vec<String> = job.labels.iter().map(|(k, v)| format!("{k}={v}")).collect();
-            bar.set_prefix(format!("{:>3} {}", job.index, label.join(" ")));
+            bar.set_prefix(format!("{:>3} {}", job.index, labels_line(job)));
             let (overall, finished_steps) = (overall.clone(), finished_steps.clone());
             let reader = std::thread::spawn(move || {
                 for line in BufReader::new(stdout).lines().map_while(Result::ok) {
@@ -121,23 +140,25 @@ pub fn run_sweep(sweep: &Sweep, runs_dir: &Path, parallel: usize, show_progress:
                 }
                 bar.finish_and_clear();
             });
-            running.push((job.index, child, dir, reader));
+            running.push((job.index, child, dir, Instant::now(), reader));
         }
         if running.is_empty() {
             break;
         }
         std::thread::sleep(Duration::from_millis(100));
         let mut still = Vec::new();
-        for (index, mut child, dir, reader) in running {
+        for (index, mut child, dir, started, reader) in running {
             match child.try_wait()? {
-                None => still.push((index, child, dir, reader)),
+                None => still.push((index, child, dir, started, reader)),
                 Some(status) => {
                     let _ = reader.join();
                     pending -= 1;
                     let job = &sweep.jobs[index];
                     *finished_steps.lock().expect("counter") += job.config.total_steps();
-                    if status.success() {
+                    let wall = started.elapsed().as_secs_f64();
+                    let outcome = if status.success() {
                         summary.done += 1;
+                        format!("{} steps in {wall:.0} s", job.config.total_steps())
                     } else {
                         let log = std::fs::read_to_string(dir.join("stderr.log")).unwrap_or_default();
                         let why = log
@@ -150,13 +171,16 @@ pub fn run_sweep(sweep: &Sweep, runs_dir: &Path, parallel: usize, show_progress:
                             &dir,
                             &format!("{why}\n(exit status {status}; full log in stderr.log)\n"),
                         )?;
-                        summary.failed.push((index, why));
-                    }
-                    overall.set_message(format!(
+                        summary.failed.push((index, why.clone()));
+                        format!("FAILED: {why}")
+                    };
+                    let counts = format!(
                         "{} done, {} failed, {pending} to go",
                         summary.done,
                         summary.failed.len()
-                    ));
+                    );
+                    say(format!("job {index} ({}): {outcome}; {counts}", labels_line(job)));
+                    overall.set_message(counts);
                 }
             }
         }
