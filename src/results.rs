@@ -42,6 +42,25 @@ fn key_columns(job_id: &str, labels: &[(String, String)], height: usize) -> Vec<
     columns
 }
 
+/// `frame` with its key columns (job id and the labels named `old_labels`) replaced by
+/// `job_id` and `labels`: a finished job's table adopted by another sweep with the same config.
+pub fn relabel(
+    frame: &DataFrame,
+    old_labels: &[String],
+    job_id: &str,
+    labels: &[(String, String)],
+) -> Result<DataFrame> {
+    let mut columns = key_columns(job_id, labels, frame.height());
+    columns.extend(
+        frame
+            .columns()
+            .iter()
+            .filter(|c| c.name() != "job_id" && !old_labels.iter().any(|l| l == c.name().as_str()))
+            .cloned(),
+    );
+    Ok(DataFrame::new(frame.height(), columns)?)
+}
+
 /// One column of `rows`, `value` of each.
 fn column<R, T>(name: &str, rows: &[R], value: impl Fn(&R) -> T) -> Column
 where

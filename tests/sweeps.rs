@@ -286,3 +286,63 @@ fn killed_sweep_resumes_and_matches_an_uninterrupted_run() {
     let repaired = collect(&sweep, &runs).unwrap();
     assert!(sorted_episodes(repaired.episodes).equals(&sorted_episodes(expected.episodes)));
 }
+
+/// Sweep `name` in `dir`: the smoke experiment, `axes` as YAML lines, seed 2.
+fn write_sweep(dir: &Path, name: &str, axes: &str) -> std::path::PathBuf {
+    let path = dir.join(format!("{name}.yaml"));
+    let experiment = repo().join("experiments/smoke.yaml");
+    fs::write(
+        &path,
+        format!("experiment: {}\naxes:\n{axes}seeds: [2]\n", experiment.display()),
+    )
+    .unwrap();
+    path
+}
+
+#[test]
+fn a_job_finished_in_another_sweep_is_copied_not_rerun() {
+    let dir = scratch("twins");
+    let runs = dir.join("runs");
+    let first = write_sweep(&dir, "first", "  channels: [LAT]\n");
+    // Same config (memory 0 is the default), other labels, one job more.
+    let second = write_sweep(&dir, "second", "  memory: [0]\n  channels: [LA, LAT]\n");
+    let sweep = |path: &Path| {
+        let out = obslearn(&[
+            "sweep",
+            path.to_str().unwrap(),
+            "--runs-dir",
+            runs.to_str().unwrap(),
+        ]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    assert!(sweep(&first).contains("1 done"));
+    let said = sweep(&second);
+    assert!(said.contains("1 done") && said.contains("1 copied"), "{said}");
+
+    let first = collect(&load_sweep(&first, None).unwrap(), &runs).unwrap();
+    let second = collect(&load_sweep(&second, None).unwrap(), &runs).unwrap();
+    let copied = second
+        .episodes
+        .clone()
+        .lazy()
+        .filter(col("channels").eq(lit("LAT")))
+        .collect()
+        .unwrap();
+    assert_eq!(copied.column("memory").unwrap().str().unwrap().get(0), Some("0"));
+    let data = [
+        "global_step",
+        "episode",
+        "steps_to_goal",
+        "success",
+        "teacher_masked",
+    ];
+    assert!(
+        copied
+            .select(data)
+            .unwrap()
+            .equals(&first.episodes.select(data).unwrap())
+    );
+    // The copy is a finished job of its own: its files verify, so a rerun skips it.
+    assert!(sweep(&dir.join("second.yaml")).contains("0 done, 2 skipped"));
+}

@@ -18,7 +18,9 @@ use super::spec::{Job, Sweep};
 use crate::learner::evaluate::evaluate;
 use crate::learner::trainer::RecentEpisodes;
 use crate::learner::{Agent, StageSpec, backend, checkpoint, train_stage};
-use crate::results::{EpisodeRow, EvaluationRow, episodes_frame, evaluations_frame, write_parquet};
+use crate::results::{
+    EpisodeRow, EvaluationRow, episodes_frame, evaluations_frame, read_parquet, relabel, write_parquet,
+};
 use crate::world::{BatchEnv, Rng};
 
 pub const EPISODES_FILE: &str = "episodes.parquet";
@@ -241,7 +243,80 @@ fn hostname() -> String {
         .unwrap_or_else(|_| "unknown".into())
 }
 
-/// Runs (or resumes) `job`; `report` hears progress. Finished jobs return at once.
+/// A finished job with `job`'s config (so the same id) in another sweep's folder under `runs_dir`.
+fn finished_twin(runs_dir: &Path, sweep: &Sweep, job: &Job) -> Option<PathBuf> {
+    let mut sweeps: Vec<PathBuf> = fs::read_dir(runs_dir)
+        .ok()?
+        .filter_map(|e| Some(e.ok()?.path()))
+        .collect();
+    sweeps.sort();
+    sweeps
+        .into_iter()
+        .filter(|s| s.file_name() != Some(sweep.name.as_ref()))
+        .map(|s| s.join(&job.id))
+        .find(|twin| twin.join("DONE").exists() && config_matches(twin, job).unwrap_or(false))
+}
+
+/// Copies a finished twin of `job` from another sweep (`finished_twin`) into `job`'s folder, its
+/// tables relabelled with this sweep's labels, and marks the job done. Training is deterministic
+/// given the config, so this is what running the job would write. Returns the twin, or `None`
+/// when there is none or the job has already started here.
+pub fn adopt_twin(runs_dir: &Path, sweep: &Sweep, job: &Job) -> Result<Option<PathBuf>> {
+    let Some(twin) = finished_twin(runs_dir, sweep, job) else {
+        return Ok(None);
+    };
+    let dir = job_dir(runs_dir, sweep, job);
+    fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let _lock = lock(&dir)?;
+    if dir.join("config.json").exists() && (!config_matches(&dir, job)? || dir.join("DONE").exists()) {
+        return Ok(None);
+    }
+    if !read_progress(&dir).is_ok_and(|p| p.stages.is_empty()) {
+        return Ok(None);
+    }
+    write_atomic(
+        &dir.join("config.json"),
+        &serde_json::to_vec_pretty(&stored_config(sweep, job))?,
+    )?;
+    let twin_config: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(twin.join("config.json"))?)?;
+    let twin_labels: Vec<String> =
+        serde_json::from_value::<Vec<(String, String)>>(twin_config["labels"].clone())?
+            .into_iter()
+            .map(|(axis, _)| axis)
+            .collect();
+    let mut progress = ProgressFile::default();
+    for k in 0..job.config.curriculum.len() {
+        let (from, to) = (stage_dir(&twin, k), stage_dir(&dir, k));
+        fs::create_dir_all(&to)?;
+        let mut files = Vec::new();
+        for name in files_under(&from)? {
+            let target = to.join(&name);
+            if let Some(parent) = target.parent() {
+                fs::create_dir_all(parent)?;
+            }
+            if name == Path::new(EPISODES_FILE) || name == Path::new(EVALUATIONS_FILE) {
+                let table = read_parquet(&from.join(&name))?;
+                write_parquet(&mut relabel(&table, &twin_labels, &job.id, &job.labels)?, &target)?;
+            } else {
+                fs::copy(from.join(&name), &target)
+                    .with_context(|| format!("copying into {}", target.display()))?;
+            }
+            files.push((name.to_string_lossy().into_owned(), sha256_file(&target)?));
+        }
+        progress.stages.push(files);
+    }
+    write_atomic(&dir.join("progress.json"), &serde_json::to_vec_pretty(&progress)?)?;
+    let mut manifest: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(twin.join("manifest.json"))?)?;
+    manifest["copied_from"] = json!(twin.display().to_string());
+    write_atomic(&dir.join("manifest.json"), &serde_json::to_vec_pretty(&manifest)?)?;
+    write_atomic(&dir.join("DONE"), b"done\n")?;
+    Ok(Some(twin))
+}
+
+/// Runs (or resumes) `job`; `report` hears progress. Finished jobs return at once, and a job
+/// finished in another sweep of `runs_dir` is copied from there (`adopt_twin`).
 pub fn run_job(
     sweep: &Sweep,
     job: &Job,
@@ -249,6 +324,10 @@ pub fn run_job(
     report: &mut dyn FnMut(&JobProgress),
     say: &mut dyn FnMut(String),
 ) -> Result<()> {
+    if let Some(twin) = adopt_twin(runs_dir, sweep, job)? {
+        say(format!("copied the same job, finished in {}", twin.display()));
+        return Ok(());
+    }
     let dir = job_dir(runs_dir, sweep, job);
     fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let _lock = lock(&dir)?;

@@ -11,13 +11,15 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
-use super::job::{JobProgress, JobState, job_dir, job_state, mark_failed};
+use super::job::{JobProgress, JobState, adopt_twin, job_dir, job_state, mark_failed};
 use super::spec::{Job, Sweep};
 
 #[derive(Debug, Default, Clone, PartialEq)]
 pub struct Summary {
     pub done: usize,
     pub skipped: usize,
+    /// Finished in another sweep of the runs folder with the same config, copied from there.
+    pub copied: usize,
     pub failed: Vec<(usize, String)>,
 }
 
@@ -88,6 +90,7 @@ pub fn run_sweep(sweep: &Sweep, runs_dir: &Path, parallel: usize) -> Result<Summ
                     job_dir(runs_dir, sweep, job).display()
                 ),
             )),
+            JobState::Pending if adopt_twin(runs_dir, sweep, job)?.is_some() => summary.copied += 1,
             _ => queue.push_back(job),
         }
     }
@@ -107,11 +110,12 @@ pub fn run_sweep(sweep: &Sweep, runs_dir: &Path, parallel: usize) -> Result<Summ
     };
     if multi.is_hidden() {
         say(format!(
-            "sweep {}: {} jobs to run, {} at a time, {} already done",
+            "sweep {}: {} jobs to run, {} at a time, {} already done, {} copied from other sweeps",
             sweep.name,
             queue.len(),
             parallel.max(1),
-            summary.skipped
+            summary.skipped,
+            summary.copied
         ));
     }
     let finished_steps = Arc::new(Mutex::new(0u64));
