@@ -346,3 +346,31 @@ fn a_job_finished_in_another_sweep_is_copied_not_rerun() {
     // The copy is a finished job of its own: its files verify, so a rerun skips it.
     assert!(sweep(&dir.join("second.yaml")).contains("0 done, 2 skipped"));
 }
+
+#[test]
+fn a_sweep_survives_its_binary_being_replaced() {
+    let dir = scratch("rebuilt");
+    let exe = dir.join("obslearn");
+    fs::copy(env!("CARGO_BIN_EXE_obslearn"), &exe).unwrap();
+    let runs = dir.join("runs");
+    let child = Command::new(&exe)
+        .args([
+            "sweep",
+            "sweeps/smoke.yaml",
+            "--jobs",
+            "2",
+            "--runs-dir",
+            runs.to_str().unwrap(),
+        ])
+        .current_dir(repo())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // As `cargo build` does while a sweep runs: the file goes away before the second round.
+    std::thread::sleep(Duration::from_millis(500));
+    fs::remove_file(&exe).unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("4 done"));
+}

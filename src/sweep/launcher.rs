@@ -39,7 +39,13 @@ pub fn run_job_args(sweep: &Sweep, index: usize, runs_dir: &Path) -> Vec<String>
 }
 
 fn spawn(sweep: &Sweep, index: usize, runs_dir: &Path, log: &Path) -> Result<Child> {
-    let exe = std::env::current_exe().context("finding the obslearn executable")?;
+    // On Linux /proc/self/exe is this very binary even after the file was rebuilt or deleted
+    // (current_exe would then name a missing file), so every job runs the launcher's code.
+    let exe = if cfg!(target_os = "linux") {
+        PathBuf::from("/proc/self/exe")
+    } else {
+        std::env::current_exe().context("finding the obslearn executable")?
+    };
     let stderr = std::fs::File::create(log).with_context(|| format!("creating {}", log.display()))?;
     let mut command = Command::new(&exe);
     command
@@ -58,7 +64,7 @@ fn spawn(sweep: &Sweep, index: usize, runs_dir: &Path, log: &Path) -> Result<Chi
     }
     command.spawn().with_context(|| {
         format!(
-            "starting a job process ({}); if obslearn was rebuilt or moved while the sweep ran, run the sweep again: it resumes",
+            "starting a job process ({}); run the sweep again: it resumes",
             exe.display()
         )
     })
