@@ -5,7 +5,9 @@ curriculum:
   - { level: 1, steps: 1000000 }
 learner:
   algorithm: a2c
-  num_envs: 64
+  # 16 envs x t_max 20 = 320 steps per update, as the paper's 16 A3C workers. 64 envs ran at the
+  # same steps/s but learned about 4x slower per step (4x fewer updates).
+  num_envs: 16
   t_max: 20
   learning_rate: 0.0007
   beta: 0.01

@@ -8,6 +8,7 @@ curriculum:
   - { level: 2, steps: 1000000 }
   - { level: 3, steps: 1000000 }
 learner:
+  num_envs: 16
   memory: 32
   learning_rate: 0.0007
 evaluation: { every: 100000, episodes: 100 }

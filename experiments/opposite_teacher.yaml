@@ -6,6 +6,7 @@ teacher: { goal: opposite }
 curriculum:
   - { level: 1, steps: 1000000 }
 learner:
+  num_envs: 16
   memory: 0
   learning_rate: 0.0007
 evaluation: { every: 100000, episodes: 100 }

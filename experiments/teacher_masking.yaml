@@ -10,6 +10,7 @@ curriculum:
   - { level: 3, steps: 1000000 }
   - { level: 3, steps: 1000000, masking: [0.25, 0.5, 0.75, 1.0] }
 learner:
+  num_envs: 16
   memory: 32
   learning_rate: 0.0007
 evaluation: { every: 100000, episodes: 100 }

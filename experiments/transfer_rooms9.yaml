@@ -9,6 +9,7 @@ curriculum:
   - { level: 3, steps: 1000000 }
   - { level: rooms9, learn: false }
 learner:
+  num_envs: 16
   memory: 32
   learning_rate: 0.0007
 evaluation: { every: 100000, episodes: 100 }

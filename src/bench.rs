@@ -92,6 +92,7 @@ pub struct TrainBench {
     pub threads: usize,
     pub runs: usize,
     pub steps: u64,
+    pub num_envs: usize,
     /// Identical benchmark processes at once; their figures add up (the sweep-level figure).
     pub jobs: usize,
     /// Also run `benches/pytorch_baseline.py` with this Python, the same shapes and threads.
@@ -129,6 +130,7 @@ fn obslearn_rows(bench: &TrainBench) -> anyhow::Result<Vec<TrainRow>> {
         for memory in BENCH_MEMORIES {
             let learner = crate::learner::LearnerConfig {
                 memory,
+                num_envs: bench.num_envs,
                 ..Default::default()
             };
             rows.push(TrainRow {
@@ -150,7 +152,7 @@ fn pytorch_command(bench: &TrainBench, python: &str) -> std::process::Command {
         format!("--threads={}", bench.threads),
         format!("--runs={}", bench.runs),
         format!("--steps={}", bench.steps),
-        format!("--batch={}", defaults.num_envs),
+        format!("--batch={}", bench.num_envs),
         format!("--t-max={}", defaults.t_max),
     ]);
     for (name, world) in bench_worlds() {
@@ -170,6 +172,7 @@ fn obslearn_command(bench: &TrainBench) -> anyhow::Result<std::process::Command>
         format!("--threads={}", bench.threads),
         format!("--runs={}", bench.runs),
         format!("--steps={}", bench.steps),
+        format!("--num-envs={}", bench.num_envs),
     ]);
     Ok(command)
 }
@@ -232,7 +235,7 @@ pub fn bench_train(bench: &TrainBench) -> anyhow::Result<()> {
     let defaults = crate::learner::LearnerConfig::default();
     println!(
         "training throughput (A2C, {} envs, t_max {}, flex backend), env-steps/s: {} job(s) at once, {} thread(s) each, median of {} runs of {} steps{}",
-        defaults.num_envs,
+        bench.num_envs,
         defaults.t_max,
         bench.jobs,
         bench.threads,

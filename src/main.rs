@@ -229,6 +229,9 @@ enum BenchCommand {
         /// Environment steps per run.
         #[arg(long, default_value_t = 25_600)]
         steps: u64,
+        /// Environments stepped together (A2C's batch; one update per `t_max` steps of all of them).
+        #[arg(long, default_value_t = 64)]
+        num_envs: usize,
         /// Run this many benchmark processes at once and add up their figures: the throughput of
         /// a sweep running that many jobs (e.g. `--jobs 2 --threads 1` on a 2-core machine).
         #[arg(long, default_value_t = 1)]
@@ -409,6 +412,7 @@ fn main() -> ExitCode {
                     threads,
                     runs,
                     steps,
+                    num_envs,
                     jobs,
                     vs_pytorch,
                     python,
@@ -418,6 +422,7 @@ fn main() -> ExitCode {
             threads,
             runs,
             steps,
+            num_envs,
             jobs: jobs.max(1),
             pytorch: vs_pytorch.then_some(python),
             json,
