@@ -117,6 +117,9 @@ pub fn train(args: &TrainArgs, show_progress: bool) -> Result<TrainSummary> {
     );
     let mut recent = RecentEpisodes::new(500);
     let (mut episodes, mut rate) = (0usize, 0.0);
+    // Without a terminal the bar is hidden: a line per tenth of the run instead.
+    let lines = show_progress && bar.is_hidden();
+    let mut next_line = args.steps / 10;
     train_stage(&mut agent, &stage, &mut |p| {
         for e in p.episodes {
             recent.push(e);
@@ -124,13 +127,18 @@ pub fn train(args: &TrainArgs, show_progress: bool) -> Result<TrainSummary> {
         episodes += p.episodes.len();
         rate = p.steps_per_second;
         bar.set_position(p.stage_step);
-        bar.set_message(format!(
+        let message = format!(
             "{rate:.0} steps/s, last {} episodes: {:.1} steps, {:.0}% success, entropy {:.2}",
             recent.len(),
             recent.mean_steps(),
             100.0 * recent.success_rate(),
             p.stats.entropy
-        ));
+        );
+        if lines && p.stage_step >= next_line {
+            eprintln!("{}/{} steps: {message}", p.stage_step, args.steps);
+            next_line += args.steps / 10;
+        }
+        bar.set_message(message);
         true
     })?;
     bar.finish();
