@@ -35,7 +35,7 @@ fn expansion_counts_and_stable_ids() {
     );
     assert_eq!(a.jobs[4].config.learner.memory, 32);
     assert_eq!(
-        a.jobs[0].config.curriculum[0].steps, 400_000,
+        a.jobs[0].config.curriculum[0].steps, 250_000,
         "quick profile scales the steps"
     );
     let paper = load_sweep(&path, Some("paper")).unwrap();
