@@ -173,5 +173,29 @@ fn every_figure_is_drawn_with_its_table() {
         "{shown} against the table's {lat_mean}"
     );
     assert_eq!(verify.status.success(), !text.contains("FAIL"), "{text}");
+
+    // A sweep with a job not done is not judged on the seeds that are there.
+    let masking = runs.join("teacher_masking");
+    let job = std::fs::read_dir(&masking)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.join("DONE").exists())
+        .expect("a finished masking job");
+    std::fs::remove_file(job.join("DONE")).unwrap();
+    let verify = obslearn(&[
+        "verify",
+        "--sweeps-dir",
+        "tests/fixtures",
+        "--runs-dir",
+        runs.to_str().unwrap(),
+    ]);
+    let text = String::from_utf8_lossy(&verify.stdout);
+    assert!(!verify.status.success());
+    assert!(
+        text.contains("NOT RUN  the findings of tests/fixtures/teacher_masking.yaml")
+            && text.contains("jobs are not done"),
+        "{text}"
+    );
+    assert!(!text.contains("after the masking curriculum"), "{text}");
     let _ = std::fs::remove_dir_all(root);
 }

@@ -7,6 +7,8 @@ use std::path::Path;
 use anyhow::Result;
 
 use super::{CurveSummary, Table, figure_table};
+use crate::sweep::job::{JobState, job_dir, job_state};
+use crate::sweep::load_sweep;
 use crate::world::Level;
 use crate::world::reference::reference;
 
@@ -266,11 +268,38 @@ const FINDINGS: [(&str, &str, Checks); 5] = [
     ("masking", "teacher_masking.yaml", masking_checks),
 ];
 
-/// Every check, from the sweeps in `sweeps_dir` and their results under `runs_dir`.
+/// How many jobs of the sweep in `file` are not done under `runs_dir`.
+fn jobs_not_done(file: &Path, runs_dir: &Path, profile: Option<&str>) -> Result<(usize, usize)> {
+    let sweep = load_sweep(file, profile)?;
+    let not_done = sweep
+        .jobs
+        .iter()
+        .filter(|job| job_state(&job_dir(runs_dir, &sweep, job), job) != JobState::Done)
+        .count();
+    Ok((not_done, sweep.jobs.len()))
+}
+
+/// Every check, from the sweeps in `sweeps_dir` and their results under `runs_dir`. A sweep
+/// with jobs not done yet is not checked: a finding is judged on every seed and variant.
 pub fn verify(sweeps_dir: &Path, runs_dir: &Path, profile: Option<&str>) -> Vec<Check> {
     let mut checks = Vec::new();
     for (figure, file, checks_of) in FINDINGS {
         let sweep = sweeps_dir.join(file);
+        if let Ok((not_done, jobs)) = jobs_not_done(&sweep, runs_dir, profile)
+            && not_done > 0
+        {
+            checks.push(Check {
+                claim: format!("the findings of {}", sweep.display()),
+                evidence: String::new(),
+                outcome: Outcome::NotRun(format!(
+                    "{not_done} of its {jobs} jobs are not done under {}; finish them (the sweep resumes):\n  obslearn sweep {}{}",
+                    runs_dir.display(),
+                    sweep.display(),
+                    profile.map(|p| format!(" --profile {p}")).unwrap_or_default()
+                )),
+            });
+            continue;
+        }
         match figure_table(figure, Some(&sweep), runs_dir, profile, None) {
             Ok(table) => checks.extend(checks_of(&table)),
             Err(e) => checks.push(Check {
