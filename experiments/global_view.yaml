@@ -6,7 +6,8 @@ curriculum:
 learner:
   algorithm: a2c
   # 16 envs x t_max 20 = 320 steps per update, as the paper's 16 A3C workers. 64 envs ran at the
-  # same steps/s but learned about 4x slower per step (4x fewer updates).
+  # same steps/s but learned far slower per step (4x fewer updates): feed-forward LAT reached
+  # 44.6 steps to goal after 400k steps with 64, 17.7 after 250k with 16.
   num_envs: 16
   t_max: 20
   learning_rate: 0.0007
