@@ -12,5 +12,5 @@ axes:
 seeds: [1, 2, 3]
 default_profile: quick
 profiles:
-  quick: { steps_scale: 0.15 }
+  quick: { steps_scale: 0.3 }
   paper: { steps_scale: 1.0 }
