@@ -1,7 +1,7 @@
-# Teacher-masking curriculum: does the learner become autonomous?
+# Teacher-masking curriculum: does the learner become autonomous? (LAGT: it sees the goal plane.)
 experiment: ../experiments/teacher_masking.yaml
 axes:
-  channels: [LAT]
+  channels: [LAGT]
 seeds: [1, 2, 3]
 default_profile: quick
 profiles:
