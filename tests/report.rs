@@ -63,6 +63,17 @@ fn draw(figure: &str, sweep: &str, runs: &Path, out: &Path) {
     );
 }
 
+/// `obslearn verify` over the fixture sweeps' results in `runs`.
+fn verify_fixtures(runs: &Path) -> std::process::Output {
+    obslearn(&[
+        "verify",
+        "--sweeps-dir",
+        "tests/fixtures",
+        "--runs-dir",
+        runs.to_str().unwrap(),
+    ])
+}
+
 #[test]
 fn every_figure_is_drawn_with_its_table() {
     let root = scratch("report");
@@ -135,13 +146,7 @@ fn every_figure_is_drawn_with_its_table() {
 
     // The findings as checks over the same small runs: every claim is there with the numbers
     // of the figures' tables, and the exit status follows the outcomes.
-    let verify = obslearn(&[
-        "verify",
-        "--sweeps-dir",
-        "tests/fixtures",
-        "--runs-dir",
-        runs.to_str().unwrap(),
-    ]);
+    let verify = verify_fixtures(&runs);
     let text = String::from_utf8_lossy(&verify.stdout);
     let lines: Vec<&str> = text.lines().collect();
     let claims = lines
@@ -182,13 +187,7 @@ fn every_figure_is_drawn_with_its_table() {
         .find(|p| p.join("DONE").exists())
         .expect("a finished masking job");
     std::fs::remove_file(job.join("DONE")).unwrap();
-    let verify = obslearn(&[
-        "verify",
-        "--sweeps-dir",
-        "tests/fixtures",
-        "--runs-dir",
-        runs.to_str().unwrap(),
-    ]);
+    let verify = verify_fixtures(&runs);
     let text = String::from_utf8_lossy(&verify.stdout);
     assert!(!verify.status.success());
     assert!(

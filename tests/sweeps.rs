@@ -180,6 +180,24 @@ fn run_smoke(runs: &Path) {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
 }
 
+/// Starts the smoke sweep with `exe` in the background, its output piped (it is a few lines).
+fn start_smoke(exe: &Path, runs: &Path) -> std::process::Child {
+    Command::new(exe)
+        .args([
+            "sweep",
+            "sweeps/smoke.yaml",
+            "--jobs",
+            "2",
+            "--runs-dir",
+            runs.to_str().unwrap(),
+        ])
+        .current_dir(repo())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
 #[test]
 fn killed_sweep_resumes_and_matches_an_uninterrupted_run() {
     let sweep = load_sweep(&repo().join("sweeps/smoke.yaml"), None).unwrap();
@@ -218,20 +236,7 @@ fn killed_sweep_resumes_and_matches_an_uninterrupted_run() {
 
     // Kill the launcher once the first stage of some job is on disk.
     let runs = scratch("killed");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_obslearn"))
-        .args([
-            "sweep",
-            "sweeps/smoke.yaml",
-            "--jobs",
-            "2",
-            "--runs-dir",
-            runs.to_str().unwrap(),
-        ])
-        .current_dir(repo())
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = start_smoke(Path::new(env!("CARGO_BIN_EXE_obslearn")), &runs);
     let deadline = Instant::now() + Duration::from_secs(300);
     let first_stage_done = || {
         sweep
@@ -353,20 +358,7 @@ fn a_sweep_survives_its_binary_being_replaced() {
     let exe = dir.join("obslearn");
     fs::copy(env!("CARGO_BIN_EXE_obslearn"), &exe).unwrap();
     let runs = dir.join("runs");
-    let child = Command::new(&exe)
-        .args([
-            "sweep",
-            "sweeps/smoke.yaml",
-            "--jobs",
-            "2",
-            "--runs-dir",
-            runs.to_str().unwrap(),
-        ])
-        .current_dir(repo())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = start_smoke(&exe, &runs);
     // As `cargo build` does while a sweep runs: the file goes away before the second round.
     std::thread::sleep(Duration::from_millis(500));
     fs::remove_file(&exe).unwrap();
