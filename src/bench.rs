@@ -80,7 +80,7 @@ pub fn train_steps_per_second(
             seed: run as u64,
         };
         let start = Instant::now();
-        train_stage(&mut agent, &stage, &mut |_| true)?;
+        train_stage(&mut agent, &stage, None, &mut |_| true)?;
         rates.push(agent.global_step as f64 / start.elapsed().as_secs_f64());
     }
     Ok(median(rates))

@@ -120,7 +120,7 @@ pub fn train(args: &TrainArgs, show_progress: bool) -> Result<TrainSummary> {
     // Without a terminal the bar is hidden: a line per tenth of the run instead.
     let lines = show_progress && bar.is_hidden();
     let mut next_line = args.steps / 10;
-    train_stage(&mut agent, &stage, &mut |p| {
+    train_stage(&mut agent, &stage, None, &mut |p| {
         for e in p.episodes {
             recent.push(e);
         }

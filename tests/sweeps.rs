@@ -198,6 +198,17 @@ fn start_smoke(exe: &Path, runs: &Path) -> std::process::Child {
         .unwrap()
 }
 
+/// Starts the smoke sweep into `runs` and SIGKILLs it as soon as `now` holds.
+fn kill_smoke_when(runs: &Path, now: impl Fn() -> bool) {
+    let mut child = start_smoke(Path::new(env!("CARGO_BIN_EXE_obslearn")), runs);
+    let deadline = Instant::now() + Duration::from_secs(300);
+    while !now() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+}
+
 #[test]
 fn killed_sweep_resumes_and_matches_an_uninterrupted_run() {
     let sweep = load_sweep(&repo().join("sweeps/smoke.yaml"), None).unwrap();
@@ -236,19 +247,12 @@ fn killed_sweep_resumes_and_matches_an_uninterrupted_run() {
 
     // Kill the launcher once the first stage of some job is on disk.
     let runs = scratch("killed");
-    let mut child = start_smoke(Path::new(env!("CARGO_BIN_EXE_obslearn")), &runs);
-    let deadline = Instant::now() + Duration::from_secs(300);
-    let first_stage_done = || {
+    kill_smoke_when(&runs, || {
         sweep
             .jobs
             .iter()
             .any(|j| job_dir(&runs, &sweep, j).join("progress.json").exists())
-    };
-    while !first_stage_done() && Instant::now() < deadline {
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    child.kill().unwrap(); // SIGKILL
-    child.wait().unwrap();
+    });
     let states: Vec<JobState> = sweep
         .jobs
         .iter()
@@ -290,6 +294,51 @@ fn killed_sweep_resumes_and_matches_an_uninterrupted_run() {
     assert_eq!(job_state(&dir, job), JobState::Done);
     let repaired = collect(&sweep, &runs).unwrap();
     assert!(sorted_episodes(repaired.episodes).equals(&sorted_episodes(expected.episodes)));
+}
+
+#[test]
+fn a_job_killed_mid_stage_resumes_from_its_last_evaluation() {
+    let sweep = load_sweep(&repo().join("sweeps/smoke.yaml"), None).unwrap();
+    let reference = scratch("uninterrupted-mid-stage");
+    run_smoke(&reference);
+    let expected = collect(&sweep, &reference).unwrap();
+
+    // Kill while a job is past the mid-stage evaluation (step 6,400 of 12,800) of its first stage.
+    let in_first_stage_with_resume_point = |runs: &Path| {
+        sweep.jobs.iter().any(|j| {
+            let dir = job_dir(runs, &sweep, j);
+            dir.join("resume").exists() && !dir.join("progress.json").exists()
+        })
+    };
+    // The window is about a second; a kill that lands just after it is tried again.
+    let runs = (0..3)
+        .map(|attempt| scratch(&format!("killed-mid-stage-{attempt}")))
+        .find(|runs| {
+            kill_smoke_when(runs, || in_first_stage_with_resume_point(runs));
+            in_first_stage_with_resume_point(runs)
+        })
+        .expect("killed inside a first stage in one of three tries");
+
+    run_smoke(&runs);
+    let resumed = collect(&sweep, &runs).unwrap();
+    assert_eq!(resumed.incomplete.len(), 0);
+    assert!(sorted_episodes(resumed.episodes).equals(&sorted_episodes(expected.episodes)));
+    assert!(sorted_evaluations(resumed.evaluations).equals(&sorted_evaluations(expected.evaluations)));
+    let mut resumed_mid_stage = 0;
+    for job in &sweep.jobs {
+        let dir = job_dir(&runs, &sweep, job);
+        assert!(
+            !dir.join("resume").exists(),
+            "a finished job keeps no resume point"
+        );
+        let manifest: serde_json::Value =
+            serde_json::from_slice(&fs::read(dir.join("manifest.json")).unwrap()).unwrap();
+        if manifest["resumed_at"]["stage"] == 0 {
+            assert_eq!(manifest["resumed_at"]["stage_step"], 6400, "{manifest}");
+            resumed_mid_stage += 1;
+        }
+    }
+    assert!(resumed_mid_stage >= 1, "some job resumed inside its first stage");
 }
 
 /// Sweep `name` in `dir`: the smoke experiment, `axes` as YAML lines, seed 2.

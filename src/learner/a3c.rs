@@ -103,6 +103,7 @@ pub fn train(
                         stats,
                         steps_per_second: stage_step as f64 / started.elapsed().as_secs_f64(),
                         model: &model,
+                        save_resume: None,
                     };
                     if !on_update(&progress) {
                         stop.store(true, Ordering::Relaxed);

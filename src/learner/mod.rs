@@ -1,7 +1,7 @@
 //! The learner: an actor-critic network on burn, trained with A2C or A3C.
 //!
 //! Read top to bottom: `config` (hyper-parameters) -> `model` (network) -> `rollout` (acting)
-//! -> `losses` and `optimize` (the update) -> `a2c` / `a3c` (the loops) -> `trainer` (a stage).
+//! -> `losses` and `optimize` (the update) -> `a2c` / `a3c` (the loops) -> `trainer` (a stage), `resume` (a stage resumed part-way).
 
 pub mod a2c;
 pub mod a3c;
@@ -13,6 +13,7 @@ pub mod evaluate;
 pub mod losses;
 pub mod model;
 pub mod optimize;
+pub mod resume;
 pub mod rollout;
 pub mod trainer;
 

@@ -5,6 +5,7 @@ use burn::prelude::*;
 use burn::tensor::activation::softmax;
 
 use super::model::{ActorCritic, LstmState};
+use crate::world::env::Env;
 use crate::world::{ACTIONS, BatchEnv, EpisodeResult, Rng};
 
 /// One unroll of `t_max` steps over `batch` environments, stored time-major.
@@ -36,6 +37,15 @@ pub struct Actor {
     rng: Rng,
     actions: Vec<usize>,
     device: Device,
+}
+
+/// What an actor carries from one unroll to the next, for resuming a stage part-way.
+#[derive(serde::Serialize, serde::Deserialize)]
+pub struct ActorState {
+    envs: Vec<Env>,
+    rng: Rng,
+    /// LSTM hidden and cell state, row-major `[batch, memory]`.
+    lstm: Option<(Vec<f32>, Vec<f32>)>,
 }
 
 pub fn obs_tensor(observations: &[f32], n: usize, shape: [usize; 3], device: &Device) -> Tensor<4> {
@@ -94,6 +104,40 @@ impl Actor {
         self.env.step(&self.actions);
         self.state = reset_finished(self.state.take(), self.env.dones(), &self.device);
         (probs, values)
+    }
+
+    pub fn save_state(&self) -> ActorState {
+        let rows = |t: &Tensor<2>| t.clone().into_data().try_to_vec::<f32>().expect("f32 state");
+        ActorState {
+            envs: self.env.envs().to_vec(),
+            rng: self.rng.clone(),
+            lstm: self.state.as_ref().map(|s| (rows(&s.hidden), rows(&s.cell))),
+        }
+    }
+
+    /// Continues from `saved`, an actor of the same batch size and network.
+    pub fn restore_state(&mut self, saved: ActorState) -> Result<(), String> {
+        self.env.restore(saved.envs)?;
+        self.rng = saved.rng;
+        self.state = match (self.state.take(), saved.lstm) {
+            (None, None) => None,
+            (Some(current), Some((hidden, cell))) => {
+                let dims = current.hidden.dims();
+                if hidden.len() != dims[0] * dims[1] || cell.len() != hidden.len() {
+                    return Err(format!(
+                        "a saved LSTM state of {} values for {dims:?}",
+                        hidden.len()
+                    ));
+                }
+                let tensor = |v: Vec<f32>| Tensor::from_data(TensorData::new(v, dims), &self.device);
+                Some(LstmState {
+                    hidden: tensor(hidden),
+                    cell: tensor(cell),
+                })
+            }
+            _ => return Err("the saved actor and this network disagree on having an LSTM".into()),
+        };
+        Ok(())
     }
 
     /// The actions of the last `act`.

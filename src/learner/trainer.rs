@@ -1,11 +1,14 @@
 //! Runs one curriculum stage with whichever algorithm the config names.
 
+use std::path::Path;
+
 use anyhow::{Result, bail};
 
 use super::agent::Agent;
 use super::config::Algorithm;
 use super::model::ActorCritic;
 use super::optimize::UpdateStats;
+use super::resume::StageResume;
 use super::rollout::{Actor, Episode};
 use super::{a2c, a3c};
 use crate::world::{BatchEnv, Rng, WorldConfig};
@@ -42,7 +45,13 @@ pub struct Progress<'a> {
     pub steps_per_second: f64,
     /// The network after this update (for evaluations).
     pub model: &'a ActorCritic,
+    /// Saves into a folder what resuming the stage from this update needs (`resume::save`);
+    /// `None` where resuming part-way is not offered (A3C).
+    pub save_resume: Option<&'a SaveResume<'a>>,
 }
+
+/// Writes a resume point into the folder it is given.
+pub type SaveResume<'a> = dyn Fn(&Path) -> Result<()> + 'a;
 
 /// The environments of actor `index` of a stage.
 pub fn stage_actor(agent: &Agent, stage: &StageSpec, index: u64) -> Result<Actor> {
@@ -68,21 +77,31 @@ pub fn stage_actor(agent: &Agent, stage: &StageSpec, index: u64) -> Result<Actor
     ))
 }
 
-/// Trains `agent` for `stage.steps` environment steps; `on_update` returns false to stop early.
+/// Trains `agent` for `stage.steps` environment steps, or for what is left of them after
+/// `resume`; `on_update` returns false to stop early.
 pub fn train_stage(
     agent: &mut Agent,
     stage: &StageSpec,
+    resume: Option<StageResume>,
     on_update: &mut dyn FnMut(&Progress) -> bool,
 ) -> Result<()> {
     if stage.steps == 0 {
         bail!("a stage needs a positive number of steps");
     }
-    match agent.config.algorithm {
-        Algorithm::A2c => {
+    match (agent.config.algorithm, resume) {
+        (Algorithm::A2c, resume) => {
             let mut actor = stage_actor(agent, stage, 0)?;
-            a2c::train(agent, &mut actor, stage, on_update)
+            let mut steps_done = 0;
+            if let Some(resume) = resume {
+                actor
+                    .restore_state(resume.actor)
+                    .map_err(|why| anyhow::anyhow!("cannot resume the stage: {why}"))?;
+                steps_done = resume.stage_step;
+            }
+            a2c::train(agent, &mut actor, stage, steps_done, on_update)
         }
-        Algorithm::A3c => a3c::train(agent, stage, on_update),
+        (Algorithm::A3c, None) => a3c::train(agent, stage, on_update),
+        (Algorithm::A3c, Some(_)) => bail!("A3C stages restart from their beginning"),
     }
 }
 

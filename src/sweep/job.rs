@@ -3,19 +3,22 @@
 //!
 //! Folder `runs/<sweep>/<job-id>/`: `config.json` (resolved config), `stage-K/` (episodes and
 //! evaluations as parquet, checkpoint, recording), `progress.json` (finished stages with the
-//! SHA-256 of each of their files), `manifest.json`, and `DONE`, written last.
+//! SHA-256 of each of their files), `resume/` (the stage in progress at its last evaluation,
+//! A2C only), `manifest.json`, and `DONE`, written last.
 
 use std::fs::{self, File};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow, bail};
+use polars::prelude::DataFrame;
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 use sha2::{Digest, Sha256};
 
 use super::spec::{Job, Sweep};
 use crate::learner::evaluate::evaluate;
+use crate::learner::resume::{self, StageResume};
 use crate::learner::trainer::RecentEpisodes;
 use crate::learner::{Agent, StageSpec, backend, checkpoint, train_stage};
 use crate::results::{
@@ -371,17 +374,38 @@ fn run_stages(
     let obs_shape = BatchEnv::new(first_world, 1, 0).obs_shape();
     let init_seed = |stage: usize| Rng::derive(config.seed, "init", stage as u64).next_u64();
     let resume_from = progress.stages.len();
-    let mut agent = if resume_from == 0 {
-        Agent::new(config.learner.clone(), obs_shape, device.clone(), init_seed(0))
-    } else {
-        say(format!("resuming after stage {}", resume_from - 1));
-        checkpoint::load(
-            &stage_dir(dir, resume_from - 1).join("checkpoint"),
-            config.learner.clone(),
-            obs_shape,
-            device.clone(),
-        )?
+    let (mut agent, mut mid_stage) = match mid_stage(dir, resume_from, job, obs_shape, &device, say) {
+        Some((agent, mid)) => {
+            say(format!(
+                "resuming stage {resume_from} at step {}",
+                mid.resume.stage_step
+            ));
+            (agent, Some(mid))
+        }
+        None if resume_from == 0 => (
+            Agent::new(config.learner.clone(), obs_shape, device.clone(), init_seed(0)),
+            None,
+        ),
+        None => {
+            say(format!("resuming after stage {}", resume_from - 1));
+            let agent = checkpoint::load(
+                &stage_dir(dir, resume_from - 1).join("checkpoint"),
+                config.learner.clone(),
+                obs_shape,
+                device.clone(),
+            )?;
+            (agent, None)
+        }
     };
+    let resumed_at = mid_stage
+        .as_ref()
+        .map(|m| json!({ "stage": resume_from, "stage_step": m.resume.stage_step }));
+    let steps_done_before = config.curriculum[..resume_from]
+        .iter()
+        .filter(|s| s.learn)
+        .map(|s| s.steps)
+        .sum::<u64>()
+        + mid_stage.as_ref().map_or(0, |m| m.resume.stage_step);
     let total = config.total_steps();
     let mut steps_before: u64 = config.curriculum[..resume_from]
         .iter()
@@ -401,7 +425,9 @@ fn run_stages(
         }
         fs::create_dir_all(&out)?;
         let world = config.world(stage);
-        if stage.learn && k > 0 && !stage.carry {
+        // Only the first stage run here can resume part-way.
+        let mid = mid_stage.take();
+        if stage.learn && k > 0 && !stage.carry && mid.is_none() {
             let fresh = Agent::new(
                 config.learner.clone(),
                 agent.obs_shape,
@@ -416,6 +442,25 @@ fn run_stages(
         let level = stage.level.to_string();
         let mut episodes: Vec<EpisodeRow> = Vec::new();
         let mut evaluations: Vec<EvaluationRow> = Vec::new();
+        // Rows written before the stage was resumed part-way, and where it stood.
+        let (before, mut next_eval, resume) = match mid {
+            Some(m) => {
+                episode_count += m.episodes.height() as u64;
+                (Some((m.episodes, m.evaluations)), m.next_eval, Some(m.resume))
+            }
+            None => (None, config.evaluation.every, None),
+        };
+        let stage_frames =
+            |episodes: &[EpisodeRow], evaluations: &[EvaluationRow]| -> Result<(DataFrame, DataFrame)> {
+                let mut new = (
+                    episodes_frame(&job.id, &job.labels, episodes)?,
+                    evaluations_frame(&job.id, &job.labels, evaluations)?,
+                );
+                if let Some((e, v)) = &before {
+                    new = (e.vstack(&new.0)?, v.vstack(&new.1)?);
+                }
+                Ok(new)
+            };
         let evaluate_now = |model: &crate::learner::model::ActorCritic,
                             global_step: u64,
                             index: u64,
@@ -454,10 +499,9 @@ fn run_stages(
                 seed: Rng::derive(config.seed, "stage", k as u64).next_u64(),
             };
             let mut recent = RecentEpisodes::new(100);
-            let stage_start = agent.global_step;
-            let mut next_eval = config.evaluation.every;
+            let stage_start = agent.global_step - resume.as_ref().map_or(0, |r| r.stage_step);
             let mut last_report = Instant::now() - Duration::from_secs(1);
-            train_stage(&mut agent, &spec, &mut |p| {
+            train_stage(&mut agent, &spec, resume, &mut |p| {
                 for e in p.episodes {
                     recent.push(e);
                     episodes.push(EpisodeRow {
@@ -480,6 +524,15 @@ fn run_stages(
                         &mut evaluations,
                     );
                     next_eval += config.evaluation.every;
+                    if let Some(save) = p.save_resume {
+                        let saved = stage_frames(&episodes, &evaluations)
+                            .and_then(|frames| save_mid_stage(dir, k, next_eval, save, frames));
+                        if let Err(e) = saved {
+                            say(format!(
+                                "could not save a resume point (the stage goes on): {e:#}"
+                            ));
+                        }
+                    }
                 }
                 if last_report.elapsed() > Duration::from_millis(250) {
                     last_report = Instant::now();
@@ -497,14 +550,9 @@ fn run_stages(
             steps_before += stage.steps;
         }
         evaluate_now(&agent.model, agent.global_step, u64::MAX >> 32, &mut evaluations);
-        write_parquet(
-            &mut episodes_frame(&job.id, &job.labels, &episodes)?,
-            &out.join(EPISODES_FILE),
-        )?;
-        write_parquet(
-            &mut evaluations_frame(&job.id, &job.labels, &evaluations)?,
-            &out.join(EVALUATIONS_FILE),
-        )?;
+        let (mut episodes, mut evaluations) = stage_frames(&episodes, &evaluations)?;
+        write_parquet(&mut episodes, &out.join(EPISODES_FILE))?;
+        write_parquet(&mut evaluations, &out.join(EVALUATIONS_FILE))?;
         checkpoint::save(&agent, &out.join("checkpoint"))?;
         if config.recorded_episodes > 0 {
             let acting = burn::module::Module::valid(&agent.model);
@@ -525,6 +573,7 @@ fn run_stages(
             .collect::<Result<Vec<_>>>()?;
         progress.stages.push(files);
         write_atomic(&dir.join("progress.json"), &serde_json::to_vec_pretty(&progress)?)?;
+        let _ = fs::remove_dir_all(dir.join(MID_STAGE));
     }
     let wall = started.elapsed().as_secs_f64();
     let manifest = json!({
@@ -537,12 +586,106 @@ fn run_stages(
         "host": hostname(),
         "wall_seconds_this_run": wall,
         "resumed_after_stage": resume_from.checked_sub(1),
+        "resumed_at": resumed_at,
         "training_steps": total,
-        "steps_per_second_this_run": (total - config.curriculum[..resume_from].iter().filter(|s| s.learn).map(|s| s.steps).sum::<u64>()) as f64 / wall,
+        "steps_per_second_this_run": (total - steps_done_before) as f64 / wall,
     });
     write_atomic(&dir.join("manifest.json"), &serde_json::to_vec_pretty(&manifest)?)?;
     write_atomic(&dir.join("DONE"), b"done\n")?;
     Ok(())
+}
+
+const MID_STAGE: &str = "resume";
+
+/// A stage stopped part-way: the learner and actor at its last evaluation, and its rows so far.
+struct MidStage {
+    next_eval: u64,
+    resume: StageResume,
+    episodes: DataFrame,
+    evaluations: DataFrame,
+}
+
+#[derive(Serialize, Deserialize)]
+struct MidStageFile {
+    stage: usize,
+    next_eval: u64,
+}
+
+/// Writes the resume point of stage `stage` as a whole: a temporary folder, then a rename. A kill
+/// between removing the old point and the rename loses only the point (the stage restarts).
+fn save_mid_stage(
+    dir: &Path,
+    stage: usize,
+    next_eval: u64,
+    save_resume: &dyn Fn(&Path) -> Result<()>,
+    (mut episodes, mut evaluations): (DataFrame, DataFrame),
+) -> Result<()> {
+    let tmp = dir.join(format!("{MID_STAGE}.tmp"));
+    if tmp.exists() {
+        fs::remove_dir_all(&tmp)?;
+    }
+    save_resume(&tmp.join("state"))?;
+    write_parquet(&mut episodes, &tmp.join(EPISODES_FILE))?;
+    write_parquet(&mut evaluations, &tmp.join(EVALUATIONS_FILE))?;
+    fs::write(
+        tmp.join("stage.json"),
+        serde_json::to_vec(&MidStageFile { stage, next_eval })?,
+    )?;
+    let target = dir.join(MID_STAGE);
+    if target.exists() {
+        fs::remove_dir_all(&target)?;
+    }
+    fs::rename(&tmp, &target).with_context(|| format!("moving the resume point into {}", target.display()))
+}
+
+/// The resume point of stage `stage`, if there is a good one; a stale or damaged one is removed
+/// (the stage then restarts from its beginning, which gives the same results, only later).
+fn mid_stage(
+    dir: &Path,
+    stage: usize,
+    job: &Job,
+    obs_shape: [usize; 3],
+    device: &burn::prelude::Device,
+    say: &mut dyn FnMut(String),
+) -> Option<(Agent, MidStage)> {
+    let path = dir.join(MID_STAGE);
+    if !path.exists() {
+        return None;
+    }
+    let load = || -> Result<Option<(Agent, MidStage)>> {
+        let file: MidStageFile = serde_json::from_slice(&fs::read(path.join("stage.json"))?)?;
+        if file.stage != stage {
+            return Ok(None);
+        }
+        let (agent, resume) = resume::load(
+            &path.join("state"),
+            job.config.learner.clone(),
+            obs_shape,
+            device.clone(),
+        )?;
+        let mid = MidStage {
+            next_eval: file.next_eval,
+            resume,
+            episodes: read_parquet(&path.join(EPISODES_FILE))?,
+            evaluations: read_parquet(&path.join(EVALUATIONS_FILE))?,
+        };
+        Ok(Some((agent, mid)))
+    };
+    match load() {
+        Ok(Some(found)) => Some(found),
+        Ok(None) => {
+            let _ = fs::remove_dir_all(&path);
+            None
+        }
+        Err(e) => {
+            say(format!(
+                "ignoring the resume point in {} (the stage restarts): {e:#}",
+                path.display()
+            ));
+            let _ = fs::remove_dir_all(&path);
+            None
+        }
+    }
 }
 
 /// Marks a job that died without writing `FAILED` itself (a panic, a kill) as failed with `why`.

@@ -59,14 +59,21 @@ impl BatchEnv {
 
     /// Starts a fresh episode in every environment.
     pub fn reset_all(&mut self) {
+        for env in &mut self.envs {
+            env.reset(&self.layout, &self.config.teacher, self.mask_probability);
+        }
+        self.redraw();
+    }
+
+    /// Writes every observation from scratch.
+    fn redraw(&mut self) {
         let len = self.writer.len();
         for ((env, shown), obs) in self
             .envs
-            .iter_mut()
+            .iter()
             .zip(&mut self.shown)
             .zip(self.obs.chunks_mut(len))
         {
-            env.reset(&self.layout, &self.config.teacher, self.mask_probability);
             self.writer.write_full(&self.layout, env, obs, shown);
         }
     }
@@ -109,6 +116,21 @@ impl BatchEnv {
 
     pub fn envs(&self) -> &[Env] {
         &self.envs
+    }
+
+    /// Puts back environments saved with `envs()` (same count) mid-episode, and redraws their
+    /// observations, so stepping continues exactly as it would have.
+    pub fn restore(&mut self, envs: Vec<Env>) -> Result<(), String> {
+        if envs.len() != self.envs.len() {
+            return Err(format!(
+                "{} saved environments for a batch of {}",
+                envs.len(),
+                self.envs.len()
+            ));
+        }
+        self.envs = envs;
+        self.redraw();
+        Ok(())
     }
 
     pub fn writer(&self) -> &ObservationWriter {

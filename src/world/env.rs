@@ -4,8 +4,8 @@ use super::config::{TeacherConfig, TeacherGoal, TeacherStart};
 use super::layout::{ACTIONS, Layout};
 use super::rng::Rng;
 
-/// The state of one environment between steps.
-#[derive(Clone, Debug)]
+/// The state of one environment between steps (serialisable, so a stage can resume part-way).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Env {
     pub rng: Rng,
     pub learner: usize,

@@ -3,7 +3,7 @@
 //! Written out here rather than taken from a crate so the world stays dependency-free and its
 //! streams can never change under a version bump: the reference trajectories depend on them.
 
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Rng {
     s: [u64; 4],
 }
