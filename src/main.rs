@@ -230,7 +230,7 @@ enum BenchCommand {
         #[arg(long, default_value_t = 25_600)]
         steps: u64,
         /// Environments stepped together (A2C's batch; one update per `t_max` steps of all of them).
-        #[arg(long, default_value_t = 64)]
+        #[arg(long, default_value_t = LearnerConfig::default().num_envs)]
         num_envs: usize,
         /// Run this many benchmark processes at once and add up their figures: the throughput of
         /// a sweep running that many jobs (e.g. `--jobs 2 --threads 1` on a 2-core machine).

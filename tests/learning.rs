@@ -1,7 +1,7 @@
 //! The learner learns: steps to goal near the reference within a fixed budget, and the paper's
 //! central claim (a visible teacher helps when the goal is hidden).
 //!
-//! These need release builds (`cargo test --release`); together they take about 25 minutes on
+//! These need release builds (`cargo test --release`); together they take about 12 minutes on
 //! two cores.
 
 use obslearn::commands::{TrainArgs, TrainSummary, train};
@@ -36,8 +36,9 @@ fn run(channels: Channels, steps: u64, seed: u64, learner: LearnerConfig) -> Tra
 fn goal_visible_learner_comes_near_the_oracle() {
     let _one_at_a_time = serial();
     let oracle = reference(Level::L1).oracle;
-    // PyTorch A2C of the same size on this machine: 13.8 steps at 400k, 10.1 at 700k, 9.7 at 1M.
-    let s = run(Channels::LAG, 1_000_000, 1, LearnerConfig::default());
+    // 16 environments per update, one thread: 10.18 steps at 300k (the threshold is 10.14).
+    // PyTorch A2C with 64 environments on this machine: 13.8 steps at 400k, 9.7 at 1M.
+    let s = run(Channels::LAG, 500_000, 1, LearnerConfig::default());
     assert!(s.episodes > 5_000);
     assert!(
         s.mean_steps <= 1.5 * oracle,
@@ -49,8 +50,9 @@ fn goal_visible_learner_comes_near_the_oracle() {
 #[test]
 fn teacher_helps_when_the_goal_is_hidden() {
     let _one_at_a_time = serial();
-    let alone = run(Channels::LA, 500_000, 2, LearnerConfig::default());
-    let with_teacher = run(Channels::LAT, 500_000, 2, LearnerConfig::default());
+    // The global_view quick sweep, mean of 3 seeds at 250k: LA 82.6, LAT 17.7.
+    let alone = run(Channels::LA, 300_000, 2, LearnerConfig::default());
+    let with_teacher = run(Channels::LAT, 300_000, 2, LearnerConfig::default());
     assert!(
         with_teacher.mean_steps < 0.5 * alone.mean_steps,
         "LAT {:.2} steps against LA {:.2}: the teacher should halve steps to goal",

@@ -43,7 +43,7 @@ impl Default for LearnerConfig {
     fn default() -> Self {
         Self {
             algorithm: Algorithm::A2c,
-            num_envs: 64,
+            num_envs: 16,
             workers: 2,
             t_max: 20,
             gamma: 0.99,
