@@ -1,8 +1,8 @@
 //! The learner learns: steps to goal near the reference within a fixed budget, and the paper's
 //! central claim (a visible teacher helps when the goal is hidden).
 //!
-//! These need release builds (`cargo test --release`); together they take about 12 minutes on
-//! two cores.
+//! These need release builds (`cargo test --release`); together they take about 14 minutes of
+//! CPU time on two cores.
 
 use obslearn::commands::{TrainArgs, TrainSummary, train};
 use obslearn::learner::{Algorithm, Backend, LearnerConfig};
@@ -36,7 +36,7 @@ fn run(channels: Channels, steps: u64, seed: u64, learner: LearnerConfig) -> Tra
 fn goal_visible_learner_comes_near_the_oracle() {
     let _one_at_a_time = serial();
     let oracle = reference(Level::L1).oracle;
-    // 16 environments per update, one thread: 10.18 steps at 300k (the threshold is 10.14).
+    // 16 environments per update: 9.62 steps at 500k here (10.18 at 300k with one thread).
     // PyTorch A2C with 64 environments on this machine: 13.8 steps at 400k, 9.7 at 1M.
     let s = run(Channels::LAG, 500_000, 1, LearnerConfig::default());
     assert!(s.episodes > 5_000);
@@ -50,7 +50,7 @@ fn goal_visible_learner_comes_near_the_oracle() {
 #[test]
 fn teacher_helps_when_the_goal_is_hidden() {
     let _one_at_a_time = serial();
-    // The global_view quick sweep, mean of 3 seeds at 250k: LA 82.6, LAT 17.7.
+    // Here: LA 82.2, LAT 15.3 steps to goal.
     let alone = run(Channels::LA, 300_000, 2, LearnerConfig::default());
     let with_teacher = run(Channels::LAT, 300_000, 2, LearnerConfig::default());
     assert!(
