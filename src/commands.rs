@@ -155,7 +155,7 @@ pub fn train(args: &TrainArgs, show_progress: bool) -> Result<TrainSummary> {
 
 /// `obslearn sweep --dry-run`: the job table.
 pub fn print_job_table(sweep: &crate::sweep::Sweep, runs_dir: &Path) {
-    use crate::sweep::job::{JobState, is_running, job_dir, job_state};
+    use crate::sweep::job::{JobState, is_running, job_dir, job_state, resume_point};
     println!(
         "sweep {} (profile {}): {} jobs",
         sweep.name,
@@ -191,8 +191,14 @@ pub fn print_job_table(sweep: &crate::sweep::Sweep, runs_dir: &Path) {
         *counts
             .entry(if running { "running" } else { state.kind() })
             .or_insert(0usize) += 1;
+        let resumes = match resume_point(&dir) {
+            Some((stage, step)) if state != JobState::Done => {
+                format!(", resumes stage {stage} at step {step}")
+            }
+            _ => String::new(),
+        };
         println!(
-            "{line}  {:>10}  {}  {state}{}",
+            "{line}  {:>10}  {}  {state}{resumes}{}",
             job.config.total_steps(),
             stages.join(">"),
             if running { ", running" } else { "" }

@@ -318,6 +318,17 @@ fn a_job_killed_mid_stage_resumes_from_its_last_evaluation() {
             in_first_stage_with_resume_point(runs)
         })
         .expect("killed inside a first stage in one of three tries");
+    let status = obslearn(&[
+        "status",
+        "sweeps/smoke.yaml",
+        "--runs-dir",
+        runs.to_str().unwrap(),
+    ]);
+    assert!(
+        String::from_utf8_lossy(&status.stdout).contains("resumes stage 0 at step 6400"),
+        "{}",
+        String::from_utf8_lossy(&status.stdout)
+    );
 
     run_smoke(&runs);
     let resumed = collect(&sweep, &runs).unwrap();

@@ -525,8 +525,9 @@ fn run_stages(
                     );
                     next_eval += config.evaluation.every;
                     if let Some(save) = p.save_resume {
-                        let saved = stage_frames(&episodes, &evaluations)
-                            .and_then(|frames| save_mid_stage(dir, k, next_eval, save, frames));
+                        let saved = stage_frames(&episodes, &evaluations).and_then(|frames| {
+                            save_mid_stage(dir, (k, p.stage_step), next_eval, save, frames)
+                        });
                         if let Err(e) = saved {
                             say(format!(
                                 "could not save a resume point (the stage goes on): {e:#}"
@@ -608,14 +609,22 @@ struct MidStage {
 #[derive(Serialize, Deserialize)]
 struct MidStageFile {
     stage: usize,
+    stage_step: u64,
     next_eval: u64,
+}
+
+/// The stage and step a job's next run resumes at, if it stopped part-way through a stage.
+pub fn resume_point(dir: &Path) -> Option<(usize, u64)> {
+    let file: MidStageFile =
+        serde_json::from_slice(&fs::read(dir.join(MID_STAGE).join("stage.json")).ok()?).ok()?;
+    Some((file.stage, file.stage_step))
 }
 
 /// Writes the resume point of stage `stage` as a whole: a temporary folder, then a rename. A kill
 /// between removing the old point and the rename loses only the point (the stage restarts).
 fn save_mid_stage(
     dir: &Path,
-    stage: usize,
+    (stage, stage_step): (usize, u64),
     next_eval: u64,
     save_resume: &dyn Fn(&Path) -> Result<()>,
     (mut episodes, mut evaluations): (DataFrame, DataFrame),
@@ -629,7 +638,11 @@ fn save_mid_stage(
     write_parquet(&mut evaluations, &tmp.join(EVALUATIONS_FILE))?;
     fs::write(
         tmp.join("stage.json"),
-        serde_json::to_vec(&MidStageFile { stage, next_eval })?,
+        serde_json::to_vec(&MidStageFile {
+            stage,
+            stage_step,
+            next_eval,
+        })?,
     )?;
     let target = dir.join(MID_STAGE);
     if target.exists() {
