@@ -10,7 +10,8 @@ use obslearn::world::reference::reference;
 use obslearn::world::{Channels, Level, View, WorldConfig};
 
 /// The tests train one at a time: two trainings at once in one process interfere inside burn
-/// (see the A3C module), and each wants both cores anyway.
+/// (see the A3C module). All use one backend thread: the process's thread pool is built by
+/// whichever test starts first, and results depend on its size.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn serial() -> std::sync::MutexGuard<'static, ()> {
@@ -23,7 +24,7 @@ fn run(channels: Channels, steps: u64, seed: u64, learner: LearnerConfig) -> Tra
         learner,
         steps,
         seed,
-        threads: 2,
+        threads: 1,
         backend: Backend::Flex,
         save: None,
     };
