@@ -168,29 +168,27 @@ fn sorted_evaluations(frame: DataFrame) -> DataFrame {
         .unwrap()
 }
 
-fn run_smoke(runs: &Path) {
-    let out = obslearn(&[
+/// The smoke sweep into `runs`, two jobs at once.
+fn smoke_args(runs: &Path) -> [&str; 6] {
+    [
         "sweep",
         "sweeps/smoke.yaml",
         "--jobs",
         "2",
         "--runs-dir",
         runs.to_str().unwrap(),
-    ]);
+    ]
+}
+
+fn run_smoke(runs: &Path) {
+    let out = obslearn(&smoke_args(runs));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
 }
 
 /// Starts the smoke sweep with `exe` in the background, its output piped (it is a few lines).
 fn start_smoke(exe: &Path, runs: &Path) -> std::process::Child {
     Command::new(exe)
-        .args([
-            "sweep",
-            "sweeps/smoke.yaml",
-            "--jobs",
-            "2",
-            "--runs-dir",
-            runs.to_str().unwrap(),
-        ])
+        .args(smoke_args(runs))
         .current_dir(repo())
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())

@@ -400,18 +400,13 @@ fn run_stages(
     let resumed_at = mid_stage
         .as_ref()
         .map(|m| json!({ "stage": resume_from, "stage_step": m.resume.stage_step }));
-    let steps_done_before = config.curriculum[..resume_from]
-        .iter()
-        .filter(|s| s.learn)
-        .map(|s| s.steps)
-        .sum::<u64>()
-        + mid_stage.as_ref().map_or(0, |m| m.resume.stage_step);
     let total = config.total_steps();
     let mut steps_before: u64 = config.curriculum[..resume_from]
         .iter()
         .filter(|s| s.learn)
         .map(|s| s.steps)
         .sum();
+    let steps_done_before = steps_before + mid_stage.as_ref().map_or(0, |m| m.resume.stage_step);
     // Episodes are numbered over the whole job, so a resumed job continues the count.
     let mut episode_count: u64 = 0;
     for k in 0..resume_from {
