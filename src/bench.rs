@@ -86,6 +86,99 @@ pub fn train_steps_per_second(
     Ok(median(rates))
 }
 
+/// Median seconds of `f` over `runs` calls, after one warm-up call.
+fn median_seconds(runs: usize, mut f: impl FnMut()) -> f64 {
+    f();
+    median(
+        (0..runs)
+            .map(|_| {
+                let start = Instant::now();
+                f();
+                start.elapsed().as_secs_f64()
+            })
+            .collect(),
+    )
+}
+
+/// `obslearn bench conv`: the network's convolutions on global level 1 observations, as burn's
+/// `Conv2d` on the whole batch (what the model used before) and as the model runs them
+/// (`ActorCritic::convolutions`), on the acting batch and on one unroll.
+pub fn bench_conv(runs: usize) -> anyhow::Result<()> {
+    use burn::nn::PaddingConfig2d;
+    use burn::nn::conv::Conv2dConfig;
+    use burn::prelude::*;
+    use burn::tensor::activation::relu;
+
+    use crate::learner::model::ActorCritic;
+
+    crate::learner::backend::set_threads(1)?;
+    let config = crate::learner::LearnerConfig::default();
+    let (name, world) = &bench_worlds()[0];
+    let [planes, h, w] = BatchEnv::new(world.clone(), 1, 0).obs_shape();
+    let net = &config.network;
+    let device = Device::flex().autodiff();
+    let model = ActorCritic::new(&config, [planes, h, w], &device);
+    let conv = |channels: [usize; 2], stride: usize| {
+        Conv2dConfig::new(channels, [3, 3])
+            .with_stride([stride, stride])
+            .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
+            .init(&device)
+    };
+    let conv1 = conv([planes, net.conv1_channels], 1);
+    let conv2 = conv([net.conv1_channels, net.conv2_channels], net.conv2_stride);
+    let burn_convs = |obs: Tensor<4>| relu(conv2.forward(relu(conv1.forward(obs)))).flatten::<2>(1, 3);
+    // Acting runs without autodiff, the update with it.
+    let (acting_model, acting_conv1, acting_conv2) = (model.valid(), conv1.valid(), conv2.valid());
+    let acting_burn_convs =
+        |obs: Tensor<4>| relu(acting_conv2.forward(relu(acting_conv1.forward(obs)))).flatten::<2>(1, 3);
+
+    println!(
+        "convolutions of the network ({name}, {planes}x{h}x{w}), one thread, median of {runs} runs, ms:"
+    );
+    println!(
+        "{:<28} {:>10} {:>10} {:>8}",
+        "batch", "Conv2d", "Conv3x3", "speed-up"
+    );
+    let row = |label: String, ours: f64, theirs: f64| {
+        println!(
+            "{label:<28} {:>10.2} {:>10.2} {:>7.2}x",
+            theirs * 1e3,
+            ours * 1e3,
+            theirs / ours
+        );
+    };
+    for (what, batch) in [
+        ("acting", config.num_envs),
+        ("unroll", config.num_envs * config.t_max),
+    ] {
+        let obs = |device: &Device| {
+            Tensor::<4>::random([batch, planes, h, w], burn::tensor::Distribution::Default, device)
+        };
+        let (plain_obs, train_obs) = (obs(&Device::flex()), obs(&device));
+        let forward = |f: &dyn Fn(Tensor<4>) -> Tensor<2>| {
+            median_seconds(runs, || {
+                let _ = f(plain_obs.clone()).sum().into_scalar::<f32>();
+            })
+        };
+        let backward = |f: &dyn Fn(Tensor<4>) -> Tensor<2>| {
+            median_seconds(runs, || {
+                let _ = f(train_obs.clone()).sum().backward();
+            })
+        };
+        row(
+            format!("{what} {batch}, forward"),
+            forward(&|x| acting_model.convolutions(x)),
+            forward(&acting_burn_convs),
+        );
+        row(
+            format!("{what} {batch}, forward+backward"),
+            backward(&|x| model.convolutions(x)),
+            backward(&burn_convs),
+        );
+    }
+    Ok(())
+}
+
 /// What `obslearn bench train` measures.
 #[derive(Clone, Debug)]
 pub struct TrainBench {

@@ -247,6 +247,12 @@ enum BenchCommand {
         #[arg(long, hide = true)]
         json: bool,
     },
+    /// The network's two convolutions (global level 1 shapes) as burn's `Conv2d` and as the
+    /// model's gather-and-matmul `Conv3x3`, forward and forward+backward, one thread.
+    Conv {
+        #[arg(long, default_value_t = 15)]
+        runs: usize,
+    },
     /// Environment steps per second, observations included, one thread.
     World {
         #[arg(long, default_value_t = 64)]
@@ -427,6 +433,9 @@ fn main() -> ExitCode {
             pytorch: vs_pytorch.then_some(python),
             json,
         }),
+        Command::Bench {
+            command: BenchCommand::Conv { runs },
+        } => obslearn::bench::bench_conv(runs),
         Command::Bench {
             command: BenchCommand::World { batch, runs },
         } => {

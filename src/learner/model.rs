@@ -1,10 +1,10 @@
 //! The actor-critic network: two small convs, one fully connected layer, an optional LSTM,
 //! then a softmax policy head and a value head on the shared trunk.
 
-use burn::nn::conv::{Conv2d, Conv2dConfig};
-use burn::nn::{Linear, LinearConfig, PaddingConfig2d};
+use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
 use burn::tensor::activation::{relu, sigmoid, tanh};
+use burn::tensor::ops::PadMode;
 
 use super::config::{LearnerConfig, NetworkConfig};
 use crate::world::ACTIONS;
@@ -42,10 +42,68 @@ impl LstmCell {
     }
 }
 
+/// A 3x3 convolution with padding 1, written as one matrix product: the nine neighbours of
+/// each output pixel (all channels) are gathered into one row, and `taps` maps the row to the
+/// output channels. It computes what burn's `Conv2d` computes and is initialised alike (fan-in
+/// 9 x channels), but on these small images flex runs a gather and a matmul faster than its own
+/// convolution, forward and backward (`obslearn bench conv`).
+#[derive(Module, Debug)]
+pub struct Conv3x3 {
+    taps: Linear,
+    #[module(skip)]
+    stride: usize,
+}
+
+impl Conv3x3 {
+    fn new(inputs: usize, outputs: usize, stride: usize, device: &Device) -> Self {
+        Self {
+            taps: LinearConfig::new(9 * inputs, outputs).init(device),
+            stride,
+        }
+    }
+
+    /// `x` is `[n, h, w, channels]`, channels last; so is the result.
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let [n, h, w, channels] = x.dims();
+        let (out_h, out_w) = (strided(h, self.stride), strided(w, self.stride));
+        let padded = x
+            .pad([(1, 1), (1, 1), (0, 0)], PadMode::Constant(0.0))
+            .reshape([n * (h + 2) * (w + 2), channels]);
+        let rows = patch_rows(n, h, w, self.stride, &padded.device());
+        let patches = padded.select(0, rows).reshape([n * out_h * out_w, 9 * channels]);
+        let outputs = self.taps.weight.dims()[1];
+        self.taps.forward(patches).reshape([n, out_h, out_w, outputs])
+    }
+}
+
+/// For every output pixel of a padded `[n, h + 2, w + 2]` image (row-major), the rows of its
+/// nine neighbours, in the order of the rows of `Conv3x3::taps`.
+fn patch_rows(n: usize, h: usize, w: usize, stride: usize, device: &Device) -> Tensor<1, Int> {
+    let (padded_h, padded_w) = (h + 2, w + 2);
+    let (out_h, out_w) = (strided(h, stride), strided(w, stride));
+    let mut rows = Vec::with_capacity(n * out_h * out_w * 9);
+    for image in 0..n {
+        for y in (0..out_h).map(|y| y * stride) {
+            for x in (0..out_w).map(|x| x * stride) {
+                for dy in 0..3 {
+                    let row = (image * padded_h + y + dy) * padded_w + x;
+                    rows.extend((row..row + 3).map(|r| r as i64));
+                }
+            }
+        }
+    }
+    let len = rows.len();
+    Tensor::from_data(TensorData::new(rows, [len]), device)
+}
+
+/// Images per pass through the convolutions: the gathered patches of this many stay in cache,
+/// which is faster than one pass over a whole unroll.
+const CONV_CHUNK: usize = 16;
+
 #[derive(Module, Debug)]
 pub struct ActorCritic {
-    conv1: Conv2d,
-    conv2: Conv2d,
+    conv1: Conv3x3,
+    conv2: Conv3x3,
     fc: Linear,
     lstm: Option<LstmCell>,
     policy: Linear,
@@ -70,13 +128,8 @@ impl ActorCritic {
         let flat = conv2_channels * strided(h, conv2_stride) * strided(w, conv2_stride);
         let head_inputs = if config.memory > 0 { config.memory } else { hidden };
         Self {
-            conv1: Conv2dConfig::new([planes, conv1_channels], [3, 3])
-                .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
-                .init(device),
-            conv2: Conv2dConfig::new([conv1_channels, conv2_channels], [3, 3])
-                .with_stride([conv2_stride, conv2_stride])
-                .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
-                .init(device),
+            conv1: Conv3x3::new(planes, conv1_channels, 1, device),
+            conv2: Conv3x3::new(conv1_channels, conv2_channels, conv2_stride, device),
             fc: LinearConfig::new(flat, hidden).init(device),
             lstm: (config.memory > 0).then(|| LstmCell::new(hidden, config.memory, device)),
             policy: LinearConfig::new(head_inputs, ACTIONS).init(device),
@@ -90,9 +143,26 @@ impl ActorCritic {
 
     /// Trunk up to the fully connected layer: `[n, planes, h, w]` -> `[n, hidden]`.
     pub fn features(&self, obs: Tensor<4>) -> Tensor<2> {
-        let x = relu(self.conv1.forward(obs));
-        let x = relu(self.conv2.forward(x));
-        relu(self.fc.forward(x.flatten(1, 3)))
+        relu(self.fc.forward(self.convolutions(obs)))
+    }
+
+    /// Both convolutions, flattened: `[n, planes, h, w]` -> `[n, h' * w' * channels]`.
+    pub fn convolutions(&self, obs: Tensor<4>) -> Tensor<2> {
+        let n = obs.dims()[0];
+        let channels_last = obs.permute([0, 2, 3, 1]);
+        let mut chunks: Vec<Tensor<2>> = (0..n)
+            .step_by(CONV_CHUNK)
+            .map(|start| {
+                let x = channels_last.clone().narrow(0, start, CONV_CHUNK.min(n - start));
+                let x = relu(self.conv1.forward(x));
+                relu(self.conv2.forward(x)).flatten(1, 3)
+            })
+            .collect();
+        if chunks.len() == 1 {
+            chunks.pop().expect("one chunk")
+        } else {
+            Tensor::cat(chunks, 0)
+        }
     }
 
     /// One LSTM step (identity for a feed-forward net).
@@ -119,5 +189,34 @@ impl ActorCritic {
             hidden: Tensor::zeros([batch, m], device),
             cell: Tensor::zeros([batch, m], device),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::Distribution;
+    use burn::tensor::module::conv2d;
+    use burn::tensor::ops::ConvOptions;
+
+    /// `Conv3x3` against burn's own convolution with the same weights, NCHW.
+    #[test]
+    fn conv3x3_computes_a_padded_3x3_convolution() {
+        let device = Device::flex();
+        for stride in [1, 2] {
+            let conv = Conv3x3::new(3, 5, stride, &device);
+            let x = Tensor::<4>::random([2, 3, 7, 6], Distribution::Default, &device);
+            let ours = conv
+                .forward(x.clone().permute([0, 2, 3, 1]))
+                .permute([0, 3, 1, 2]);
+            // taps row (dy * 3 + dx) * channels + c holds the weight of input channel c at (dy, dx).
+            let weight = conv.taps.weight.val().reshape([3, 3, 3, 5]).permute([3, 2, 0, 1]);
+            let bias = conv.taps.bias.as_ref().map(|b| b.val());
+            let options = ConvOptions::new([stride, stride], [1, 1], [1, 1], 1);
+            let theirs = conv2d(x, weight, bias, options);
+            assert_eq!(ours.dims(), theirs.dims());
+            let diff = (ours - theirs).abs().max().into_scalar::<f32>();
+            assert!(diff < 1e-5, "stride {stride}: largest difference {diff}");
+        }
     }
 }
