@@ -52,48 +52,77 @@ pub struct Conv3x3 {
     taps: Linear,
     #[module(skip)]
     stride: usize,
+    /// Which rows of the padded input each output pixel gathers, for up to `CONV_CHUNK` images.
+    #[module(skip)]
+    patches: PatchRows,
 }
 
 impl Conv3x3 {
-    fn new(inputs: usize, outputs: usize, stride: usize, device: &Device) -> Self {
+    /// `image`: the input's `[height, width]`.
+    fn new(inputs: usize, outputs: usize, stride: usize, image: [usize; 2], device: &Device) -> Self {
         Self {
             taps: LinearConfig::new(9 * inputs, outputs).init(device),
             stride,
+            patches: PatchRows::new(image, stride),
         }
     }
 
-    /// `x` is `[n, h, w, channels]`, channels last; so is the result.
+    /// `x` is `[n, h, w, channels]`, channels last, `n` at most `CONV_CHUNK`; so is the result.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         let [n, h, w, channels] = x.dims();
+        assert_eq!([h, w], self.patches.image, "Conv3x3 built for another image size");
         let (out_h, out_w) = (strided(h, self.stride), strided(w, self.stride));
         let padded = x
             .pad([(1, 1), (1, 1), (0, 0)], PadMode::Constant(0.0))
             .reshape([n * (h + 2) * (w + 2), channels]);
-        let rows = patch_rows(n, h, w, self.stride, &padded.device());
+        let rows = self.patches.first_images(n, &padded.device());
         let patches = padded.select(0, rows).reshape([n * out_h * out_w, 9 * channels]);
         let outputs = self.taps.weight.dims()[1];
         self.taps.forward(patches).reshape([n, out_h, out_w, outputs])
     }
 }
 
-/// For every output pixel of a padded `[n, h + 2, w + 2]` image (row-major), the rows of its
-/// nine neighbours, in the order of the rows of `Conv3x3::taps`.
-fn patch_rows(n: usize, h: usize, w: usize, stride: usize, device: &Device) -> Tensor<1, Int> {
-    let (padded_h, padded_w) = (h + 2, w + 2);
-    let (out_h, out_w) = (strided(h, stride), strided(w, stride));
-    let mut rows = Vec::with_capacity(n * out_h * out_w * 9);
-    for image in 0..n {
-        for y in (0..out_h).map(|y| y * stride) {
-            for x in (0..out_w).map(|x| x * stride) {
-                for dy in 0..3 {
-                    let row = (image * padded_h + y + dy) * padded_w + x;
-                    rows.extend((row..row + 3).map(|r| r as i64));
+/// For every output pixel of `CONV_CHUNK` padded `[h + 2, w + 2]` images (row-major, one after
+/// the other), the rows of its nine neighbours, in the order of the rows of `Conv3x3::taps`.
+/// Built once: the first `n` images' rows are a prefix.
+#[derive(Clone)]
+struct PatchRows {
+    image: [usize; 2],
+    rows: Vec<i32>,
+}
+
+impl PatchRows {
+    fn new(image: [usize; 2], stride: usize) -> Self {
+        let [h, w] = image;
+        let (padded_h, padded_w) = (h + 2, w + 2);
+        let mut rows = Vec::with_capacity(CONV_CHUNK * strided(h, stride) * strided(w, stride) * 9);
+        for image in 0..CONV_CHUNK {
+            for y in (0..h).step_by(stride) {
+                for x in (0..w).step_by(stride) {
+                    for dy in 0..3 {
+                        let row = (image * padded_h + y + dy) * padded_w + x;
+                        rows.extend((row..row + 3).map(|r| r as i32));
+                    }
                 }
             }
         }
+        Self { image, rows }
     }
-    let len = rows.len();
-    Tensor::from_data(TensorData::new(rows, [len]), device)
+
+    fn first_images(&self, n: usize, device: &Device) -> Tensor<1, Int> {
+        assert!(
+            n <= CONV_CHUNK,
+            "Conv3x3 takes at most {CONV_CHUNK} images at once"
+        );
+        let len = self.rows.len() / CONV_CHUNK * n;
+        Tensor::from_data(TensorData::new(self.rows[..len].to_vec(), [len]), device)
+    }
+}
+
+impl std::fmt::Debug for PatchRows {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "PatchRows({:?}, {} rows)", self.image, self.rows.len())
+    }
 }
 
 /// Images per pass through the convolutions: the gathered patches of this many stay in cache,
@@ -128,8 +157,8 @@ impl ActorCritic {
         let flat = conv2_channels * strided(h, conv2_stride) * strided(w, conv2_stride);
         let head_inputs = if config.memory > 0 { config.memory } else { hidden };
         Self {
-            conv1: Conv3x3::new(planes, conv1_channels, 1, device),
-            conv2: Conv3x3::new(conv1_channels, conv2_channels, conv2_stride, device),
+            conv1: Conv3x3::new(planes, conv1_channels, 1, [h, w], device),
+            conv2: Conv3x3::new(conv1_channels, conv2_channels, conv2_stride, [h, w], device),
             fc: LinearConfig::new(flat, hidden).init(device),
             lstm: (config.memory > 0).then(|| LstmCell::new(hidden, config.memory, device)),
             policy: LinearConfig::new(head_inputs, ACTIONS).init(device),
@@ -204,7 +233,7 @@ mod tests {
     fn conv3x3_computes_a_padded_3x3_convolution() {
         let device = Device::flex();
         for stride in [1, 2] {
-            let conv = Conv3x3::new(3, 5, stride, &device);
+            let conv = Conv3x3::new(3, 5, stride, [7, 6], &device);
             let x = Tensor::<4>::random([2, 3, 7, 6], Distribution::Default, &device);
             let ours = conv
                 .forward(x.clone().permute([0, 2, 3, 1]))
