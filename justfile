@@ -40,6 +40,9 @@ bench-world:
 bench-train:
     cargo run --release -- bench train
 
+bench-conv:
+    cargo run --release -- bench conv
+
 # Against the PyTorch baseline (needs `pip install torch`): one 2-thread job, then a sweep's
 # two 1-thread jobs at once.
 bench-pytorch:

@@ -95,6 +95,18 @@ fn checkpoint_round_trip_and_shape_mismatch() {
         .expect("input differs");
     assert!(format!("{err:#}").contains("[4, 7, 7]"), "{err:#}");
 
+    // A checkpoint from before the convolutions were stored as `Conv3x3` (no layout field).
+    let meta = dir.join("checkpoint.json");
+    let text = std::fs::read_to_string(&meta).unwrap();
+    let mut old: serde_json::Value = serde_json::from_str(&text).unwrap();
+    old.as_object_mut().unwrap().remove("parameter_layout").expect("a layout field");
+    std::fs::write(&meta, old.to_string()).unwrap();
+    let err = checkpoint::load(&dir, tiny(0), [4, 13, 13], device.clone())
+        .err()
+        .expect("old layout");
+    assert!(format!("{err:#}").contains("layout 1"), "{err:#}");
+    std::fs::write(&meta, text).unwrap();
+
     // A truncated network file is refused, not used.
     let model = dir.join("model.bpk");
     let bytes = std::fs::read(&model).unwrap();

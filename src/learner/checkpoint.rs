@@ -17,8 +17,15 @@ const MODEL: &str = "model.bpk";
 const OPTIMIZER: &str = "optimizer.bpk";
 const META: &str = "checkpoint.json";
 
+/// Bumped when the network's parameters change shape or order. 2: convolutions as `Conv3x3`
+/// (`[9 x channels, outputs]` matrices, channels-last flattening before the fully connected layer).
+const PARAMETER_LAYOUT: u32 = 2;
+
 #[derive(Serialize, Deserialize, PartialEq, Debug)]
 struct Meta {
+    /// Absent in checkpoints written before it existed (layout 1: burn `Conv2d` weights).
+    #[serde(default = "first_layout")]
+    parameter_layout: u32,
     obs_shape: [usize; 3],
     memory: usize,
     network: NetworkConfig,
@@ -26,8 +33,13 @@ struct Meta {
     updates: u64,
 }
 
+fn first_layout() -> u32 {
+    1
+}
+
 fn meta_of(config: &LearnerConfig, obs_shape: [usize; 3]) -> Meta {
     Meta {
+        parameter_layout: PARAMETER_LAYOUT,
         obs_shape,
         memory: config.memory,
         network: config.network.clone(),
@@ -73,6 +85,13 @@ pub fn load(dir: &Path, config: LearnerConfig, obs_shape: [usize; 3], device: De
     let text = fs::read_to_string(&meta_path).with_context(|| format!("reading {}", meta_path.display()))?;
     let meta: Meta = serde_json::from_str(&text)
         .with_context(|| format!("{} is not a checkpoint manifest", meta_path.display()))?;
+    if meta.parameter_layout != PARAMETER_LAYOUT {
+        bail!(
+            "checkpoint {} was written by an obslearn whose network stores its parameters differently (layout {}, this one reads {PARAMETER_LAYOUT}); run the job again from its start (delete its folder)",
+            dir.display(),
+            meta.parameter_layout
+        );
+    }
     let wanted = meta_of(&config, obs_shape);
     if (meta.obs_shape, meta.memory, &meta.network) != (wanted.obs_shape, wanted.memory, &wanted.network) {
         bail!(
