@@ -151,29 +151,34 @@ pub fn bench_conv(runs: usize) -> anyhow::Result<()> {
         ("acting", config.num_envs),
         ("unroll", config.num_envs * config.t_max),
     ] {
-        let obs = |device: &Device| {
-            Tensor::<4>::random([batch, planes, h, w], burn::tensor::Distribution::Default, device)
+        // Observations as the world writes them; burn's Conv2d reads them as one tensor.
+        let mut rng = Rng::new(batch as u64);
+        let observations: Vec<f32> = (0..batch * planes * h * w).map(|_| rng.unit() as f32).collect();
+        let tensor = |device: &Device| {
+            Tensor::<4>::from_data(
+                TensorData::new(observations.clone(), [batch, planes, h, w]),
+                device,
+            )
         };
-        let (plain_obs, train_obs) = (obs(&Device::flex()), obs(&device));
-        let forward = |f: &dyn Fn(Tensor<4>) -> Tensor<2>| {
+        let forward = |f: &dyn Fn() -> Tensor<2>| {
             median_seconds(runs, || {
-                let _ = f(plain_obs.clone()).sum().into_scalar::<f32>();
+                let _ = f().sum().into_scalar::<f32>();
             })
         };
-        let backward = |f: &dyn Fn(Tensor<4>) -> Tensor<2>| {
+        let backward = |f: &dyn Fn() -> Tensor<2>| {
             median_seconds(runs, || {
-                let _ = f(train_obs.clone()).sum().backward();
+                let _ = f().sum().backward();
             })
         };
         row(
             format!("{what} {batch}, forward"),
-            forward(&|x| acting_model.convolutions(x)),
-            forward(&acting_burn_convs),
+            forward(&|| acting_model.convolutions(&observations)),
+            forward(&|| acting_burn_convs(tensor(&Device::flex()))),
         );
         row(
             format!("{what} {batch}, forward+backward"),
-            backward(&|x| model.convolutions(x)),
-            backward(&burn_convs),
+            backward(&|| model.convolutions(&observations)),
+            backward(&|| burn_convs(tensor(&device))),
         );
     }
     Ok(())

@@ -99,7 +99,10 @@ fn checkpoint_round_trip_and_shape_mismatch() {
     let meta = dir.join("checkpoint.json");
     let text = std::fs::read_to_string(&meta).unwrap();
     let mut old: serde_json::Value = serde_json::from_str(&text).unwrap();
-    old.as_object_mut().unwrap().remove("parameter_layout").expect("a layout field");
+    old.as_object_mut()
+        .unwrap()
+        .remove("parameter_layout")
+        .expect("a layout field");
     std::fs::write(&meta, old.to_string()).unwrap();
     let err = checkpoint::load(&dir, tiny(0), [4, 13, 13], device.clone())
         .err()

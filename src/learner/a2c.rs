@@ -45,7 +45,6 @@ pub fn train(
             &agent.model,
             &rollout,
             &agent.config,
-            agent.obs_shape,
             &agent.train_device,
             &mut returns,
         );

@@ -36,8 +36,7 @@ pub fn train(
         agent.model.clone(),
         std::mem::replace(&mut agent.optimizer, rmsprop(&agent.config)),
     ));
-    let (config, obs_shape, train_device) =
-        (agent.config.clone(), agent.obs_shape, agent.train_device.clone());
+    let (config, train_device) = (agent.config.clone(), agent.train_device.clone());
     let (sender, receiver) = mpsc::channel();
     let started = Instant::now();
     let mut failure = None;
@@ -70,7 +69,7 @@ pub fn train(
                         // stale, copy of the parameters, as in A3C.
                         let mut guard = shared.lock().expect("shared parameters");
                         let (loss, mut stats) =
-                            rollout_loss(&local, &rollout, config, obs_shape, &train_device, &mut returns);
+                            rollout_loss(&local, &rollout, config, &train_device, &mut returns);
                         if !stats.policy_loss.is_finite() || !stats.value_loss.is_finite() {
                             let _ = sender.send(Report::Failed(format!(
                                 "the loss became non-finite at step {step}"

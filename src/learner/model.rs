@@ -71,12 +71,52 @@ impl Conv3x3 {
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         let [n, h, w, channels] = x.dims();
         assert_eq!([h, w], self.patches.image, "Conv3x3 built for another image size");
-        let (out_h, out_w) = (strided(h, self.stride), strided(w, self.stride));
         let padded = x
             .pad([(1, 1), (1, 1), (0, 0)], PadMode::Constant(0.0))
             .reshape([n * (h + 2) * (w + 2), channels]);
-        let rows = self.patches.first_images(n, &padded.device());
-        let patches = padded.select(0, rows).reshape([n * out_h * out_w, 9 * channels]);
+        let rows = self.patches.first_images(n);
+        let len = rows.len();
+        let rows = Tensor::<1, Int>::from_data(TensorData::new(rows.to_vec(), [len]), &padded.device());
+        self.multiply(padded.select(0, rows), n)
+    }
+
+    /// `forward` for an input that needs no gradient (observations), with the gather done on
+    /// the host: `x` is `[n, channels, h, w]`, channels first as the world writes them, `n` at
+    /// most `CONV_CHUNK`.
+    pub fn forward_constant(&self, x: &[f32], n: usize, device: &Device) -> Tensor<4> {
+        let [h, w] = self.patches.image;
+        let (padded_h, padded_w) = (h + 2, w + 2);
+        let channels = x.len() / (n * h * w);
+        assert_eq!(x.len(), n * channels * h * w, "input of {n} images of {h}x{w}");
+        let mut padded = vec![0.0; n * padded_h * padded_w * channels];
+        for (image, planes) in x.chunks_exact(channels * h * w).enumerate() {
+            for (channel, plane) in planes.chunks_exact(h * w).enumerate() {
+                for (y, line) in plane.chunks_exact(w).enumerate() {
+                    let start = (image * padded_h + y + 1) * padded_w + 1;
+                    for (x, &value) in line.iter().enumerate() {
+                        padded[(start + x) * channels + channel] = value;
+                    }
+                }
+            }
+        }
+        let rows = self.patches.first_images(n);
+        let mut patches = Vec::with_capacity(rows.len() * channels);
+        for &row in rows {
+            let row = row as usize * channels;
+            patches.extend_from_slice(&padded[row..row + channels]);
+        }
+        self.multiply(
+            Tensor::from_data(TensorData::new(patches, [rows.len(), channels]), device),
+            n,
+        )
+    }
+
+    /// The output of `n` images from their gathered neighbours, `[n * out_h * out_w * 9, channels]`.
+    fn multiply(&self, neighbours: Tensor<2>, n: usize) -> Tensor<4> {
+        let [h, w] = self.patches.image;
+        let (out_h, out_w) = (strided(h, self.stride), strided(w, self.stride));
+        let [_, channels] = neighbours.dims();
+        let patches = neighbours.reshape([n * out_h * out_w, 9 * channels]);
         let outputs = self.taps.weight.dims()[1];
         self.taps.forward(patches).reshape([n, out_h, out_w, outputs])
     }
@@ -109,13 +149,12 @@ impl PatchRows {
         Self { image, rows }
     }
 
-    fn first_images(&self, n: usize, device: &Device) -> Tensor<1, Int> {
+    fn first_images(&self, n: usize) -> &[i32] {
         assert!(
             n <= CONV_CHUNK,
             "Conv3x3 takes at most {CONV_CHUNK} images at once"
         );
-        let len = self.rows.len() / CONV_CHUNK * n;
-        Tensor::from_data(TensorData::new(self.rows[..len].to_vec(), [len]), device)
+        &self.rows[..self.rows.len() / CONV_CHUNK * n]
     }
 }
 
@@ -170,20 +209,22 @@ impl ActorCritic {
         self.lstm.as_ref().map_or(0, |l| l.recurrent.weight.dims()[0])
     }
 
-    /// Trunk up to the fully connected layer: `[n, planes, h, w]` -> `[n, hidden]`.
-    pub fn features(&self, obs: Tensor<4>) -> Tensor<2> {
-        relu(self.fc.forward(self.convolutions(obs)))
+    /// Trunk up to the fully connected layer: observations `[n, planes, h, w]` (row-major, as
+    /// the world writes them) -> `[n, hidden]`.
+    pub fn features(&self, observations: &[f32]) -> Tensor<2> {
+        relu(self.fc.forward(self.convolutions(observations)))
     }
 
     /// Both convolutions, flattened: `[n, planes, h, w]` -> `[n, h' * w' * channels]`.
-    pub fn convolutions(&self, obs: Tensor<4>) -> Tensor<2> {
-        let n = obs.dims()[0];
-        let channels_last = obs.permute([0, 2, 3, 1]);
-        let mut chunks: Vec<Tensor<2>> = (0..n)
-            .step_by(CONV_CHUNK)
-            .map(|start| {
-                let x = channels_last.clone().narrow(0, start, CONV_CHUNK.min(n - start));
-                let x = relu(self.conv1.forward(x));
+    pub fn convolutions(&self, observations: &[f32]) -> Tensor<2> {
+        let device = self.fc.weight.device();
+        let [h, w] = self.conv1.patches.image;
+        let image_len = self.conv1.taps.weight.dims()[0] / 9 * h * w;
+        let mut chunks: Vec<Tensor<2>> = observations
+            .chunks(CONV_CHUNK * image_len)
+            .map(|chunk| {
+                let n = chunk.len() / image_len;
+                let x = relu(self.conv1.forward_constant(chunk, n, &device));
                 relu(self.conv2.forward(x)).flatten(1, 3)
             })
             .collect();

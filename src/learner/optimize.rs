@@ -7,7 +7,7 @@ use burn::prelude::*;
 use super::config::LearnerConfig;
 use super::losses::{actor_critic_terms, n_step_returns};
 use super::model::{ActorCritic, LstmState};
-use super::rollout::{Rollout, obs_tensor, reset_finished};
+use super::rollout::{Rollout, reset_finished};
 
 /// RMSProp as in A3C: smoothing `alpha`, no momentum.
 pub fn rmsprop(config: &LearnerConfig) -> ModuleOptimizer {
@@ -32,7 +32,6 @@ pub fn rollout_loss(
     model: &ActorCritic,
     rollout: &Rollout,
     config: &LearnerConfig,
-    obs_shape: [usize; 3],
     device: &Device,
     returns: &mut Vec<f32>,
 ) -> (Tensor<1>, UpdateStats) {
@@ -45,7 +44,7 @@ pub fn rollout_loss(
         config.gamma,
         returns,
     );
-    let features = model.features(obs_tensor(&rollout.observations, n, obs_shape, device));
+    let features = model.features(&rollout.observations);
     let x = match rollout.initial_state.clone() {
         None => features,
         Some(initial) => {

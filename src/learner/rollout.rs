@@ -48,11 +48,6 @@ pub struct ActorState {
     lstm: Option<(Vec<f32>, Vec<f32>)>,
 }
 
-pub fn obs_tensor(observations: &[f32], n: usize, shape: [usize; 3], device: &Device) -> Tensor<4> {
-    let [p, h, w] = shape;
-    Tensor::from_data(TensorData::new(observations.to_vec(), [n, p, h, w]), device)
-}
-
 /// Sets rows of the LSTM state to zero where `dones` is true (a new episode starts there).
 pub fn reset_finished(state: Option<LstmState>, dones: &[bool], device: &Device) -> Option<LstmState> {
     let state = state?;
@@ -82,9 +77,7 @@ impl Actor {
 
     /// Policy and value of the current observations; advances the LSTM state.
     fn policy(&mut self, model: &ActorCritic) -> (Vec<f32>, Vec<f32>) {
-        let n = self.env.len();
-        let obs = obs_tensor(self.env.observations(), n, self.env.obs_shape(), &self.device);
-        let (x, state) = model.recur(model.features(obs), self.state.take());
+        let (x, state) = model.recur(model.features(self.env.observations()), self.state.take());
         self.state = state;
         let (logits, value) = model.heads(x);
         let probs = softmax(logits, 1)
