@@ -44,8 +44,10 @@ enum Command {
         seed: u64,
         #[arg(long, value_enum, default_value_t = Algorithm::A2c)]
         algorithm: Algorithm,
-        /// CPU threads of the backend.
-        #[arg(long, default_value_t = 2)]
+        /// CPU threads of the backend. One is the fastest for this small network: two threads
+        /// give about 0.7x the steps/s of one (`obslearn bench train --threads N`); run several
+        /// jobs instead.
+        #[arg(long, default_value_t = 1)]
         threads: usize,
         #[arg(long, value_enum, default_value_t = Backend::Flex)]
         backend: Backend,
