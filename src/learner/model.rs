@@ -50,8 +50,6 @@ impl LstmCell {
 #[derive(Module, Debug)]
 pub struct Conv3x3 {
     taps: Linear,
-    #[module(skip)]
-    stride: usize,
     /// Which rows of the padded input each output pixel gathers, for up to `CONV_CHUNK` images.
     #[module(skip)]
     patches: PatchRows,
@@ -62,7 +60,6 @@ impl Conv3x3 {
     fn new(inputs: usize, outputs: usize, stride: usize, image: [usize; 2], device: &Device) -> Self {
         Self {
             taps: LinearConfig::new(9 * inputs, outputs).init(device),
-            stride,
             patches: PatchRows::new(image, stride),
         }
     }
@@ -113,8 +110,7 @@ impl Conv3x3 {
 
     /// The output of `n` images from their gathered neighbours, `[n * out_h * out_w * 9, channels]`.
     fn multiply(&self, neighbours: Tensor<2>, n: usize) -> Tensor<4> {
-        let [h, w] = self.patches.image;
-        let (out_h, out_w) = (strided(h, self.stride), strided(w, self.stride));
+        let [out_h, out_w] = self.patches.out;
         let [_, channels] = neighbours.dims();
         let patches = neighbours.reshape([n * out_h * out_w, 9 * channels]);
         let outputs = self.taps.weight.dims()[1];
@@ -128,6 +124,8 @@ impl Conv3x3 {
 #[derive(Clone)]
 struct PatchRows {
     image: [usize; 2],
+    /// The output's `[height, width]` (the stride is in which pixels have rows).
+    out: [usize; 2],
     rows: Vec<i32>,
 }
 
@@ -135,7 +133,8 @@ impl PatchRows {
     fn new(image: [usize; 2], stride: usize) -> Self {
         let [h, w] = image;
         let (padded_h, padded_w) = (h + 2, w + 2);
-        let mut rows = Vec::with_capacity(CONV_CHUNK * strided(h, stride) * strided(w, stride) * 9);
+        let out = [strided(h, stride), strided(w, stride)];
+        let mut rows = Vec::with_capacity(CONV_CHUNK * out[0] * out[1] * 9);
         for image in 0..CONV_CHUNK {
             for y in (0..h).step_by(stride) {
                 for x in (0..w).step_by(stride) {
@@ -146,7 +145,7 @@ impl PatchRows {
                 }
             }
         }
-        Self { image, rows }
+        Self { image, out, rows }
     }
 
     fn first_images(&self, n: usize) -> &[i32] {
