@@ -244,9 +244,10 @@ fn obslearn_rows(bench: &TrainBench) -> anyhow::Result<Vec<TrainRow>> {
 /// The PyTorch baseline's command line for the same shapes, batch, unroll and threads.
 fn pytorch_command(bench: &TrainBench, python: &str) -> std::process::Command {
     let defaults = crate::learner::LearnerConfig::default();
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/pytorch_baseline.py");
+    // Carried inside the binary, so it runs from any directory and after the source tree moves.
+    let script = include_str!("../benches/pytorch_baseline.py");
     let mut command = std::process::Command::new(python);
-    command.arg(script).args([
+    command.args(["-c", script]).args([
         format!("--threads={}", bench.threads),
         format!("--runs={}", bench.runs),
         format!("--steps={}", bench.steps),
