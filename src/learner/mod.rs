@@ -13,6 +13,7 @@ pub mod evaluate;
 pub mod losses;
 pub mod model;
 pub mod optimize;
+pub mod patches;
 pub mod resume;
 pub mod rollout;
 pub mod trainer;

@@ -4,9 +4,11 @@
 use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
 use burn::tensor::activation::{relu, sigmoid, tanh};
-use burn::tensor::ops::PadMode;
+use burn::tensor::module::conv2d;
+use burn::tensor::ops::ConvOptions;
 
 use super::config::{LearnerConfig, NetworkConfig};
+use super::patches::{ImageLayout, PatchShape, flex_patches, gather, has_flex_patches};
 use crate::world::ACTIONS;
 
 /// LSTM hidden and cell state, `[batch, memory]` each.
@@ -43,123 +45,84 @@ impl LstmCell {
 }
 
 /// A 3x3 convolution with padding 1, written as one matrix product: the nine neighbours of
-/// each output pixel (all channels) are gathered into one row, and `taps` maps the row to the
-/// output channels. It computes what burn's `Conv2d` computes and is initialised alike (fan-in
-/// 9 x channels), but on these small images flex runs a gather and a matmul faster than its own
-/// convolution, forward and backward (`obslearn bench conv`).
+/// each output pixel (all channels) are gathered into one row (`patches`), and `taps` maps the
+/// row to the output channels. It computes what burn's `Conv2d` computes and is initialised
+/// alike (fan-in 9 x channels), but on these small images flex runs the gather and a matmul
+/// faster than its own convolution, forward and backward (`obslearn bench conv`). Other
+/// backends run burn's `conv2d` on the same weights.
 #[derive(Module, Debug)]
 pub struct Conv3x3 {
     taps: Linear,
-    /// Which rows of the padded input each output pixel gathers, for up to `CONV_CHUNK` images.
+    /// The input's `[height, width]`.
     #[module(skip)]
-    patches: PatchRows,
+    image: [usize; 2],
+    #[module(skip)]
+    stride: usize,
 }
 
 impl Conv3x3 {
-    /// `image`: the input's `[height, width]`.
     fn new(inputs: usize, outputs: usize, stride: usize, image: [usize; 2], device: &Device) -> Self {
         Self {
             taps: LinearConfig::new(9 * inputs, outputs).init(device),
-            patches: PatchRows::new(image, stride),
+            image,
+            stride,
         }
     }
 
-    /// `x` is `[n, h, w, channels]`, channels last, `n` at most `CONV_CHUNK`; so is the result.
+    fn inputs(&self) -> usize {
+        self.taps.weight.dims()[0] / 9
+    }
+
+    fn patch_shape(&self, images: usize) -> PatchShape {
+        PatchShape {
+            images,
+            image: self.image,
+            channels: self.inputs(),
+            stride: self.stride,
+        }
+    }
+
+    /// `x` is `[n, h, w, channels]`, channels last; so is the result.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let [n, h, w, channels] = x.dims();
-        assert_eq!([h, w], self.patches.image, "Conv3x3 built for another image size");
-        let padded = x
-            .pad([(1, 1), (1, 1), (0, 0)], PadMode::Constant(0.0))
-            .reshape([n * (h + 2) * (w + 2), channels]);
-        let rows = self.patches.first_images(n);
-        let len = rows.len();
-        let rows = Tensor::<1, Int>::from_data(TensorData::new(rows.to_vec(), [len]), &padded.device());
-        self.multiply(padded.select(0, rows), n)
+        let [n, h, w, _] = x.dims();
+        assert_eq!([h, w], self.image, "Conv3x3 built for another image size");
+        if has_flex_patches(&x.device()) {
+            self.multiply(flex_patches(x, self.stride), n)
+        } else {
+            self.burn_conv2d(x)
+        }
     }
 
     /// `forward` for an input that needs no gradient (observations), with the gather done on
-    /// the host: `x` is `[n, channels, h, w]`, channels first as the world writes them, `n` at
-    /// most `CONV_CHUNK`.
+    /// the host: `x` is `[n, channels, h, w]`, channels first as the world writes them.
     pub fn forward_constant(&self, x: &[f32], n: usize, device: &Device) -> Tensor<4> {
-        let [h, w] = self.patches.image;
-        let (padded_h, padded_w) = (h + 2, w + 2);
-        let channels = x.len() / (n * h * w);
-        assert_eq!(x.len(), n * channels * h * w, "input of {n} images of {h}x{w}");
-        let mut padded = vec![0.0; n * padded_h * padded_w * channels];
-        for (image, planes) in x.chunks_exact(channels * h * w).enumerate() {
-            for (channel, plane) in planes.chunks_exact(h * w).enumerate() {
-                for (y, line) in plane.chunks_exact(w).enumerate() {
-                    let start = (image * padded_h + y + 1) * padded_w + 1;
-                    for (x, &value) in line.iter().enumerate() {
-                        padded[(start + x) * channels + channel] = value;
-                    }
-                }
-            }
-        }
-        let rows = self.patches.first_images(n);
-        let mut patches = Vec::with_capacity(rows.len() * channels);
-        for &row in rows {
-            let row = row as usize * channels;
-            patches.extend_from_slice(&padded[row..row + channels]);
-        }
-        self.multiply(
-            Tensor::from_data(TensorData::new(patches, [rows.len(), channels]), device),
-            n,
-        )
+        let shape = self.patch_shape(n);
+        let mut patches = Vec::new();
+        gather(x, ImageLayout::ChannelsFirst, &shape, &mut patches);
+        let patches = TensorData::new(patches, [shape.rows(), shape.row_len()]);
+        self.multiply(Tensor::from_data(patches, device), n)
     }
 
-    /// The output of `n` images from their gathered neighbours, `[n * out_h * out_w * 9, channels]`.
-    fn multiply(&self, neighbours: Tensor<2>, n: usize) -> Tensor<4> {
-        let [out_h, out_w] = self.patches.out;
-        let [_, channels] = neighbours.dims();
-        let patches = neighbours.reshape([n * out_h * out_w, 9 * channels]);
+    /// The output of `n` images from their patches `[n * out_h * out_w, 9 * channels]`.
+    fn multiply(&self, patches: Tensor<2>, n: usize) -> Tensor<4> {
+        let [out_h, out_w] = self.patch_shape(n).out();
         let outputs = self.taps.weight.dims()[1];
         self.taps.forward(patches).reshape([n, out_h, out_w, outputs])
     }
-}
 
-/// For every output pixel of `CONV_CHUNK` padded `[h + 2, w + 2]` images (row-major, one after
-/// the other), the rows of its nine neighbours, in the order of the rows of `Conv3x3::taps`.
-/// Built once: the first `n` images' rows are a prefix.
-#[derive(Clone)]
-struct PatchRows {
-    image: [usize; 2],
-    /// The output's `[height, width]` (the stride is in which pixels have rows).
-    out: [usize; 2],
-    rows: Vec<i32>,
-}
-
-impl PatchRows {
-    fn new(image: [usize; 2], stride: usize) -> Self {
-        let [h, w] = image;
-        let (padded_h, padded_w) = (h + 2, w + 2);
-        let out = [strided(h, stride), strided(w, stride)];
-        let mut rows = Vec::with_capacity(CONV_CHUNK * out[0] * out[1] * 9);
-        for image in 0..CONV_CHUNK {
-            for y in (0..h).step_by(stride) {
-                for x in (0..w).step_by(stride) {
-                    for dy in 0..3 {
-                        let row = (image * padded_h + y + dy) * padded_w + x;
-                        rows.extend((row..row + 3).map(|r| r as i32));
-                    }
-                }
-            }
-        }
-        Self { image, out, rows }
-    }
-
-    fn first_images(&self, n: usize) -> &[i32] {
-        assert!(
-            n <= CONV_CHUNK,
-            "Conv3x3 takes at most {CONV_CHUNK} images at once"
-        );
-        &self.rows[..self.rows.len() / CONV_CHUNK * n]
-    }
-}
-
-impl std::fmt::Debug for PatchRows {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "PatchRows({:?}, {} rows)", self.image, self.rows.len())
+    /// The same convolution by burn's `conv2d` (channels first inside).
+    fn burn_conv2d(&self, x: Tensor<4>) -> Tensor<4> {
+        let [inputs, outputs] = self.taps.weight.dims();
+        // taps row (dy * 3 + dx) * channels + c holds the weight of input channel c at (dy, dx).
+        let weight = self
+            .taps
+            .weight
+            .val()
+            .reshape([3, 3, inputs / 9, outputs])
+            .permute([3, 2, 0, 1]);
+        let bias = self.taps.bias.as_ref().map(|b| b.val());
+        let options = ConvOptions::new([self.stride; 2], [1, 1], [1, 1], 1);
+        conv2d(x.permute([0, 3, 1, 2]), weight, bias, options).permute([0, 2, 3, 1])
     }
 }
 
@@ -217,8 +180,8 @@ impl ActorCritic {
     /// Both convolutions, flattened: `[n, planes, h, w]` -> `[n, h' * w' * channels]`.
     pub fn convolutions(&self, observations: &[f32]) -> Tensor<2> {
         let device = self.fc.weight.device();
-        let [h, w] = self.conv1.patches.image;
-        let image_len = self.conv1.taps.weight.dims()[0] / 9 * h * w;
+        let [h, w] = self.conv1.image;
+        let image_len = self.conv1.inputs() * h * w;
         let mut chunks: Vec<Tensor<2>> = observations
             .chunks(CONV_CHUNK * image_len)
             .map(|chunk| {
@@ -265,27 +228,49 @@ impl ActorCritic {
 mod tests {
     use super::*;
     use burn::tensor::Distribution;
-    use burn::tensor::module::conv2d;
-    use burn::tensor::ops::ConvOptions;
 
-    /// `Conv3x3` against burn's own convolution with the same weights, NCHW.
+    fn largest_difference(a: Tensor<4>, b: Tensor<4>) -> f32 {
+        assert_eq!(a.dims(), b.dims());
+        (a - b).abs().max().into_scalar::<f32>()
+    }
+
+    /// The gather-and-matmul convolution against burn's `conv2d` with the same weights:
+    /// outputs, and the gradients of the input and of the taps.
     #[test]
     fn conv3x3_computes_a_padded_3x3_convolution() {
-        let device = Device::flex();
+        let device = Device::flex().autodiff();
         for stride in [1, 2] {
             let conv = Conv3x3::new(3, 5, stride, [7, 6], &device);
-            let x = Tensor::<4>::random([2, 3, 7, 6], Distribution::Default, &device);
-            let ours = conv
-                .forward(x.clone().permute([0, 2, 3, 1]))
-                .permute([0, 3, 1, 2]);
-            // taps row (dy * 3 + dx) * channels + c holds the weight of input channel c at (dy, dx).
-            let weight = conv.taps.weight.val().reshape([3, 3, 3, 5]).permute([3, 2, 0, 1]);
-            let bias = conv.taps.bias.as_ref().map(|b| b.val());
-            let options = ConvOptions::new([stride, stride], [1, 1], [1, 1], 1);
-            let theirs = conv2d(x, weight, bias, options);
-            assert_eq!(ours.dims(), theirs.dims());
-            let diff = (ours - theirs).abs().max().into_scalar::<f32>();
-            assert!(diff < 1e-5, "stride {stride}: largest difference {diff}");
+            let x = Tensor::<4>::random([2, 7, 6, 3], Distribution::Default, &device).require_grad();
+            assert!(has_flex_patches(&device), "flex runs its own gather");
+            let ours = conv.forward(x.clone());
+            let theirs = conv.burn_conv2d(x.clone());
+            let diff = largest_difference(ours.clone(), theirs.clone());
+            assert!(diff < 1e-5, "stride {stride}: outputs differ by {diff}");
+
+            // A loss that weighs every output differently, so that misplaced gradients show.
+            let weights = Tensor::<4>::random(ours.dims(), Distribution::Default, &device);
+            let ours = (ours * weights.clone()).sum().backward();
+            let theirs = (theirs * weights).sum().backward();
+            let grad = |grads| x.grad(grads).expect("input gradient");
+            let diff = largest_difference(grad(&ours), grad(&theirs));
+            assert!(diff < 1e-5, "stride {stride}: input gradients differ by {diff}");
+            let taps = |grads| conv.taps.weight.grad(grads).expect("taps gradient");
+            let diff = (taps(&ours) - taps(&theirs)).abs().max().into_scalar::<f32>();
+            assert!(diff < 1e-4, "stride {stride}: taps gradients differ by {diff}");
         }
+    }
+
+    /// The host gather from channels-first observations computes the same convolution.
+    #[test]
+    fn conv3x3_on_observations_matches_the_tensor_path() {
+        let device = Device::flex();
+        let conv = Conv3x3::new(4, 8, 1, [5, 9], &device);
+        let x = Tensor::<4>::random([3, 4, 5, 9], Distribution::Default, &device);
+        let values = x.clone().into_data().try_to_vec::<f32>().expect("f32 values");
+        let host = conv.forward_constant(&values, 3, &device);
+        let tensor = conv.forward(x.permute([0, 2, 3, 1]));
+        let diff = largest_difference(host, tensor);
+        assert!(diff < 1e-5, "outputs differ by {diff}");
     }
 }

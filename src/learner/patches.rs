@@ -1,0 +1,198 @@
+//! The neighbourhoods of a 3x3, padding-1 convolution ("im2col"), gathered on the host, and the
+//! same gather as a custom operation of burn's flex backend with a hand-written backward.
+//!
+//! A convolution is then one matrix product of the patches with the taps (`Conv3x3`). flex's own
+//! `Conv2d` was the hot spot of training, and composing the gather from burn operations (pad,
+//! `select`) left `select`'s scalar scatter-add as a tenth of the update; these two loops copy
+//! and add whole channel rows instead (`obslearn bench conv`).
+
+use burn::backend::autodiff::checkpoint::base::Checkpointer;
+use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind, unary};
+use burn::backend::flex::FlexTensor;
+use burn::backend::tensor::FloatTensor;
+use burn::backend::{Autodiff, Flex, TensorMetadata, backend_extension};
+use burn::prelude::*;
+
+/// How a batch of images lies in memory.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ImageLayout {
+    /// `[n, channels, h, w]`, as the world writes observations.
+    ChannelsFirst,
+    /// `[n, h, w, channels]`, as the convolutions pass activations on.
+    ChannelsLast,
+}
+
+/// The geometry of one gather: `images` of `[height, width]` with `channels`, output pixels
+/// every `stride`-th row and column.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PatchShape {
+    pub images: usize,
+    pub image: [usize; 2],
+    pub channels: usize,
+    pub stride: usize,
+}
+
+impl PatchShape {
+    /// The output's `[height, width]`.
+    pub fn out(&self) -> [usize; 2] {
+        self.image.map(|n| n.div_ceil(self.stride))
+    }
+
+    /// One row per output pixel.
+    pub fn rows(&self) -> usize {
+        let [h, w] = self.out();
+        self.images * h * w
+    }
+
+    /// Nine neighbours of all channels per row: tap `dy * 3 + dx`, then channel.
+    pub fn row_len(&self) -> usize {
+        9 * self.channels
+    }
+
+    /// Calls `visit(tap, row, pixel)` for every in-image neighbour of every output pixel:
+    /// `row` indexes the patch rows, `pixel` the input pixels (`image * h * w + y * w + x`).
+    fn for_each_neighbour(&self, mut visit: impl FnMut(usize, usize, usize)) {
+        let [h, w] = self.image;
+        let mut row = 0;
+        for image in 0..self.images {
+            for y in (0..h).step_by(self.stride) {
+                for x in (0..w).step_by(self.stride) {
+                    for dy in 0..3 {
+                        let Some(yy) = (y + dy).checked_sub(1).filter(|&yy| yy < h) else {
+                            continue;
+                        };
+                        for dx in 0..3 {
+                            if let Some(xx) = (x + dx).checked_sub(1).filter(|&xx| xx < w) {
+                                visit(dy * 3 + dx, row, (image * h + yy) * w + xx);
+                            }
+                        }
+                    }
+                    row += 1;
+                }
+            }
+        }
+    }
+}
+
+/// Writes the 3x3 neighbourhood of every output pixel of `input` as one row of `patches`
+/// (`[rows, 9 * channels]`); neighbours outside the image (the padding) read as zero.
+pub fn gather(input: &[f32], layout: ImageLayout, shape: &PatchShape, patches: &mut Vec<f32>) {
+    let [h, w] = shape.image;
+    let c = shape.channels;
+    assert_eq!(input.len(), shape.images * c * h * w, "input of {shape:?}");
+    patches.clear();
+    patches.resize(shape.rows() * shape.row_len(), 0.0);
+    let row_len = shape.row_len();
+    shape.for_each_neighbour(|tap, row, pixel| {
+        let out = &mut patches[row * row_len + tap * c..][..c];
+        match layout {
+            ImageLayout::ChannelsLast => out.copy_from_slice(&input[pixel * c..][..c]),
+            ImageLayout::ChannelsFirst => {
+                let (image, at) = (pixel / (h * w), pixel % (h * w));
+                let planes = &input[image * c * h * w + at..];
+                for (channel, value) in out.iter_mut().enumerate() {
+                    *value = planes[channel * h * w];
+                }
+            }
+        }
+    });
+}
+
+/// The adjoint of `gather` for channels-last images: adds every patch entry back onto the
+/// input value it was read from.
+fn scatter_add(patches: &[f32], shape: &PatchShape) -> Vec<f32> {
+    let [h, w] = shape.image;
+    let c = shape.channels;
+    let mut input = vec![0.0; shape.images * h * w * c];
+    let row_len = shape.row_len();
+    shape.for_each_neighbour(|tap, row, pixel| {
+        let from = &patches[row * row_len + tap * c..][..c];
+        for (sum, value) in input[pixel * c..][..c].iter_mut().zip(from) {
+            *sum += value;
+        }
+    });
+    input
+}
+
+/// The gather as a backend operation, on flex and on autodiff over flex.
+#[backend_extension(Flex, Autodiff)]
+pub trait PatchOps: burn::backend::Backend {
+    /// `x`: channels-last images `[n, h, w, channels]` -> patches `[n * h' * w', 9 * channels]`.
+    fn conv3x3_patches(x: FloatTensor<Self>, stride: usize) -> FloatTensor<Self>;
+}
+
+/// The shape of a gather from `[n, h, w, channels]`.
+fn channels_last_shape(x: &FlexTensor, stride: usize) -> PatchShape {
+    let dims = x.shape();
+    let [images, h, w, channels] = dims[..] else {
+        panic!("conv3x3_patches takes [n, h, w, channels], not {dims:?}");
+    };
+    PatchShape {
+        images,
+        image: [h, w],
+        channels,
+        stride,
+    }
+}
+
+/// `f` on the contiguous f32 values of `x`.
+fn with_values<R>(x: &FlexTensor, f: impl FnOnce(&[f32]) -> R) -> R {
+    match x.as_slice::<f32>() {
+        Some(values) => f(values),
+        None => f(x.to_contiguous().as_slice::<f32>().expect("an f32 tensor")),
+    }
+}
+
+fn flex_tensor(values: Vec<f32>, shape: impl Into<Shape>) -> FlexTensor {
+    FlexTensor::from_data(TensorData::new(values, shape))
+}
+
+impl PatchOps for Flex {
+    fn conv3x3_patches(x: FlexTensor, stride: usize) -> FlexTensor {
+        let shape = channels_last_shape(&x, stride);
+        let mut patches = Vec::new();
+        with_values(&x, |input| {
+            gather(input, ImageLayout::ChannelsLast, &shape, &mut patches)
+        });
+        flex_tensor(patches, [shape.rows(), shape.row_len()])
+    }
+}
+
+impl<C: CheckpointStrategy> PatchOps for Autodiff<Flex, C> {
+    fn conv3x3_patches(x: FloatTensor<Self>, stride: usize) -> FloatTensor<Self> {
+        #[derive(Debug)]
+        struct ScatterBack;
+
+        impl Backward<Flex, 1> for ScatterBack {
+            type State = PatchShape;
+
+            fn backward(self, ops: Ops<PatchShape, 1>, grads: &mut Gradients, _: &mut Checkpointer) {
+                let shape = ops.state;
+                unary::<Flex, _>(ops.parents, ops.node, grads, |grad| {
+                    let [h, w] = shape.image;
+                    let input = with_values(&grad, |patches| scatter_add(patches, &shape));
+                    flex_tensor(input, [shape.images, h, w, shape.channels])
+                });
+            }
+        }
+
+        let shape = channels_last_shape(x.primitive(), stride);
+        match ScatterBack.prepare::<C>([x.node()]).compute_bound().stateful() {
+            OpsKind::Tracked(prep) => prep.finish(shape, Flex::conv3x3_patches(x.into_primitive(), stride)),
+            OpsKind::UnTracked(prep) => prep.finish(Flex::conv3x3_patches(x.into_primitive(), stride)),
+        }
+    }
+}
+
+/// Whether `device` (plain or autodiff) runs `flex_patches`.
+pub fn has_flex_patches(device: &Device) -> bool {
+    device.clone().inner() == Device::flex()
+}
+
+/// `x`'s patches by the flex operation (see `PatchOps`); `x` must be on flex.
+pub fn flex_patches(x: Tensor<4>, stride: usize) -> Tensor<2> {
+    use burn::backend::Dispatch;
+    Tensor::from_dispatch(<Dispatch as PatchOps>::conv3x3_patches(x.into_dispatch(), stride))
+}
