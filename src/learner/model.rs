@@ -98,7 +98,13 @@ impl Conv3x3 {
     pub fn forward_constant(&self, x: &[f32], n: usize, device: &Device) -> Tensor<4> {
         let shape = self.patch_shape(n);
         let mut patches = Vec::new();
-        gather(x, ImageLayout::ChannelsFirst, &shape, &mut patches);
+        gather(
+            x,
+            ImageLayout::ChannelsFirst,
+            &shape,
+            &mut Vec::new(),
+            &mut patches,
+        );
         let patches = TensorData::new(patches, [shape.rows(), shape.row_len()]);
         self.multiply(Tensor::from_data(patches, device), n)
     }

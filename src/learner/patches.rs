@@ -51,22 +51,22 @@ impl PatchShape {
         9 * self.channels
     }
 
-    /// Calls `visit(tap, row, pixel)` for every in-image neighbour of every output pixel:
-    /// `row` indexes the patch rows, `pixel` the input pixels (`image * h * w + y * w + x`).
-    fn for_each_neighbour(&self, mut visit: impl FnMut(usize, usize, usize)) {
+    /// Calls `visit(row, tap, pixel, taps)` for every run of in-image neighbours of every output
+    /// pixel: neighbours `tap..tap + taps` of patch row `row` are input pixels `pixel..pixel +
+    /// taps` (`pixel = image * h * w + y * w + x`). A run is one row of the 3x3 window, so with
+    /// channels last both sides are contiguous.
+    fn for_each_run(&self, mut visit: impl FnMut(usize, usize, usize, usize)) {
         let [h, w] = self.image;
         let mut row = 0;
         for image in 0..self.images {
             for y in (0..h).step_by(self.stride) {
                 for x in (0..w).step_by(self.stride) {
+                    // The window's columns x - 1..=x + 1, clipped to the image.
+                    let (first_dx, left) = if x == 0 { (1, 0) } else { (0, x - 1) };
+                    let taps = (x + 2).min(w) - left;
                     for dy in 0..3 {
-                        let Some(yy) = (y + dy).checked_sub(1).filter(|&yy| yy < h) else {
-                            continue;
-                        };
-                        for dx in 0..3 {
-                            if let Some(xx) = (x + dx).checked_sub(1).filter(|&xx| xx < w) {
-                                visit(dy * 3 + dx, row, (image * h + yy) * w + xx);
-                            }
+                        if let Some(yy) = (y + dy).checked_sub(1).filter(|&yy| yy < h) {
+                            visit(row, dy * 3 + first_dx, (image * h + yy) * w + left, taps);
                         }
                     }
                     row += 1;
@@ -78,25 +78,40 @@ impl PatchShape {
 
 /// Writes the 3x3 neighbourhood of every output pixel of `input` as one row of `patches`
 /// (`[rows, 9 * channels]`); neighbours outside the image (the padding) read as zero.
-pub fn gather(input: &[f32], layout: ImageLayout, shape: &PatchShape, patches: &mut Vec<f32>) {
+/// Channels-first input is first transposed into `scratch`.
+pub fn gather(
+    input: &[f32],
+    layout: ImageLayout,
+    shape: &PatchShape,
+    scratch: &mut Vec<f32>,
+    patches: &mut Vec<f32>,
+) {
     let [h, w] = shape.image;
     let c = shape.channels;
     assert_eq!(input.len(), shape.images * c * h * w, "input of {shape:?}");
+    let input = match layout {
+        ImageLayout::ChannelsLast => input,
+        ImageLayout::ChannelsFirst => {
+            scratch.clear();
+            scratch.resize(input.len(), 0.0);
+            for (planes, pixels) in input
+                .chunks_exact(c * h * w)
+                .zip(scratch.chunks_exact_mut(c * h * w))
+            {
+                for (channel, plane) in planes.chunks_exact(h * w).enumerate() {
+                    for (pixel, &value) in plane.iter().enumerate() {
+                        pixels[pixel * c + channel] = value;
+                    }
+                }
+            }
+            scratch
+        }
+    };
     patches.clear();
     patches.resize(shape.rows() * shape.row_len(), 0.0);
     let row_len = shape.row_len();
-    shape.for_each_neighbour(|tap, row, pixel| {
-        let out = &mut patches[row * row_len + tap * c..][..c];
-        match layout {
-            ImageLayout::ChannelsLast => out.copy_from_slice(&input[pixel * c..][..c]),
-            ImageLayout::ChannelsFirst => {
-                let (image, at) = (pixel / (h * w), pixel % (h * w));
-                let planes = &input[image * c * h * w + at..];
-                for (channel, value) in out.iter_mut().enumerate() {
-                    *value = planes[channel * h * w];
-                }
-            }
-        }
+    shape.for_each_run(|row, tap, pixel, taps| {
+        patches[row * row_len + tap * c..][..taps * c].copy_from_slice(&input[pixel * c..][..taps * c]);
     });
 }
 
@@ -107,9 +122,9 @@ fn scatter_add(patches: &[f32], shape: &PatchShape) -> Vec<f32> {
     let c = shape.channels;
     let mut input = vec![0.0; shape.images * h * w * c];
     let row_len = shape.row_len();
-    shape.for_each_neighbour(|tap, row, pixel| {
-        let from = &patches[row * row_len + tap * c..][..c];
-        for (sum, value) in input[pixel * c..][..c].iter_mut().zip(from) {
+    shape.for_each_run(|row, tap, pixel, taps| {
+        let from = &patches[row * row_len + tap * c..][..taps * c];
+        for (sum, value) in input[pixel * c..][..taps * c].iter_mut().zip(from) {
             *sum += value;
         }
     });
@@ -154,7 +169,13 @@ impl PatchOps for Flex {
         let shape = channels_last_shape(&x, stride);
         let mut patches = Vec::new();
         with_values(&x, |input| {
-            gather(input, ImageLayout::ChannelsLast, &shape, &mut patches)
+            gather(
+                input,
+                ImageLayout::ChannelsLast,
+                &shape,
+                &mut Vec::new(),
+                &mut patches,
+            )
         });
         flex_tensor(patches, [shape.rows(), shape.row_len()])
     }
