@@ -51,29 +51,43 @@ impl PatchShape {
         9 * self.channels
     }
 
-    /// Calls `visit(row, tap, pixel, taps)` for every run of in-image neighbours of every output
-    /// pixel: neighbours `tap..tap + taps` of patch row `row` are input pixels `pixel..pixel +
-    /// taps` (`pixel = image * h * w + y * w + x`). A run is one row of the 3x3 window, so with
-    /// channels last both sides are contiguous.
-    fn for_each_run(&self, mut visit: impl FnMut(usize, usize, usize, usize)) {
+    /// Walks the patch rows in order and calls `visit` for each stretch of them: the padding
+    /// (`Padding(taps)`, that many neighbours outside the image) or `Pixels(pixel, taps)`, input
+    /// pixels `pixel..pixel + taps` (`pixel = image * h * w + y * w + x`). The stretches of one
+    /// row add up to its nine neighbours; a stretch of pixels is one row of the 3x3 window, so
+    /// with channels last it is contiguous in both the patches and the input.
+    fn for_each_stretch(&self, mut visit: impl FnMut(Stretch)) {
         let [h, w] = self.image;
-        let mut row = 0;
         for image in 0..self.images {
             for y in (0..h).step_by(self.stride) {
                 for x in (0..w).step_by(self.stride) {
                     // The window's columns x - 1..=x + 1, clipped to the image.
-                    let (first_dx, left) = if x == 0 { (1, 0) } else { (0, x - 1) };
+                    let left = x.saturating_sub(1);
                     let taps = (x + 2).min(w) - left;
                     for dy in 0..3 {
-                        if let Some(yy) = (y + dy).checked_sub(1).filter(|&yy| yy < h) {
-                            visit(row, dy * 3 + first_dx, (image * h + yy) * w + left, taps);
+                        let Some(yy) = (y + dy).checked_sub(1).filter(|&yy| yy < h) else {
+                            visit(Stretch::Padding(3));
+                            continue;
+                        };
+                        if x == 0 {
+                            visit(Stretch::Padding(1));
+                        }
+                        visit(Stretch::Pixels((image * h + yy) * w + left, taps));
+                        if x + 1 == w {
+                            visit(Stretch::Padding(1));
                         }
                     }
-                    row += 1;
                 }
             }
         }
     }
+}
+
+/// A stretch of neighbours in a patch row (see `PatchShape::for_each_stretch`).
+#[derive(Clone, Copy)]
+enum Stretch {
+    Padding(usize),
+    Pixels(usize, usize),
 }
 
 /// Writes the 3x3 neighbourhood of every output pixel of `input` as one row of `patches`
@@ -107,11 +121,12 @@ pub fn gather(
             scratch
         }
     };
+    // Written front to back, so nothing is zeroed twice.
     patches.clear();
-    patches.resize(shape.rows() * shape.row_len(), 0.0);
-    let row_len = shape.row_len();
-    shape.for_each_run(|row, tap, pixel, taps| {
-        patches[row * row_len + tap * c..][..taps * c].copy_from_slice(&input[pixel * c..][..taps * c]);
+    patches.reserve(shape.rows() * shape.row_len());
+    shape.for_each_stretch(|stretch| match stretch {
+        Stretch::Padding(taps) => patches.extend(std::iter::repeat_n(0.0, taps * c)),
+        Stretch::Pixels(pixel, taps) => patches.extend_from_slice(&input[pixel * c..][..taps * c]),
     });
 }
 
@@ -121,11 +136,15 @@ fn scatter_add(patches: &[f32], shape: &PatchShape) -> Vec<f32> {
     let [h, w] = shape.image;
     let c = shape.channels;
     let mut input = vec![0.0; shape.images * h * w * c];
-    let row_len = shape.row_len();
-    shape.for_each_run(|row, tap, pixel, taps| {
-        let from = &patches[row * row_len + tap * c..][..taps * c];
-        for (sum, value) in input[pixel * c..][..taps * c].iter_mut().zip(from) {
-            *sum += value;
+    let mut at = 0;
+    shape.for_each_stretch(|stretch| match stretch {
+        Stretch::Padding(taps) => at += taps * c,
+        Stretch::Pixels(pixel, taps) => {
+            let from = &patches[at..][..taps * c];
+            for (sum, value) in input[pixel * c..][..taps * c].iter_mut().zip(from) {
+                *sum += value;
+            }
+            at += taps * c;
         }
     });
     input
