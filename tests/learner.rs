@@ -1,8 +1,14 @@
 //! Learner mechanics that need no long training: reproducibility and checkpoints.
 
+use burn::module::{Module, ModuleVisitor, Param};
+use burn::optim::GradientsParams;
+use burn::prelude::*;
 use obslearn::commands::{TrainArgs, train};
+use obslearn::learner::backend::device;
+use obslearn::learner::optimize::{clipped_gradients, rollout_loss};
+use obslearn::learner::rollout::{Actor, Rollout};
 use obslearn::learner::{Agent, Backend, LearnerConfig, checkpoint};
-use obslearn::world::{Channels, Level, View, WorldConfig};
+use obslearn::world::{BatchEnv, Channels, Level, Rng, View, WorldConfig};
 
 mod common;
 use common::{scratch, tiny_network};
@@ -116,4 +122,78 @@ fn checkpoint_round_trip_and_shape_mismatch() {
     std::fs::write(&model, &bytes[..bytes.len() / 2]).unwrap();
     assert!(checkpoint::load(&dir, tiny(0), [4, 13, 13], device).is_err());
     let _ = std::fs::remove_dir_all(dir);
+}
+
+/// Every parameter's gradient, flattened in visiting order.
+struct Gradients<'a> {
+    grads: &'a GradientsParams,
+    values: Vec<f32>,
+}
+
+impl ModuleVisitor for Gradients<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        let grad = self
+            .grads
+            .get::<D>(param.id)
+            .expect("every parameter has a gradient");
+        self.values
+            .extend(grad.into_data().try_to_vec::<f32>().expect("f32 gradient"));
+    }
+}
+
+/// The update reuses acting's forward pass (`Rollout::kept`); its loss and gradients must be
+/// those of recomputing the forward pass from the stored observations.
+#[test]
+fn kept_forward_pass_gives_the_recomputed_gradients() {
+    for memory in [0, 8] {
+        let config = tiny(memory);
+        let world = WorldConfig::new(Level::L1, View::Global, Channels::LAGT);
+        let env = BatchEnv::new(world, config.num_envs, 3);
+        let agent = Agent::new(config.clone(), env.obs_shape(), device(Backend::Flex).unwrap(), 7);
+        let mut actor = Actor::new(env, &agent.acting_model(), Rng::new(11), &agent.device);
+        let (mut rollout, mut returns, mut episodes, mut step) = (Rollout::default(), vec![], vec![], 0);
+        let gradients = |rollout: &mut Rollout, returns: &mut Vec<f32>| {
+            let (loss, stats) = rollout_loss(&agent.model, rollout, &config, &agent.train_device, returns);
+            let (grads, norm) = clipped_gradients(loss, &agent.model, f32::INFINITY);
+            let mut visitor = Gradients {
+                grads: &grads,
+                values: Vec::new(),
+            };
+            agent.model.visit(&mut visitor);
+            (stats.policy_loss + stats.value_loss, norm, visitor.values)
+        };
+        for _ in 0..3 {
+            let acting = agent.acting_model();
+            actor.collect(
+                &acting,
+                Some(&agent.model),
+                config.t_max,
+                &mut rollout,
+                &mut episodes,
+                &mut step,
+            );
+            assert_eq!(rollout.kept.len(), config.t_max);
+            let (loss, norm, grads) = gradients(&mut rollout, &mut returns);
+            assert!(rollout.kept.is_empty(), "the loss takes the kept passes");
+            let (loss_again, norm_again, grads_again) = gradients(&mut rollout, &mut returns);
+            assert!(
+                (loss - loss_again).abs() < 1e-5,
+                "memory {memory}: loss {loss} vs {loss_again}"
+            );
+            assert!(
+                (norm - norm_again).abs() < 1e-4 * norm,
+                "memory {memory}: norm {norm} vs {norm_again}"
+            );
+            assert!(norm > 0.0);
+            let worst = grads
+                .iter()
+                .zip(&grads_again)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f32::max);
+            assert!(
+                worst < 1e-4 * norm,
+                "memory {memory}: gradients differ by {worst} (norm {norm})"
+            );
+        }
+    }
 }

@@ -29,11 +29,13 @@ pub fn train(
         let fraction = (agent.global_step - start_step) as f64 / stage.steps as f64;
         actor.env.set_mask_probability(stage.mask_probability(fraction));
 
-        // 1. act: t_max steps of every environment with the current policy
+        // 1. act: t_max steps of every environment with the current policy, keeping the
+        //    forward passes (same weights) for the loss
         let acting = agent.acting_model();
         episodes.clear();
         actor.collect(
             &acting,
+            Some(&agent.model),
             agent.config.t_max,
             &mut rollout,
             &mut episodes,
@@ -43,7 +45,7 @@ pub fn train(
         // 2. learn: n-step returns, actor-critic loss, clipped gradients, RMSProp
         let (loss, mut stats) = rollout_loss(
             &agent.model,
-            &rollout,
+            &mut rollout,
             &agent.config,
             &agent.train_device,
             &mut returns,

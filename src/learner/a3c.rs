@@ -54,8 +54,11 @@ pub fn train(
                     let local = shared.lock().expect("shared parameters").0.clone();
                     let mut step = start_step + steps_taken.load(Ordering::Relaxed);
                     episodes.clear();
+                    // Each worker recomputes the forward pass in its loss: keeping acting's would
+                    // build autodiff graphs in several threads at once (see below).
                     actor.collect(
                         &local.valid(),
+                        None,
                         config.t_max,
                         &mut rollout,
                         &mut episodes,
@@ -69,7 +72,7 @@ pub fn train(
                         // stale, copy of the parameters, as in A3C.
                         let mut guard = shared.lock().expect("shared parameters");
                         let (loss, mut stats) =
-                            rollout_loss(&local, &rollout, config, &train_device, &mut returns);
+                            rollout_loss(&local, &mut rollout, config, &train_device, &mut returns);
                         if !stats.policy_loss.is_finite() || !stats.value_loss.is_finite() {
                             let _ = sender.send(Report::Failed(format!(
                                 "the loss became non-finite at step {step}"

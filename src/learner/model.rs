@@ -8,7 +8,7 @@ use burn::tensor::module::conv2d;
 use burn::tensor::ops::ConvOptions;
 
 use super::config::{LearnerConfig, NetworkConfig};
-use super::patches::{ImageLayout, PatchShape, flex_patches, gather, has_flex_patches};
+use super::flex_ops::{ImageLayout, PatchShape, flex_linear_known, flex_patches, gather, runs_flex_ops};
 use crate::world::ACTIONS;
 
 /// LSTM hidden and cell state, `[batch, memory]` each.
@@ -86,7 +86,7 @@ impl Conv3x3 {
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         let [n, h, w, _] = x.dims();
         assert_eq!([h, w], self.image, "Conv3x3 built for another image size");
-        if has_flex_patches(&x.device()) {
+        if runs_flex_ops(&x.device()) {
             self.multiply(flex_patches(x, self.stride), n)
         } else {
             self.burn_conv2d(x)
@@ -180,7 +180,27 @@ impl ActorCritic {
     /// Trunk up to the fully connected layer: observations `[n, planes, h, w]` (row-major, as
     /// the world writes them) -> `[n, hidden]`.
     pub fn features(&self, observations: &[f32]) -> Tensor<2> {
-        relu(self.fc.forward(self.convolutions(observations)))
+        relu(self.fully_connected(self.convolutions(observations)))
+    }
+
+    /// The fully connected layer before its activation: `[n, flat]` -> `[n, hidden]`.
+    pub fn fully_connected(&self, convolutions: Tensor<2>) -> Tensor<2> {
+        self.fc.forward(convolutions)
+    }
+
+    /// `features`, from what acting already computed with these same weights: `convolutions`
+    /// (tracked, on this model's device) and `fully_connected` of them (on the plain device).
+    /// On flex the fully connected layer is then not run again, only its backward recorded.
+    pub fn features_known(&self, convolutions: Tensor<2>, fully_connected: Tensor<2>) -> Tensor<2> {
+        match &self.fc.bias {
+            Some(bias) if runs_flex_ops(&convolutions.device()) => relu(flex_linear_known(
+                convolutions,
+                self.fc.weight.val(),
+                bias.val(),
+                Tensor::from_inner(fully_connected),
+            )),
+            _ => relu(self.fully_connected(convolutions)),
+        }
     }
 
     /// Both convolutions, flattened: `[n, planes, h, w]` -> `[n, h' * w' * channels]`.
@@ -248,7 +268,7 @@ mod tests {
         for stride in [1, 2] {
             let conv = Conv3x3::new(3, 5, stride, [7, 6], &device);
             let x = Tensor::<4>::random([2, 7, 6, 3], Distribution::Default, &device).require_grad();
-            assert!(has_flex_patches(&device), "flex runs its own gather");
+            assert!(runs_flex_ops(&device), "flex runs its own gather");
             let ours = conv.forward(x.clone());
             let theirs = conv.burn_conv2d(x.clone());
             let diff = largest_difference(ours.clone(), theirs.clone());

@@ -30,7 +30,7 @@ pub struct UpdateStats {
 /// The loss of `rollout` under `model` (on the autodiff device) and its scalars.
 pub fn rollout_loss(
     model: &ActorCritic,
-    rollout: &Rollout,
+    rollout: &mut Rollout,
     config: &LearnerConfig,
     device: &Device,
     returns: &mut Vec<f32>,
@@ -44,7 +44,17 @@ pub fn rollout_loss(
         config.gamma,
         returns,
     );
-    let features = model.features(&rollout.observations);
+    let features = if rollout.kept.is_empty() {
+        model.features(&rollout.observations)
+    } else {
+        assert_eq!(rollout.kept.len(), t_max, "one kept forward pass per step");
+        let (convolutions, fully_connected) = rollout
+            .kept
+            .drain(..)
+            .map(|kept| (kept.convolutions, kept.fully_connected))
+            .unzip();
+        model.features_known(Tensor::cat(convolutions, 0), Tensor::cat(fully_connected, 0))
+    };
     let x = match rollout.initial_state.clone() {
         None => features,
         Some(initial) => {

@@ -2,7 +2,7 @@
 //! what the update needs. Buffers are reused across unrolls.
 
 use burn::prelude::*;
-use burn::tensor::activation::softmax;
+use burn::tensor::activation::{relu, softmax};
 
 use super::model::{ActorCritic, LstmState};
 use crate::world::env::Env;
@@ -21,6 +21,17 @@ pub struct Rollout {
     pub initial_state: Option<LstmState>,
     /// Value of the state after the last step, for bootstrapping.
     pub bootstrap: Vec<f32>,
+    /// Acting's forward pass of each step, for the update to reuse; empty when acting ran
+    /// without the training network.
+    pub kept: Vec<KeptStep>,
+}
+
+/// One acting step's forward pass up to the features, computed with the training weights.
+pub struct KeptStep {
+    /// The convolutions' output `[batch, flat]`, tracked on the autodiff device.
+    pub convolutions: Tensor<2>,
+    /// The fully connected layer's output before its activation, `[batch, hidden]`, plain.
+    pub fully_connected: Tensor<2>,
 }
 
 /// A finished episode with the training step it ended on.
@@ -75,9 +86,24 @@ impl Actor {
         }
     }
 
-    /// Policy and value of the current observations; advances the LSTM state.
-    fn policy(&mut self, model: &ActorCritic) -> (Vec<f32>, Vec<f32>) {
-        let (x, state) = model.recur(model.features(self.env.observations()), self.state.take());
+    /// Policy and value of the current observations; advances the LSTM state. With `keep`,
+    /// the convolutions run on the training network (the same weights as `model`, tracked) and
+    /// the forward pass is pushed for the update.
+    fn policy(&mut self, model: &ActorCritic, keep: Option<Keep>) -> (Vec<f32>, Vec<f32>) {
+        let observations = self.env.observations();
+        let features = match keep {
+            None => model.features(observations),
+            Some((training, kept)) => {
+                let convolutions = training.convolutions(observations);
+                let fully_connected = model.fully_connected(convolutions.clone().inner());
+                kept.push(KeptStep {
+                    convolutions,
+                    fully_connected: fully_connected.clone(),
+                });
+                relu(fully_connected)
+            }
+        };
+        let (x, state) = model.recur(features, self.state.take());
         self.state = state;
         let (logits, value) = model.heads(x);
         let probs = softmax(logits, 1)
@@ -90,7 +116,11 @@ impl Actor {
     /// Samples one action per environment from `model`'s policy and steps the environments;
     /// returns the action probabilities `[n * 4]` and values `[n]` the actions were drawn from.
     pub fn act(&mut self, model: &ActorCritic) -> (Vec<f32>, Vec<f32>) {
-        let (probs, values) = self.policy(model);
+        self.act_keeping(model, None)
+    }
+
+    fn act_keeping(&mut self, model: &ActorCritic, keep: Option<Keep>) -> (Vec<f32>, Vec<f32>) {
+        let (probs, values) = self.policy(model, keep);
         for (b, action) in self.actions.iter_mut().enumerate() {
             *action = sample(&probs[b * ACTIONS..(b + 1) * ACTIONS], self.rng.unit() as f32);
         }
@@ -139,10 +169,13 @@ impl Actor {
     }
 
     /// Steps the environments `t_max` times with `model` (a validation copy) into `rollout`,
-    /// pushing finished episodes to `episodes`; `global_step` counts environment steps.
+    /// pushing finished episodes to `episodes`; `global_step` counts environment steps. With
+    /// `training`, the autodiff network `model` was copied from, acting's forward passes are
+    /// kept in `rollout.kept` for the update.
     pub fn collect(
         &mut self,
         model: &ActorCritic,
+        training: Option<&ActorCritic>,
         t_max: usize,
         rollout: &mut Rollout,
         episodes: &mut Vec<Episode>,
@@ -155,10 +188,11 @@ impl Actor {
         rollout.actions.clear();
         rollout.rewards.clear();
         rollout.dones.clear();
+        rollout.kept.clear();
         rollout.initial_state = self.state.clone();
         for _ in 0..t_max {
             rollout.observations.extend_from_slice(self.env.observations());
-            self.act(model);
+            self.act_keeping(model, training.map(|training| (training, &mut rollout.kept)));
             *global_step += n as u64;
             rollout.actions.extend(self.actions.iter().map(|&a| a as i64));
             rollout.rewards.extend_from_slice(self.env.rewards());
@@ -170,10 +204,13 @@ impl Actor {
         }
         // The bootstrap forward must not advance the carried state.
         let saved = self.state.clone();
-        rollout.bootstrap = self.policy(model).1;
+        rollout.bootstrap = self.policy(model, None).1;
         self.state = saved;
     }
 }
+
+/// The training network and where to keep acting's forward passes.
+type Keep<'a> = (&'a ActorCritic, &'a mut Vec<KeptStep>);
 
 /// Inverse-CDF sampling from `probs` with a uniform `u`.
 pub fn sample(probs: &[f32], u: f32) -> usize {

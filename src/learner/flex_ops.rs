@@ -1,18 +1,22 @@
-//! The neighbourhoods of a 3x3, padding-1 convolution ("im2col"), gathered on the host, and the
-//! same gather as a custom operation of burn's flex backend with a hand-written backward.
+//! Custom operations of burn's flex backend, each with a hand-written backward:
 //!
-//! A convolution is then one matrix product of the patches with the taps (`Conv3x3`). flex's own
-//! `Conv2d` was the hot spot of training, and composing the gather from burn operations (pad,
-//! `select`) left `select`'s scalar scatter-add as a tenth of the update; these two loops copy
-//! and add whole channel rows instead (`obslearn bench conv`).
+//! - The neighbourhoods of a 3x3, padding-1 convolution ("im2col"), also gathered on the host.
+//!   A convolution is then one matrix product of the patches with the taps (`Conv3x3`). flex's
+//!   own `Conv2d` was the hot spot of training, and composing the gather from burn operations
+//!   (pad, `select`) left `select`'s scalar scatter-add as a tenth of the update; these loops
+//!   copy and add whole channel rows instead (`obslearn bench conv`).
+//! - A linear layer whose output is already known: the update's forward pass repeats what
+//!   acting computed with the same weights, so it takes acting's output and only records the
+//!   backward (`ActorCritic::features_known`).
 
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind, unary};
 use burn::backend::flex::FlexTensor;
+use burn::backend::ops::FloatTensorOps;
 use burn::backend::tensor::FloatTensor;
-use burn::backend::{Autodiff, Flex, TensorMetadata, backend_extension};
+use burn::backend::{Autodiff, Dispatch, Flex, TensorMetadata, backend_extension};
 use burn::prelude::*;
 
 /// How a batch of images lies in memory.
@@ -150,11 +154,20 @@ fn scatter_add(patches: &[f32], shape: &PatchShape) -> Vec<f32> {
     input
 }
 
-/// The gather as a backend operation, on flex and on autodiff over flex.
+/// The operations, on flex and on autodiff over flex.
 #[backend_extension(Flex, Autodiff)]
-pub trait PatchOps: burn::backend::Backend {
+pub trait FlexOps: burn::backend::Backend {
     /// `x`: channels-last images `[n, h, w, channels]` -> patches `[n * h' * w', 9 * channels]`.
     fn conv3x3_patches(x: FloatTensor<Self>, stride: usize) -> FloatTensor<Self>;
+
+    /// `output`, taken to be `x [n, in] . weight [in, out] + bias [out]` (the caller computed
+    /// it with these values): the forward costs nothing, the backward is the linear layer's.
+    fn linear_known(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        output: FloatTensor<Self>,
+    ) -> FloatTensor<Self>;
 }
 
 /// The shape of a gather from `[n, h, w, channels]`.
@@ -183,7 +196,7 @@ fn flex_tensor(values: Vec<f32>, shape: impl Into<Shape>) -> FlexTensor {
     FlexTensor::from_data(TensorData::new(values, shape))
 }
 
-impl PatchOps for Flex {
+impl FlexOps for Flex {
     fn conv3x3_patches(x: FlexTensor, stride: usize) -> FlexTensor {
         let shape = channels_last_shape(&x, stride);
         let mut patches = Vec::new();
@@ -198,9 +211,13 @@ impl PatchOps for Flex {
         });
         flex_tensor(patches, [shape.rows(), shape.row_len()])
     }
+
+    fn linear_known(_: FlexTensor, _: FlexTensor, _: FlexTensor, output: FlexTensor) -> FlexTensor {
+        output
+    }
 }
 
-impl<C: CheckpointStrategy> PatchOps for Autodiff<Flex, C> {
+impl<C: CheckpointStrategy> FlexOps for Autodiff<Flex, C> {
     fn conv3x3_patches(x: FloatTensor<Self>, stride: usize) -> FloatTensor<Self> {
         #[derive(Debug)]
         struct ScatterBack;
@@ -224,15 +241,67 @@ impl<C: CheckpointStrategy> PatchOps for Autodiff<Flex, C> {
             OpsKind::UnTracked(prep) => prep.finish(Flex::conv3x3_patches(x.into_primitive(), stride)),
         }
     }
+
+    fn linear_known(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        output: FloatTensor<Self>,
+    ) -> FloatTensor<Self> {
+        #[derive(Debug)]
+        struct LinearBack;
+
+        impl Backward<Flex, 3> for LinearBack {
+            /// The input and the weight.
+            type State = (FlexTensor, FlexTensor);
+
+            fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _: &mut Checkpointer) {
+                let [x_node, weight_node, bias_node] = ops.parents;
+                let grad = grads.consume::<Flex>(&ops.node);
+                let (x, weight) = ops.state;
+                if let Some(node) = bias_node {
+                    let outputs = grad.shape()[1];
+                    let sum = Flex::float_sum_dim(grad.clone(), 0);
+                    grads.register::<Flex>(node.id, Flex::float_reshape(sum, [outputs].into()));
+                }
+                if let Some(node) = weight_node {
+                    let x_t = Flex::float_transpose(x);
+                    grads.register::<Flex>(node.id, Flex::float_matmul(x_t, grad.clone()));
+                }
+                if let Some(node) = x_node {
+                    let weight_t = Flex::float_transpose(weight);
+                    grads.register::<Flex>(node.id, Flex::float_matmul(grad, weight_t));
+                }
+            }
+        }
+
+        let nodes = [x.node(), weight.node(), bias.node()];
+        match LinearBack.prepare::<C>(nodes).compute_bound().stateful() {
+            OpsKind::Tracked(prep) => {
+                let state = (x.into_primitive(), weight.into_primitive());
+                prep.finish(state, output.into_primitive())
+            }
+            OpsKind::UnTracked(prep) => prep.finish(output.into_primitive()),
+        }
+    }
 }
 
-/// Whether `device` (plain or autodiff) runs `flex_patches`.
-pub fn has_flex_patches(device: &Device) -> bool {
+/// Whether `device` (plain or autodiff) runs these operations.
+pub fn runs_flex_ops(device: &Device) -> bool {
     device.clone().inner() == Device::flex()
 }
 
-/// `x`'s patches by the flex operation (see `PatchOps`); `x` must be on flex.
+/// `x`'s patches by the flex operation (see `FlexOps`); `x` must be on flex.
 pub fn flex_patches(x: Tensor<4>, stride: usize) -> Tensor<2> {
-    use burn::backend::Dispatch;
-    Tensor::from_dispatch(<Dispatch as PatchOps>::conv3x3_patches(x.into_dispatch(), stride))
+    Tensor::from_dispatch(<Dispatch as FlexOps>::conv3x3_patches(x.into_dispatch(), stride))
+}
+
+/// `FlexOps::linear_known` on the tensors of a layer; all on one flex device.
+pub fn flex_linear_known(x: Tensor<2>, weight: Tensor<2>, bias: Tensor<1>, output: Tensor<2>) -> Tensor<2> {
+    Tensor::from_dispatch(<Dispatch as FlexOps>::linear_known(
+        x.into_dispatch(),
+        weight.into_dispatch(),
+        bias.into_dispatch(),
+        output.into_dispatch(),
+    ))
 }
