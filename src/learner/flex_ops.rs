@@ -14,9 +14,9 @@ use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind, unary};
 use burn::backend::flex::FlexTensor;
-use burn::backend::ops::FloatTensorOps;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, Dispatch, Flex, TensorMetadata, backend_extension};
+use burn::nn::Linear;
 use burn::prelude::*;
 
 /// How a batch of images lies in memory.
@@ -160,8 +160,11 @@ pub trait FlexOps: burn::backend::Backend {
     /// `x`: channels-last images `[n, h, w, channels]` -> patches `[n * h' * w', 9 * channels]`.
     fn conv3x3_patches(x: FloatTensor<Self>, stride: usize) -> FloatTensor<Self>;
 
-    /// `output`, taken to be `x [n, in] . weight [in, out] + bias [out]` (the caller computed
-    /// it with these values): the forward costs nothing, the backward is the linear layer's.
+    /// `x [n, in] . weight [in, out] + bias [out]`.
+    fn linear(x: FloatTensor<Self>, weight: FloatTensor<Self>, bias: FloatTensor<Self>) -> FloatTensor<Self>;
+
+    /// `output`, taken to be `linear(x, weight, bias)` (the caller computed it with these
+    /// values): the forward costs nothing, the backward is the linear layer's.
     fn linear_known(
         x: FloatTensor<Self>,
         weight: FloatTensor<Self>,
@@ -196,6 +199,79 @@ fn flex_tensor(values: Vec<f32>, shape: impl Into<Shape>) -> FlexTensor {
     FlexTensor::from_data(TensorData::new(values, shape))
 }
 
+/// `lhs [m, k] . rhs [k, n]` (either given transposed, as a view) plus `bias [n]` on every
+/// row, if given, by gemm into a fresh buffer. flex's own matmul zeroes its output and then
+/// copies it once more to realign it (`FlexTensor::empty`), a tenth of an update's time here.
+fn matmul(
+    lhs: &FlexTensor,
+    transpose_lhs: bool,
+    rhs: &FlexTensor,
+    transpose_rhs: bool,
+    bias: Option<&FlexTensor>,
+) -> FlexTensor {
+    let (lhs, lhs_strides, [m, k]) = operand(lhs, transpose_lhs);
+    let (rhs, rhs_strides, [rhs_k, n]) = operand(rhs, transpose_rhs);
+    assert_eq!(k, rhs_k, "matmul of [{m}, {k}] and [{rhs_k}, {n}]");
+    assert!(k > 0 && m * n > 0, "matmul of an empty matrix");
+    let mut out: Vec<f32> = Vec::with_capacity(m * n);
+    if let Some(bias) = bias {
+        with_values(bias, |bias| (0..m).for_each(|_| out.extend_from_slice(bias)));
+        assert_eq!(out.len(), m * n, "a bias of {n} values");
+    }
+    let parallelism = if m * n * k >= PARALLEL_GEMM && rayon::current_num_threads() > 1 {
+        gemm::Parallelism::Rayon(0)
+    } else {
+        gemm::Parallelism::None
+    };
+    let read_dst = bias.is_some();
+    // SAFETY: the operands' pointers and strides come from their layouts (in bounds for
+    // [m, k] and [k, n]), `out` has room for m * n values, and gemm writes all of them; it reads
+    // them only with `read_dst`, when the bias rows have been written.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            out.as_mut_ptr(),
+            1,
+            n as isize,
+            read_dst,
+            lhs.as_ptr(),
+            lhs_strides[1],
+            lhs_strides[0],
+            rhs.as_ptr(),
+            rhs_strides[1],
+            rhs_strides[0],
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            parallelism,
+        );
+        out.set_len(m * n);
+    }
+    flex_tensor(out, [m, n])
+}
+
+/// Products at least this large (m * n * k) use all of rayon's threads, as flex's own matmul.
+const PARALLEL_GEMM: usize = 192 * 192 * 192;
+
+/// A 2-d operand: its values from its first element, its `[row, column]` strides and its shape,
+/// transposed if asked.
+fn operand(x: &FlexTensor, transpose: bool) -> (&[f32], [isize; 2], [usize; 2]) {
+    let layout = x.layout();
+    let (&[rows, columns], &[row_stride, column_stride]) = (&layout.shape()[..], layout.strides()) else {
+        panic!("matmul of a {:?} tensor", layout.shape());
+    };
+    let values = &x.storage::<f32>()[layout.start_offset()..];
+    if transpose {
+        (values, [column_stride, row_stride], [columns, rows])
+    } else {
+        (values, [row_stride, column_stride], [rows, columns])
+    }
+}
+
 impl FlexOps for Flex {
     fn conv3x3_patches(x: FlexTensor, stride: usize) -> FlexTensor {
         let shape = channels_last_shape(&x, stride);
@@ -212,34 +288,79 @@ impl FlexOps for Flex {
         flex_tensor(patches, [shape.rows(), shape.row_len()])
     }
 
+    fn linear(x: FlexTensor, weight: FlexTensor, bias: FlexTensor) -> FlexTensor {
+        matmul(&x, false, &weight, false, Some(&bias))
+    }
+
     fn linear_known(_: FlexTensor, _: FlexTensor, _: FlexTensor, output: FlexTensor) -> FlexTensor {
         output
     }
 }
 
+/// The backward of the patches: the scatter-add.
+#[derive(Debug)]
+struct ScatterBack;
+
+impl Backward<Flex, 1> for ScatterBack {
+    type State = PatchShape;
+
+    fn backward(self, ops: Ops<PatchShape, 1>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let shape = ops.state;
+        unary::<Flex, _>(ops.parents, ops.node, grads, |grad| {
+            let [h, w] = shape.image;
+            let input = with_values(&grad, |patches| scatter_add(patches, &shape));
+            flex_tensor(input, [shape.images, h, w, shape.channels])
+        });
+    }
+}
+
+/// The backward of a linear layer, from its input and weight.
+#[derive(Debug)]
+struct LinearBack;
+
+impl Backward<Flex, 3> for LinearBack {
+    type State = (FlexTensor, FlexTensor);
+
+    fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let [x_node, weight_node, bias_node] = ops.parents;
+        let grad = grads.consume::<Flex>(&ops.node);
+        let (x, weight) = ops.state;
+        if let Some(node) = bias_node {
+            let outputs = grad.shape()[1];
+            let sums = with_values(&grad, |grad| {
+                let mut sums = vec![0.0; outputs];
+                for row in grad.chunks_exact(outputs) {
+                    sums.iter_mut().zip(row).for_each(|(sum, value)| *sum += value);
+                }
+                sums
+            });
+            grads.register::<Flex>(node.id, flex_tensor(sums, [outputs]));
+        }
+        if let Some(node) = weight_node {
+            grads.register::<Flex>(node.id, matmul(&x, true, &grad, false, None));
+        }
+        if let Some(node) = x_node {
+            grads.register::<Flex>(node.id, matmul(&grad, false, &weight, true, None));
+        }
+    }
+}
+
 impl<C: CheckpointStrategy> FlexOps for Autodiff<Flex, C> {
     fn conv3x3_patches(x: FloatTensor<Self>, stride: usize) -> FloatTensor<Self> {
-        #[derive(Debug)]
-        struct ScatterBack;
-
-        impl Backward<Flex, 1> for ScatterBack {
-            type State = PatchShape;
-
-            fn backward(self, ops: Ops<PatchShape, 1>, grads: &mut Gradients, _: &mut Checkpointer) {
-                let shape = ops.state;
-                unary::<Flex, _>(ops.parents, ops.node, grads, |grad| {
-                    let [h, w] = shape.image;
-                    let input = with_values(&grad, |patches| scatter_add(patches, &shape));
-                    flex_tensor(input, [shape.images, h, w, shape.channels])
-                });
-            }
-        }
-
         let shape = channels_last_shape(x.primitive(), stride);
         match ScatterBack.prepare::<C>([x.node()]).compute_bound().stateful() {
             OpsKind::Tracked(prep) => prep.finish(shape, Flex::conv3x3_patches(x.into_primitive(), stride)),
             OpsKind::UnTracked(prep) => prep.finish(Flex::conv3x3_patches(x.into_primitive(), stride)),
         }
+    }
+
+    fn linear(x: FloatTensor<Self>, weight: FloatTensor<Self>, bias: FloatTensor<Self>) -> FloatTensor<Self> {
+        let output = Flex::linear(
+            x.primitive().clone(),
+            weight.primitive().clone(),
+            bias.primitive().clone(),
+        );
+        record_linear::<C>(x, weight, bias, output)
     }
 
     fn linear_known(
@@ -248,41 +369,21 @@ impl<C: CheckpointStrategy> FlexOps for Autodiff<Flex, C> {
         bias: FloatTensor<Self>,
         output: FloatTensor<Self>,
     ) -> FloatTensor<Self> {
-        #[derive(Debug)]
-        struct LinearBack;
+        record_linear::<C>(x, weight, bias, output.into_primitive())
+    }
+}
 
-        impl Backward<Flex, 3> for LinearBack {
-            /// The input and the weight.
-            type State = (FlexTensor, FlexTensor);
-
-            fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _: &mut Checkpointer) {
-                let [x_node, weight_node, bias_node] = ops.parents;
-                let grad = grads.consume::<Flex>(&ops.node);
-                let (x, weight) = ops.state;
-                if let Some(node) = bias_node {
-                    let outputs = grad.shape()[1];
-                    let sum = Flex::float_sum_dim(grad.clone(), 0);
-                    grads.register::<Flex>(node.id, Flex::float_reshape(sum, [outputs].into()));
-                }
-                if let Some(node) = weight_node {
-                    let x_t = Flex::float_transpose(x);
-                    grads.register::<Flex>(node.id, Flex::float_matmul(x_t, grad.clone()));
-                }
-                if let Some(node) = x_node {
-                    let weight_t = Flex::float_transpose(weight);
-                    grads.register::<Flex>(node.id, Flex::float_matmul(grad, weight_t));
-                }
-            }
-        }
-
-        let nodes = [x.node(), weight.node(), bias.node()];
-        match LinearBack.prepare::<C>(nodes).compute_bound().stateful() {
-            OpsKind::Tracked(prep) => {
-                let state = (x.into_primitive(), weight.into_primitive());
-                prep.finish(state, output.into_primitive())
-            }
-            OpsKind::UnTracked(prep) => prep.finish(output.into_primitive()),
-        }
+/// `output` (of a linear layer on `x`, `weight`, `bias`) with the layer's backward recorded.
+fn record_linear<C: CheckpointStrategy>(
+    x: FloatTensor<Autodiff<Flex, C>>,
+    weight: FloatTensor<Autodiff<Flex, C>>,
+    bias: FloatTensor<Autodiff<Flex, C>>,
+    output: FlexTensor,
+) -> FloatTensor<Autodiff<Flex, C>> {
+    let nodes = [x.node(), weight.node(), bias.node()];
+    match LinearBack.prepare::<C>(nodes).compute_bound().stateful() {
+        OpsKind::Tracked(prep) => prep.finish((x.into_primitive(), weight.into_primitive()), output),
+        OpsKind::UnTracked(prep) => prep.finish(output),
     }
 }
 
@@ -296,12 +397,30 @@ pub fn flex_patches(x: Tensor<4>, stride: usize) -> Tensor<2> {
     Tensor::from_dispatch(<Dispatch as FlexOps>::conv3x3_patches(x.into_dispatch(), stride))
 }
 
-/// `FlexOps::linear_known` on the tensors of a layer; all on one flex device.
-pub fn flex_linear_known(x: Tensor<2>, weight: Tensor<2>, bias: Tensor<1>, output: Tensor<2>) -> Tensor<2> {
-    Tensor::from_dispatch(<Dispatch as FlexOps>::linear_known(
-        x.into_dispatch(),
-        weight.into_dispatch(),
-        bias.into_dispatch(),
-        output.into_dispatch(),
-    ))
+/// `layer.forward(x)`, by `FlexOps::linear` on flex.
+pub fn linear(layer: &Linear, x: Tensor<2>) -> Tensor<2> {
+    match &layer.bias {
+        Some(bias) if runs_flex_ops(&x.device()) => Tensor::from_dispatch(<Dispatch as FlexOps>::linear(
+            x.into_dispatch(),
+            layer.weight.val().into_dispatch(),
+            bias.val().into_dispatch(),
+        )),
+        _ => layer.forward(x),
+    }
+}
+
+/// `layer.forward(x)` when `output` already holds it (computed with the same weights, on the
+/// plain device): on flex only the backward is recorded, elsewhere the layer runs again.
+pub fn linear_known(layer: &Linear, x: Tensor<2>, output: Tensor<2>) -> Tensor<2> {
+    match &layer.bias {
+        Some(bias) if runs_flex_ops(&x.device()) => {
+            Tensor::from_dispatch(<Dispatch as FlexOps>::linear_known(
+                x.into_dispatch(),
+                layer.weight.val().into_dispatch(),
+                bias.val().into_dispatch(),
+                Tensor::from_inner(output).into_dispatch(),
+            ))
+        }
+        _ => layer.forward(x),
+    }
 }

@@ -8,7 +8,7 @@ use burn::tensor::module::conv2d;
 use burn::tensor::ops::ConvOptions;
 
 use super::config::{LearnerConfig, NetworkConfig};
-use super::flex_ops::{ImageLayout, PatchShape, flex_linear_known, flex_patches, gather, runs_flex_ops};
+use super::flex_ops::{ImageLayout, PatchShape, flex_patches, gather, linear, linear_known, runs_flex_ops};
 use crate::world::ACTIONS;
 
 /// LSTM hidden and cell state, `[batch, memory]` each.
@@ -113,7 +113,7 @@ impl Conv3x3 {
     fn multiply(&self, patches: Tensor<2>, n: usize) -> Tensor<4> {
         let [out_h, out_w] = self.patch_shape(n).out();
         let outputs = self.taps.weight.dims()[1];
-        self.taps.forward(patches).reshape([n, out_h, out_w, outputs])
+        linear(&self.taps, patches).reshape([n, out_h, out_w, outputs])
     }
 
     /// The same convolution by burn's `conv2d` (channels first inside).
@@ -185,22 +185,14 @@ impl ActorCritic {
 
     /// The fully connected layer before its activation: `[n, flat]` -> `[n, hidden]`.
     pub fn fully_connected(&self, convolutions: Tensor<2>) -> Tensor<2> {
-        self.fc.forward(convolutions)
+        linear(&self.fc, convolutions)
     }
 
     /// `features`, from what acting already computed with these same weights: `convolutions`
     /// (tracked, on this model's device) and `fully_connected` of them (on the plain device).
     /// On flex the fully connected layer is then not run again, only its backward recorded.
     pub fn features_known(&self, convolutions: Tensor<2>, fully_connected: Tensor<2>) -> Tensor<2> {
-        match &self.fc.bias {
-            Some(bias) if runs_flex_ops(&convolutions.device()) => relu(flex_linear_known(
-                convolutions,
-                self.fc.weight.val(),
-                bias.val(),
-                Tensor::from_inner(fully_connected),
-            )),
-            _ => relu(self.fully_connected(convolutions)),
-        }
+        relu(linear_known(&self.fc, convolutions, fully_connected))
     }
 
     /// Both convolutions, flattened: `[n, planes, h, w]` -> `[n, h' * w' * channels]`.
@@ -284,6 +276,16 @@ mod tests {
             let taps = |grads| conv.taps.weight.grad(grads).expect("taps gradient");
             let diff = (taps(&ours) - taps(&theirs)).abs().max().into_scalar::<f32>();
             assert!(diff < 1e-4, "stride {stride}: taps gradients differ by {diff}");
+            let bias = |grads| {
+                conv.taps
+                    .bias
+                    .as_ref()
+                    .expect("a bias")
+                    .grad(grads)
+                    .expect("bias gradient")
+            };
+            let diff = (bias(&ours) - bias(&theirs)).abs().max().into_scalar::<f32>();
+            assert!(diff < 1e-4, "stride {stride}: bias gradients differ by {diff}");
         }
     }
 
