@@ -146,11 +146,6 @@ pub struct ActorCritic {
     value: Linear,
 }
 
-/// Spatial size after a 3x3 conv with padding 1.
-fn strided(n: usize, stride: usize) -> usize {
-    n.div_ceil(stride)
-}
-
 impl ActorCritic {
     /// `obs_shape` is the world's `[planes, height, width]`.
     pub fn new(config: &LearnerConfig, obs_shape: [usize; 3], device: &Device) -> Self {
@@ -161,12 +156,15 @@ impl ActorCritic {
             hidden,
         } = config.network;
         let [planes, h, w] = obs_shape;
-        let flat = conv2_channels * strided(h, conv2_stride) * strided(w, conv2_stride);
+        // Initialised in this order, which fixes the weights a seed gives.
+        let conv1 = Conv3x3::new(planes, conv1_channels, 1, [h, w], device);
+        let conv2 = Conv3x3::new(conv1_channels, conv2_channels, conv2_stride, [h, w], device);
+        let [out_h, out_w] = conv2.patch_shape(1).out();
         let head_inputs = if config.memory > 0 { config.memory } else { hidden };
         Self {
-            conv1: Conv3x3::new(planes, conv1_channels, 1, [h, w], device),
-            conv2: Conv3x3::new(conv1_channels, conv2_channels, conv2_stride, [h, w], device),
-            fc: LinearConfig::new(flat, hidden).init(device),
+            conv1,
+            conv2,
+            fc: LinearConfig::new(conv2_channels * out_h * out_w, hidden).init(device),
             lstm: (config.memory > 0).then(|| LstmCell::new(hidden, config.memory, device)),
             policy: LinearConfig::new(head_inputs, ACTIONS).init(device),
             value: LinearConfig::new(head_inputs, 1).init(device),
