@@ -45,7 +45,7 @@ enum Command {
         #[arg(long, value_enum, default_value_t = Algorithm::A2c)]
         algorithm: Algorithm,
         /// CPU threads of the backend. One is the fastest for this small network: two threads
-        /// give about 0.7x the steps/s of one (`obslearn bench train --threads N`); run several
+        /// give about 0.9x the steps/s of one (`obslearn train --threads N`); run several
         /// jobs instead.
         #[arg(long, default_value_t = 1)]
         threads: usize,

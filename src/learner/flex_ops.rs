@@ -5,9 +5,11 @@
 //!   own `Conv2d` was the hot spot of training, and composing the gather from burn operations
 //!   (pad, `select`) left `select`'s scalar scatter-add as a tenth of the update; these loops
 //!   copy and add whole channel rows instead (`obslearn bench conv`).
+//! - A linear layer that calls gemm into a fresh buffer: flex's own matmul zeroes each output
+//!   and then copies it once more to realign it, which was a tenth of an update.
 //! - A linear layer whose output is already known: the update's forward pass repeats what
 //!   acting computed with the same weights, so it takes acting's output and only records the
-//!   backward (`ActorCritic::features_known`).
+//!   backward, the same as the layer above (`ActorCritic::features_known`).
 
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
@@ -94,27 +96,21 @@ enum Stretch {
     Pixels(usize, usize),
 }
 
-/// Writes the 3x3 neighbourhood of every output pixel of `input` as one row of `patches`
-/// (`[rows, 9 * channels]`); neighbours outside the image (the padding) read as zero.
-/// Channels-first input is first transposed into `scratch`.
-pub fn gather(
-    input: &[f32],
-    layout: ImageLayout,
-    shape: &PatchShape,
-    scratch: &mut Vec<f32>,
-    patches: &mut Vec<f32>,
-) {
+/// The 3x3 neighbourhood of every output pixel of `input`, one row each (`[rows, 9 *
+/// channels]`); neighbours outside the image (the padding) read as zero. Channels-first input
+/// is transposed first.
+pub fn gather(input: &[f32], layout: ImageLayout, shape: &PatchShape) -> Vec<f32> {
     let [h, w] = shape.image;
     let c = shape.channels;
     assert_eq!(input.len(), shape.images * c * h * w, "input of {shape:?}");
+    let mut transposed = Vec::new();
     let input = match layout {
         ImageLayout::ChannelsLast => input,
         ImageLayout::ChannelsFirst => {
-            scratch.clear();
-            scratch.resize(input.len(), 0.0);
+            transposed.resize(input.len(), 0.0);
             for (planes, pixels) in input
                 .chunks_exact(c * h * w)
-                .zip(scratch.chunks_exact_mut(c * h * w))
+                .zip(transposed.chunks_exact_mut(c * h * w))
             {
                 for (channel, plane) in planes.chunks_exact(h * w).enumerate() {
                     for (pixel, &value) in plane.iter().enumerate() {
@@ -122,16 +118,16 @@ pub fn gather(
                     }
                 }
             }
-            scratch
+            &transposed
         }
     };
     // Written front to back, so nothing is zeroed twice.
-    patches.clear();
-    patches.reserve(shape.rows() * shape.row_len());
+    let mut patches = Vec::with_capacity(shape.rows() * shape.row_len());
     shape.for_each_stretch(|stretch| match stretch {
         Stretch::Padding(taps) => patches.extend(std::iter::repeat_n(0.0, taps * c)),
         Stretch::Pixels(pixel, taps) => patches.extend_from_slice(&input[pixel * c..][..taps * c]),
     });
+    patches
 }
 
 /// The adjoint of `gather` for channels-last images: adds every patch entry back onto the
@@ -264,6 +260,8 @@ fn operand(x: &FlexTensor, transpose: bool) -> (&[f32], [isize; 2], [usize; 2]) 
     let (&[rows, columns], &[row_stride, column_stride]) = (&layout.shape()[..], layout.strides()) else {
         panic!("matmul of a {:?} tensor", layout.shape());
     };
+    // gemm walks the operand from its first element; a flipped view would step before it.
+    assert!(row_stride >= 0 && column_stride >= 0, "matmul of a flipped view");
     let values = &x.storage::<f32>()[layout.start_offset()..];
     if transpose {
         (values, [column_stride, row_stride], [columns, rows])
@@ -275,16 +273,7 @@ fn operand(x: &FlexTensor, transpose: bool) -> (&[f32], [isize; 2], [usize; 2]) 
 impl FlexOps for Flex {
     fn conv3x3_patches(x: FlexTensor, stride: usize) -> FlexTensor {
         let shape = channels_last_shape(&x, stride);
-        let mut patches = Vec::new();
-        with_values(&x, |input| {
-            gather(
-                input,
-                ImageLayout::ChannelsLast,
-                &shape,
-                &mut Vec::new(),
-                &mut patches,
-            )
-        });
+        let patches = with_values(&x, |input| gather(input, ImageLayout::ChannelsLast, &shape));
         flex_tensor(patches, [shape.rows(), shape.row_len()])
     }
 

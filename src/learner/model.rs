@@ -97,14 +97,7 @@ impl Conv3x3 {
     /// the host: `x` is `[n, channels, h, w]`, channels first as the world writes them.
     pub fn forward_constant(&self, x: &[f32], n: usize, device: &Device) -> Tensor<4> {
         let shape = self.patch_shape(n);
-        let mut patches = Vec::new();
-        gather(
-            x,
-            ImageLayout::ChannelsFirst,
-            &shape,
-            &mut Vec::new(),
-            &mut patches,
-        );
+        let patches = gather(x, ImageLayout::ChannelsFirst, &shape);
         let patches = TensorData::new(patches, [shape.rows(), shape.row_len()]);
         self.multiply(Tensor::from_data(patches, device), n)
     }
