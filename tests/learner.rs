@@ -141,13 +141,14 @@ impl ModuleVisitor for Gradients<'_> {
     }
 }
 
-/// The update reuses acting's forward pass (`Rollout::kept`); its loss and gradients must be
-/// those of recomputing the forward pass from the stored observations.
+/// The update reuses acting's forward pass (`Rollout::kept`) where the dense trunk runs (the
+/// local view; the global view runs the sparse trunk, which keeps nothing); its loss and
+/// gradients must be those of recomputing the forward pass from the stored observations.
 #[test]
 fn kept_forward_pass_gives_the_recomputed_gradients() {
     for memory in [0, 8] {
         let config = tiny(memory);
-        let world = WorldConfig::new(Level::L1, View::Global, Channels::LAGT);
+        let world = WorldConfig::new(Level::L1, View::Local, Channels::LAGT);
         let env = BatchEnv::new(world, config.num_envs, 3);
         let agent = Agent::new(config.clone(), env.obs_shape(), device(Backend::Flex).unwrap(), 7);
         let mut actor = Actor::new(env, &agent.acting_model(), Rng::new(11), &agent.device);

@@ -20,6 +20,9 @@ use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, Dispatch, Flex, TensorMetadata, backend_extension};
 use burn::nn::Linear;
 use burn::prelude::*;
+use std::borrow::Cow;
+
+use super::sparse_trunk::{self, TrunkParams, TrunkPass, TrunkShape};
 
 /// How a batch of images lies in memory.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -67,31 +70,41 @@ impl PatchShape {
         for image in 0..self.images {
             for y in (0..h).step_by(self.stride) {
                 for x in (0..w).step_by(self.stride) {
-                    // The window's columns x - 1..=x + 1, clipped to the image.
-                    let left = x.saturating_sub(1);
-                    let taps = (x + 2).min(w) - left;
-                    for dy in 0..3 {
-                        let Some(yy) = (y + dy).checked_sub(1).filter(|&yy| yy < h) else {
-                            visit(Stretch::Padding(3));
-                            continue;
-                        };
-                        if x == 0 {
-                            visit(Stretch::Padding(1));
-                        }
-                        visit(Stretch::Pixels((image * h + yy) * w + left, taps));
-                        if x + 1 == w {
-                            visit(Stretch::Padding(1));
-                        }
-                    }
+                    window_stretches(image, self.image, [y, x], &mut visit);
                 }
             }
         }
     }
 }
 
+/// The stretches of one patch row: the 3x3 window of `image` centred on `[y, x]`.
+pub(super) fn window_stretches(
+    image: usize,
+    [h, w]: [usize; 2],
+    [y, x]: [usize; 2],
+    visit: &mut impl FnMut(Stretch),
+) {
+    // The window's columns x - 1..=x + 1, clipped to the image.
+    let left = x.saturating_sub(1);
+    let taps = (x + 2).min(w) - left;
+    for dy in 0..3 {
+        let Some(yy) = (y + dy).checked_sub(1).filter(|&yy| yy < h) else {
+            visit(Stretch::Padding(3));
+            continue;
+        };
+        if x == 0 {
+            visit(Stretch::Padding(1));
+        }
+        visit(Stretch::Pixels((image * h + yy) * w + left, taps));
+        if x + 1 == w {
+            visit(Stretch::Padding(1));
+        }
+    }
+}
+
 /// A stretch of neighbours in a patch row (see `PatchShape::for_each_stretch`).
 #[derive(Clone, Copy)]
-enum Stretch {
+pub(super) enum Stretch {
     Padding(usize),
     Pixels(usize, usize),
 }
@@ -103,50 +116,75 @@ pub fn gather(input: &[f32], layout: ImageLayout, shape: &PatchShape) -> Vec<f32
     let [h, w] = shape.image;
     let c = shape.channels;
     assert_eq!(input.len(), shape.images * c * h * w, "input of {shape:?}");
-    let mut transposed = Vec::new();
+    let transposed;
     let input = match layout {
         ImageLayout::ChannelsLast => input,
         ImageLayout::ChannelsFirst => {
-            transposed.resize(input.len(), 0.0);
-            for (planes, pixels) in input
-                .chunks_exact(c * h * w)
-                .zip(transposed.chunks_exact_mut(c * h * w))
-            {
-                for (channel, plane) in planes.chunks_exact(h * w).enumerate() {
-                    for (pixel, &value) in plane.iter().enumerate() {
-                        pixels[pixel * c + channel] = value;
-                    }
-                }
-            }
+            transposed = channels_last(input, c, h * w);
             &transposed
         }
     };
     // Written front to back, so nothing is zeroed twice.
     let mut patches = Vec::with_capacity(shape.rows() * shape.row_len());
-    shape.for_each_stretch(|stretch| match stretch {
-        Stretch::Padding(taps) => patches.extend(std::iter::repeat_n(0.0, taps * c)),
-        Stretch::Pixels(pixel, taps) => patches.extend_from_slice(&input[pixel * c..][..taps * c]),
-    });
+    shape.for_each_stretch(|stretch| push_stretch(&mut patches, input, c, stretch));
     patches
+}
+
+/// Channels-first images `[n, channels, cells]` as channels-last `[n, cells, channels]`.
+pub(super) fn channels_last(input: &[f32], channels: usize, cells: usize) -> Vec<f32> {
+    let mut transposed = vec![0.0; input.len()];
+    for (planes, pixels) in input
+        .chunks_exact(channels * cells)
+        .zip(transposed.chunks_exact_mut(channels * cells))
+    {
+        for (channel, plane) in planes.chunks_exact(cells).enumerate() {
+            for (pixel, &value) in plane.iter().enumerate() {
+                pixels[pixel * channels + channel] = value;
+            }
+        }
+    }
+    transposed
+}
+
+/// Appends one stretch of a patch row read from channels-last `input`.
+pub(super) fn push_stretch(patches: &mut Vec<f32>, input: &[f32], channels: usize, stretch: Stretch) {
+    match stretch {
+        Stretch::Padding(taps) => patches.extend(std::iter::repeat_n(0.0, taps * channels)),
+        Stretch::Pixels(pixel, taps) => {
+            patches.extend_from_slice(&input[pixel * channels..][..taps * channels])
+        }
+    }
+}
+
+/// Adds the stretch of patch values at `*at` back onto channels-last `input`; moves `at` on.
+pub(super) fn add_stretch(
+    input: &mut [f32],
+    patches: &[f32],
+    at: &mut usize,
+    channels: usize,
+    stretch: Stretch,
+) {
+    let taps = match stretch {
+        Stretch::Padding(taps) => taps,
+        Stretch::Pixels(pixel, taps) => {
+            let from = &patches[*at..][..taps * channels];
+            for (sum, value) in input[pixel * channels..][..taps * channels].iter_mut().zip(from) {
+                *sum += value;
+            }
+            taps
+        }
+    };
+    *at += taps * channels;
 }
 
 /// The adjoint of `gather` for channels-last images: adds every patch entry back onto the
 /// input value it was read from.
-fn scatter_add(patches: &[f32], shape: &PatchShape) -> Vec<f32> {
+pub(super) fn scatter_add(patches: &[f32], shape: &PatchShape) -> Vec<f32> {
     let [h, w] = shape.image;
     let c = shape.channels;
     let mut input = vec![0.0; shape.images * h * w * c];
     let mut at = 0;
-    shape.for_each_stretch(|stretch| match stretch {
-        Stretch::Padding(taps) => at += taps * c,
-        Stretch::Pixels(pixel, taps) => {
-            let from = &patches[at..][..taps * c];
-            for (sum, value) in input[pixel * c..][..taps * c].iter_mut().zip(from) {
-                *sum += value;
-            }
-            at += taps * c;
-        }
-    });
+    shape.for_each_stretch(|stretch| add_stretch(&mut input, patches, &mut at, c, stretch));
     input
 }
 
@@ -167,6 +205,21 @@ pub trait FlexOps: burn::backend::Backend {
         bias: FloatTensor<Self>,
         output: FloatTensor<Self>,
     ) -> FloatTensor<Self>;
+
+    /// The trunk of `observations` `[n, planes, h, w]` before the fully connected layer's
+    /// activation, from where they differ from a reference image (see `sparse_trunk`): conv1's
+    /// taps and bias, conv2's (at `stride`), the fully connected layer's.
+    #[allow(clippy::too_many_arguments)]
+    fn sparse_trunk(
+        observations: FloatTensor<Self>,
+        conv1_weight: FloatTensor<Self>,
+        conv1_bias: FloatTensor<Self>,
+        conv2_weight: FloatTensor<Self>,
+        conv2_bias: FloatTensor<Self>,
+        fc_weight: FloatTensor<Self>,
+        fc_bias: FloatTensor<Self>,
+        stride: usize,
+    ) -> FloatTensor<Self>;
 }
 
 /// The shape of a gather from `[n, h, w, channels]`.
@@ -183,11 +236,16 @@ fn channels_last_shape(x: &FlexTensor, stride: usize) -> PatchShape {
     }
 }
 
-/// `f` on the contiguous f32 values of `x`.
-fn with_values<R>(x: &FlexTensor, f: impl FnOnce(&[f32]) -> R) -> R {
+/// The f32 values of `x`, in order (copied only if `x` is a strided view).
+fn values(x: &FlexTensor) -> Cow<'_, [f32]> {
     match x.as_slice::<f32>() {
-        Some(values) => f(values),
-        None => f(x.to_contiguous().as_slice::<f32>().expect("an f32 tensor")),
+        Some(values) => Cow::Borrowed(values),
+        None => Cow::Owned(
+            x.to_contiguous()
+                .as_slice::<f32>()
+                .expect("an f32 tensor")
+                .to_vec(),
+        ),
     }
 }
 
@@ -205,75 +263,160 @@ fn matmul(
     transpose_rhs: bool,
     bias: Option<&FlexTensor>,
 ) -> FlexTensor {
-    let (lhs, lhs_strides, [m, k]) = operand(lhs, transpose_lhs);
-    let (rhs, rhs_strides, [rhs_k, n]) = operand(rhs, transpose_rhs);
+    let (lhs, rhs) = (operand(lhs, transpose_lhs), operand(rhs, transpose_rhs));
+    let [m, n] = [lhs.shape[0], rhs.shape[1]];
+    let out = match bias {
+        None => product(lhs, rhs),
+        Some(bias) => {
+            let mut out = Vec::with_capacity(m * n);
+            let bias = values(bias);
+            (0..m).for_each(|_| out.extend_from_slice(&bias));
+            assert_eq!(out.len(), m * n, "a bias of {n} values");
+            add_product(&mut out, lhs, rhs);
+            out
+        }
+    };
+    flex_tensor(out, [m, n])
+}
+
+/// The sums of the columns of row-major `x` (`columns` wide).
+pub(super) fn column_sums(x: &[f32], columns: usize) -> Vec<f32> {
+    let mut sums = vec![0.0; columns];
+    for row in x.chunks_exact(columns) {
+        sums.iter_mut().zip(row).for_each(|(sum, value)| *sum += value);
+    }
+    sums
+}
+
+/// A matrix view of f32 values: its `[rows, columns]` and their strides, from `values[0]`.
+#[derive(Clone, Copy)]
+pub(super) struct Mat<'a> {
+    values: &'a [f32],
+    shape: [usize; 2],
+    strides: [isize; 2],
+}
+
+impl<'a> Mat<'a> {
+    /// `values` as a row-major `[rows, columns]` matrix.
+    pub fn new(values: &'a [f32], rows: usize, columns: usize) -> Self {
+        assert!(
+            values.len() >= rows * columns,
+            "{} values for [{rows}, {columns}]",
+            values.len()
+        );
+        Self {
+            values,
+            shape: [rows, columns],
+            strides: [columns as isize, 1],
+        }
+    }
+
+    pub fn t(self) -> Self {
+        Self {
+            values: self.values,
+            shape: [self.shape[1], self.shape[0]],
+            strides: [self.strides[1], self.strides[0]],
+        }
+    }
+}
+
+/// `lhs . rhs` into a fresh row-major buffer.
+pub(super) fn product(lhs: Mat, rhs: Mat) -> Vec<f32> {
+    let [m, n] = [lhs.shape[0], rhs.shape[1]];
+    let mut out = Vec::with_capacity(m * n);
+    // SAFETY: `out` has room for m * n values; gemm writes all of them and reads none.
+    unsafe {
+        gemm_raw(out.as_mut_ptr(), false, lhs, rhs);
+        out.set_len(m * n);
+    }
+    out
+}
+
+/// `out += lhs . rhs`, `out` row-major.
+pub(super) fn add_product(out: &mut [f32], lhs: Mat, rhs: Mat) {
+    assert_eq!(out.len(), lhs.shape[0] * rhs.shape[1], "the product's size");
+    // SAFETY: `out` holds exactly the m * n values gemm reads and writes.
+    unsafe { gemm_raw(out.as_mut_ptr(), true, lhs, rhs) }
+}
+
+/// # Safety
+/// `out` must have room for the row-major `[m, n]` product; with `read_dst` its values must be
+/// initialised (they are added to).
+unsafe fn gemm_raw(out: *mut f32, read_dst: bool, lhs: Mat, rhs: Mat) {
+    let ([m, k], [rhs_k, n]) = (lhs.shape, rhs.shape);
     assert_eq!(k, rhs_k, "matmul of [{m}, {k}] and [{rhs_k}, {n}]");
-    assert!(k > 0 && m * n > 0, "matmul of an empty matrix");
-    let mut out: Vec<f32> = Vec::with_capacity(m * n);
-    if let Some(bias) = bias {
-        with_values(bias, |bias| (0..m).for_each(|_| out.extend_from_slice(bias)));
-        assert_eq!(out.len(), m * n, "a bias of {n} values");
+    if m * n == 0 {
+        return;
+    }
+    if k == 0 {
+        if !read_dst {
+            // SAFETY: the caller gives room for m * n values.
+            unsafe { out.write_bytes(0, m * n) };
+        }
+        return;
     }
     let parallelism = if m * n * k >= PARALLEL_GEMM && rayon::current_num_threads() > 1 {
         gemm::Parallelism::Rayon(0)
     } else {
         gemm::Parallelism::None
     };
-    let read_dst = bias.is_some();
-    // SAFETY: the operands' pointers and strides come from their layouts (in bounds for
-    // [m, k] and [k, n]), `out` has room for m * n values, and gemm writes all of them; it reads
-    // them only with `read_dst`, when the bias rows have been written.
+    let last = |mat: Mat| {
+        (mat.shape[0] - 1) * mat.strides[0] as usize + (mat.shape[1] - 1) * mat.strides[1] as usize
+    };
+    assert!(
+        last(lhs) < lhs.values.len() && last(rhs) < rhs.values.len(),
+        "a view past its values"
+    );
+    // SAFETY: the operands' last elements are in bounds (checked above, strides not negative),
+    // and the caller gives `out` room for m * n values, initialised if they are read.
     unsafe {
         gemm::gemm(
             m,
             n,
             k,
-            out.as_mut_ptr(),
+            out,
             1,
             n as isize,
             read_dst,
-            lhs.as_ptr(),
-            lhs_strides[1],
-            lhs_strides[0],
-            rhs.as_ptr(),
-            rhs_strides[1],
-            rhs_strides[0],
+            lhs.values.as_ptr(),
+            lhs.strides[1],
+            lhs.strides[0],
+            rhs.values.as_ptr(),
+            rhs.strides[1],
+            rhs.strides[0],
             1.0,
             1.0,
             false,
             false,
             false,
             parallelism,
-        );
-        out.set_len(m * n);
+        )
     }
-    flex_tensor(out, [m, n])
 }
 
 /// Products at least this large (m * n * k) use all of rayon's threads, as flex's own matmul.
 const PARALLEL_GEMM: usize = 192 * 192 * 192;
 
-/// A 2-d operand: its values from its first element, its `[row, column]` strides and its shape,
-/// transposed if asked.
-fn operand(x: &FlexTensor, transpose: bool) -> (&[f32], [isize; 2], [usize; 2]) {
+/// A 2-d operand, transposed if asked.
+fn operand(x: &FlexTensor, transpose: bool) -> Mat<'_> {
     let layout = x.layout();
     let (&[rows, columns], &[row_stride, column_stride]) = (&layout.shape()[..], layout.strides()) else {
         panic!("matmul of a {:?} tensor", layout.shape());
     };
     // gemm walks the operand from its first element; a flipped view would step before it.
     assert!(row_stride >= 0 && column_stride >= 0, "matmul of a flipped view");
-    let values = &x.storage::<f32>()[layout.start_offset()..];
-    if transpose {
-        (values, [column_stride, row_stride], [columns, rows])
-    } else {
-        (values, [row_stride, column_stride], [rows, columns])
-    }
+    let mat = Mat {
+        values: &x.storage::<f32>()[layout.start_offset()..],
+        shape: [rows, columns],
+        strides: [row_stride, column_stride],
+    };
+    if transpose { mat.t() } else { mat }
 }
 
 impl FlexOps for Flex {
     fn conv3x3_patches(x: FlexTensor, stride: usize) -> FlexTensor {
         let shape = channels_last_shape(&x, stride);
-        let patches = with_values(&x, |input| gather(input, ImageLayout::ChannelsLast, &shape));
+        let patches = gather(&values(&x), ImageLayout::ChannelsLast, &shape);
         flex_tensor(patches, [shape.rows(), shape.row_len()])
     }
 
@@ -283,6 +426,62 @@ impl FlexOps for Flex {
 
     fn linear_known(_: FlexTensor, _: FlexTensor, _: FlexTensor, output: FlexTensor) -> FlexTensor {
         output
+    }
+
+    fn sparse_trunk(
+        observations: FlexTensor,
+        conv1_weight: FlexTensor,
+        conv1_bias: FlexTensor,
+        conv2_weight: FlexTensor,
+        conv2_bias: FlexTensor,
+        fc_weight: FlexTensor,
+        fc_bias: FlexTensor,
+        stride: usize,
+    ) -> FlexTensor {
+        let params = [
+            conv1_weight,
+            conv1_bias,
+            conv2_weight,
+            conv2_bias,
+            fc_weight,
+            fc_bias,
+        ];
+        let pass = trunk_pass(&observations, &params, stride);
+        let [n, hidden] = [pass.shape.images, pass.shape.hidden];
+        flex_tensor(pass.output, [n, hidden])
+    }
+}
+
+/// The trunk's shape from its observations `[n, planes, h, w]` and parameters.
+fn trunk_shape(observations: &FlexTensor, params: &[FlexTensor; 6], stride: usize) -> TrunkShape {
+    let dims = observations.shape();
+    let [images, planes, h, w] = dims[..] else {
+        panic!("sparse_trunk takes observations [n, planes, h, w], not {dims:?}");
+    };
+    let out = |i: usize| params[i].shape()[1];
+    TrunkShape {
+        images,
+        image: [h, w],
+        planes,
+        conv1: out(0),
+        conv2: out(2),
+        stride,
+        hidden: out(4),
+    }
+}
+
+/// The sparse trunk's forward pass on flex tensors.
+fn trunk_pass(observations: &FlexTensor, params: &[FlexTensor; 6], stride: usize) -> TrunkPass {
+    let shape = trunk_shape(observations, params, stride);
+    let values = params.each_ref().map(values);
+    sparse_trunk::forward(&self::values(observations), &shape, &trunk_params(&values))
+}
+
+fn trunk_params<'a>(values: &'a [Cow<'a, [f32]>; 6]) -> TrunkParams<'a> {
+    TrunkParams {
+        conv1: [&values[0], &values[1]],
+        conv2: [&values[2], &values[3]],
+        fc: [&values[4], &values[5]],
     }
 }
 
@@ -297,7 +496,7 @@ impl Backward<Flex, 1> for ScatterBack {
         let shape = ops.state;
         unary::<Flex, _>(ops.parents, ops.node, grads, |grad| {
             let [h, w] = shape.image;
-            let input = with_values(&grad, |patches| scatter_add(patches, &shape));
+            let input = scatter_add(&values(&grad), &shape);
             flex_tensor(input, [shape.images, h, w, shape.channels])
         });
     }
@@ -316,13 +515,7 @@ impl Backward<Flex, 3> for LinearBack {
         let (x, weight) = ops.state;
         if let Some(node) = bias_node {
             let outputs = grad.shape()[1];
-            let sums = with_values(&grad, |grad| {
-                let mut sums = vec![0.0; outputs];
-                for row in grad.chunks_exact(outputs) {
-                    sums.iter_mut().zip(row).for_each(|(sum, value)| *sum += value);
-                }
-                sums
-            });
+            let sums = column_sums(&values(&grad), outputs);
             grads.register::<Flex>(node.id, flex_tensor(sums, [outputs]));
         }
         if let Some(node) = weight_node {
@@ -330,6 +523,30 @@ impl Backward<Flex, 3> for LinearBack {
         }
         if let Some(node) = x_node {
             grads.register::<Flex>(node.id, matmul(&grad, false, &weight, true, None));
+        }
+    }
+}
+
+/// The backward of the sparse trunk, from its forward pass and parameters.
+#[derive(Debug)]
+struct TrunkBack;
+
+impl Backward<Flex, 6> for TrunkBack {
+    type State = (TrunkPass, [FlexTensor; 6]);
+
+    fn backward(self, ops: Ops<Self::State, 6>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let grad = grads.consume::<Flex>(&ops.node);
+        let (pass, params) = ops.state;
+        let values = params.each_ref().map(values);
+        let trunk_grads = sparse_trunk::backward(&pass, &trunk_params(&values), &self::values(&grad));
+        let [conv1, conv2, fc] = [trunk_grads.conv1, trunk_grads.conv2, trunk_grads.fc];
+        let [w1, b1] = conv1;
+        let [w2, b2] = conv2;
+        let [wf, bf] = fc;
+        for ((node, grad), param) in ops.parents.into_iter().zip([w1, b1, w2, b2, wf, bf]).zip(&params) {
+            if let Some(node) = node {
+                grads.register::<Flex>(node.id, flex_tensor(grad, param.shape()));
+            }
         }
     }
 }
@@ -359,6 +576,35 @@ impl<C: CheckpointStrategy> FlexOps for Autodiff<Flex, C> {
         output: FloatTensor<Self>,
     ) -> FloatTensor<Self> {
         record_linear::<C>(x, weight, bias, output.into_primitive())
+    }
+
+    fn sparse_trunk(
+        observations: FloatTensor<Self>,
+        conv1_weight: FloatTensor<Self>,
+        conv1_bias: FloatTensor<Self>,
+        conv2_weight: FloatTensor<Self>,
+        conv2_bias: FloatTensor<Self>,
+        fc_weight: FloatTensor<Self>,
+        fc_bias: FloatTensor<Self>,
+        stride: usize,
+    ) -> FloatTensor<Self> {
+        let tracked = [
+            conv1_weight,
+            conv1_bias,
+            conv2_weight,
+            conv2_bias,
+            fc_weight,
+            fc_bias,
+        ];
+        let nodes = tracked.each_ref().map(|p| p.node());
+        let params = tracked.map(|p| p.into_primitive());
+        let mut pass = trunk_pass(&observations.into_primitive(), &params, stride);
+        let [n, hidden] = [pass.shape.images, pass.shape.hidden];
+        let output = flex_tensor(std::mem::take(&mut pass.output), [n, hidden]);
+        match TrunkBack.prepare::<C>(nodes).compute_bound().stateful() {
+            OpsKind::Tracked(prep) => prep.finish((pass, params), output),
+            OpsKind::UnTracked(prep) => prep.finish(output),
+        }
     }
 }
 
@@ -396,6 +642,32 @@ pub fn linear(layer: &Linear, x: Tensor<2>) -> Tensor<2> {
         )),
         _ => layer.forward(x),
     }
+}
+
+/// The trunk before the fully connected layer's activation, by `FlexOps::sparse_trunk`:
+/// observations `[n, planes, h, w]`, conv1 and conv2 (their taps, conv2 at `stride`), fc.
+pub fn sparse_trunk(
+    observations: Tensor<4>,
+    conv1: &Linear,
+    conv2: &Linear,
+    fc: &Linear,
+    stride: usize,
+) -> Tensor<2> {
+    let [[w1, b1], [w2, b2], [wf, bf]] = [conv1, conv2, fc].map(|layer| {
+        let bias = layer.bias.as_ref().expect("a bias");
+        [layer.weight.val().into_dispatch(), bias.val().into_dispatch()]
+    });
+    let observations = observations.into_dispatch();
+    Tensor::from_dispatch(<Dispatch as FlexOps>::sparse_trunk(
+        observations,
+        w1,
+        b1,
+        w2,
+        b2,
+        wf,
+        bf,
+        stride,
+    ))
 }
 
 /// `layer.forward(x)` when `output` already holds it (computed with the same weights, on the

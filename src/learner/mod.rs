@@ -16,6 +16,7 @@ pub mod model;
 pub mod optimize;
 pub mod resume;
 pub mod rollout;
+pub mod sparse_trunk;
 pub mod trainer;
 
 pub use agent::Agent;

@@ -8,7 +8,10 @@ use burn::tensor::module::conv2d;
 use burn::tensor::ops::ConvOptions;
 
 use super::config::{LearnerConfig, NetworkConfig};
-use super::flex_ops::{ImageLayout, PatchShape, flex_patches, gather, linear, linear_known, runs_flex_ops};
+use super::flex_ops::{
+    ImageLayout, PatchShape, flex_patches, gather, linear, linear_known, runs_flex_ops, sparse_trunk,
+};
+use super::sparse_trunk::{self, TrunkShape};
 use crate::world::ACTIONS;
 
 /// LSTM hidden and cell state, `[batch, memory]` each.
@@ -171,7 +174,55 @@ impl ActorCritic {
     /// Trunk up to the fully connected layer: observations `[n, planes, h, w]` (row-major, as
     /// the world writes them) -> `[n, hidden]`.
     pub fn features(&self, observations: &[f32]) -> Tensor<2> {
-        relu(self.fully_connected(self.convolutions(observations)))
+        relu(if self.runs_sparse_trunk(observations) {
+            self.sparse_trunk(observations)
+        } else {
+            self.dense_trunk(observations)
+        })
+    }
+
+    /// Whether `features` runs the sparse trunk on these observations: on flex, where few
+    /// conv outputs differ from the batch's reference image (the global view).
+    pub fn runs_sparse_trunk(&self, observations: &[f32]) -> bool {
+        runs_flex_ops(&self.fc.weight.device())
+            && sparse_trunk::pays(observations, &self.trunk_shape(observations))
+    }
+
+    /// The trunk before the fully connected layer's activation, layer by layer.
+    pub fn dense_trunk(&self, observations: &[f32]) -> Tensor<2> {
+        self.fully_connected(self.convolutions(observations))
+    }
+
+    /// `dense_trunk` computed from where the observations differ from a reference image
+    /// (`sparse_trunk`); flex only.
+    pub fn sparse_trunk(&self, observations: &[f32]) -> Tensor<2> {
+        let shape = self.trunk_shape(observations);
+        let dims = [shape.images, shape.planes, shape.image[0], shape.image[1]];
+        let device = self.fc.weight.device();
+        let observations = Tensor::from_data(TensorData::new(observations.to_vec(), dims), &device);
+        sparse_trunk(
+            observations,
+            &self.conv1.taps,
+            &self.conv2.taps,
+            &self.fc,
+            self.conv2.stride,
+        )
+    }
+
+    fn trunk_shape(&self, observations: &[f32]) -> TrunkShape {
+        let [h, w] = self.conv1.image;
+        let planes = self.conv1.inputs();
+        let [conv1, conv2, hidden] =
+            [&self.conv1.taps, &self.conv2.taps, &self.fc].map(|l| l.weight.dims()[1]);
+        TrunkShape {
+            images: observations.len() / (planes * h * w),
+            image: [h, w],
+            planes,
+            conv1,
+            conv2,
+            stride: self.conv2.stride,
+            hidden,
+        }
     }
 
     /// The fully connected layer before its activation: `[n, flat]` -> `[n, hidden]`.
@@ -291,5 +342,73 @@ mod tests {
         let tensor = conv.forward(x.permute([0, 2, 3, 1]));
         let diff = largest_difference(host, tensor);
         assert!(diff < 1e-5, "outputs differ by {diff}");
+    }
+
+    /// The sparse trunk against the dense one: outputs, and the gradients of every trunk
+    /// parameter, on global-view observations (a few cells differ from the walls) and on
+    /// random ones (nearly every cell differs), at both conv2 strides.
+    #[test]
+    fn sparse_trunk_matches_the_dense_trunk() {
+        use crate::learner::config::LearnerConfig;
+        use crate::world::{BatchEnv, Channels, Level, Rng, View, WorldConfig};
+
+        let device = Device::flex().autodiff();
+        let mut env = BatchEnv::new(WorldConfig::new(Level::L2, View::Global, Channels::LAGT), 24, 5);
+        let mut rng = Rng::new(9);
+        for _ in 0..6 {
+            let actions: Vec<usize> = (0..env.len()).map(|_| rng.below(ACTIONS)).collect();
+            env.step(&actions);
+        }
+        let world = env.observations().to_vec();
+        let random: Vec<f32> = (0..world.len())
+            .map(|_| (rng.below(3) == 0) as u8 as f32)
+            .collect();
+        for stride in [1, 2] {
+            let mut config = LearnerConfig::default();
+            config.network.conv2_stride = stride;
+            let model = ActorCritic::new(&config, env.obs_shape(), &device);
+            for (name, observations, sparse) in [("world", &world, true), ("random", &random, false)] {
+                assert_eq!(model.runs_sparse_trunk(observations), sparse, "{name}: pays");
+                let dense = model.dense_trunk(observations);
+                let ours = model.sparse_trunk(observations);
+                let scale = dense.clone().abs().max().into_scalar::<f32>();
+                let diff = (ours.clone() - dense.clone()).abs().max().into_scalar::<f32>();
+                assert!(
+                    diff < 1e-5 * scale,
+                    "stride {stride}, {name}: outputs differ by {diff}"
+                );
+
+                let weights = Tensor::<2>::random(dense.dims(), Distribution::Default, &device);
+                let theirs = (dense * weights.clone()).sum().backward();
+                let ours = (ours * weights).sum().backward();
+                let layers = [
+                    ("conv1", &model.conv1.taps),
+                    ("conv2", &model.conv2.taps),
+                    ("fc", &model.fc),
+                ];
+                for (layer, linear) in layers {
+                    let bias = linear.bias.as_ref().expect("a bias");
+                    let pairs = [
+                        (
+                            linear.weight.grad(&ours).unwrap(),
+                            linear.weight.grad(&theirs).unwrap(),
+                        ),
+                        (
+                            bias.grad(&ours).unwrap().unsqueeze(),
+                            bias.grad(&theirs).unwrap().unsqueeze(),
+                        ),
+                    ];
+                    for (ours, theirs) in pairs {
+                        let scale = theirs.clone().abs().max().into_scalar::<f32>();
+                        let diff = (ours - theirs).abs().max().into_scalar::<f32>();
+                        assert!(scale > 0.0, "stride {stride}, {name}: {layer} has no gradient");
+                        assert!(
+                            diff < 1e-4 * scale,
+                            "stride {stride}, {name}: {layer} gradients differ by {diff} (largest {scale})"
+                        );
+                    }
+                }
+            }
+        }
     }
 }

@@ -44,10 +44,10 @@ pub fn rollout_loss(
         config.gamma,
         returns,
     );
-    let features = if rollout.kept.is_empty() {
+    let features = if rollout.kept.len() < t_max {
+        rollout.kept.clear();
         model.features(&rollout.observations)
     } else {
-        assert_eq!(rollout.kept.len(), t_max, "one kept forward pass per step");
         let (convolutions, fully_connected) = rollout
             .kept
             .drain(..)

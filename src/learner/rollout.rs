@@ -21,8 +21,8 @@ pub struct Rollout {
     pub initial_state: Option<LstmState>,
     /// Value of the state after the last step, for bootstrapping.
     pub bootstrap: Vec<f32>,
-    /// Acting's forward pass of each step, for the update to reuse; empty when acting ran
-    /// without the training network.
+    /// Acting's forward pass of each step, for the update to reuse; incomplete when acting ran
+    /// without the training network or the sparse trunk ran (see `Actor::policy`).
     pub kept: Vec<KeptStep>,
 }
 
@@ -87,13 +87,14 @@ impl Actor {
     }
 
     /// Policy and value of the current observations; advances the LSTM state. With `keep`,
-    /// the convolutions run on the training network (the same weights as `model`, tracked) and
-    /// the forward pass is pushed for the update.
+    /// where the dense trunk runs, the convolutions run on the training network (the same
+    /// weights as `model`, tracked) and the forward pass is pushed for the update.
     fn policy(&mut self, model: &ActorCritic, keep: Option<Keep>) -> (Vec<f32>, Vec<f32>) {
         let observations = self.env.observations();
         let features = match keep {
-            None => model.features(observations),
-            Some((training, kept)) => {
+            // The update recomputes the sparse trunk on the whole unroll, which costs less than
+            // keeping per-step graphs.
+            Some((training, kept)) if !model.runs_sparse_trunk(observations) => {
                 let convolutions = training.convolutions(observations);
                 let fully_connected = model.fully_connected(convolutions.clone().inner());
                 kept.push(KeptStep {
@@ -102,6 +103,7 @@ impl Actor {
                 });
                 relu(fully_connected)
             }
+            _ => model.features(observations),
         };
         let (x, state) = model.recur(features, self.state.take());
         self.state = state;
