@@ -102,7 +102,8 @@ fn median_seconds(runs: usize, mut f: impl FnMut()) -> f64 {
 
 /// `obslearn bench conv`: the network's convolutions on global level 1 observations, as burn's
 /// `Conv2d` on the whole batch (what the model used before) and as the model runs them
-/// (`ActorCritic::convolutions`), on the acting batch and on one unroll.
+/// (`ActorCritic::convolutions`), on the acting batch and on one unroll; then the whole trunk,
+/// layer by layer (`dense_trunk`) and from where observations differ (`sparse_trunk`).
 pub fn bench_conv(runs: usize) -> anyhow::Result<()> {
     use burn::nn::PaddingConfig2d;
     use burn::nn::conv::Conv2dConfig;
@@ -135,10 +136,8 @@ pub fn bench_conv(runs: usize) -> anyhow::Result<()> {
     println!(
         "convolutions of the network ({name}, {planes}x{h}x{w}), one thread, median of {runs} runs, ms:"
     );
-    println!(
-        "{:<28} {:>10} {:>10} {:>8}",
-        "batch", "Conv2d", "Conv3x3", "speed-up"
-    );
+    let header =
+        |theirs: &str, ours: &str| println!("{:<28} {theirs:>10} {ours:>10} {:>8}", "batch", "speed-up");
     let row = |label: String, ours: f64, theirs: f64| {
         println!(
             "{label:<28} {:>10.2} {:>10.2} {:>7.2}x",
@@ -147,10 +146,22 @@ pub fn bench_conv(runs: usize) -> anyhow::Result<()> {
             theirs / ours
         );
     };
-    for (what, batch) in [
+    let forward = |f: &dyn Fn() -> Tensor<2>| {
+        median_seconds(runs, || {
+            let _ = f().sum().into_scalar::<f32>();
+        })
+    };
+    let backward = |f: &dyn Fn() -> Tensor<2>| {
+        median_seconds(runs, || {
+            let _ = f().sum().backward();
+        })
+    };
+    let batches = [
         ("acting", config.num_envs),
         ("unroll", config.num_envs * config.t_max),
-    ] {
+    ];
+    header("Conv2d", "Conv3x3");
+    for (what, batch) in batches {
         // Observations as the world writes them; burn's Conv2d reads them as one tensor.
         let mut rng = Rng::new(batch as u64);
         let observations: Vec<f32> = (0..batch * planes * h * w).map(|_| rng.unit() as f32).collect();
@@ -159,16 +170,6 @@ pub fn bench_conv(runs: usize) -> anyhow::Result<()> {
                 TensorData::new(observations.clone(), [batch, planes, h, w]),
                 device,
             )
-        };
-        let forward = |f: &dyn Fn() -> Tensor<2>| {
-            median_seconds(runs, || {
-                let _ = f().sum().into_scalar::<f32>();
-            })
-        };
-        let backward = |f: &dyn Fn() -> Tensor<2>| {
-            median_seconds(runs, || {
-                let _ = f().sum().backward();
-            })
         };
         row(
             format!("{what} {batch}, forward"),
@@ -179,6 +180,33 @@ pub fn bench_conv(runs: usize) -> anyhow::Result<()> {
             format!("{what} {batch}, forward+backward"),
             backward(&|| model.convolutions(&observations)),
             backward(&|| burn_convs(tensor(&device))),
+        );
+    }
+
+    // The whole trunk, layer by layer and sparse, on observations the world wrote (the
+    // environments of the unroll after some random moves, so the agents are spread out).
+    println!("the trunk up to the fc's activation, world observations, ms:");
+    header("dense", "sparse");
+    let mut env = BatchEnv::new(world.clone(), config.num_envs, 1);
+    let mut rng = Rng::new(2);
+    let mut observations = Vec::new();
+    for _ in 0..2 * config.t_max {
+        let actions: Vec<usize> = (0..env.len()).map(|_| rng.below(crate::world::ACTIONS)).collect();
+        env.step(&actions);
+        observations.extend_from_slice(env.observations());
+    }
+    let image_len = planes * h * w;
+    for (what, batch) in batches {
+        let observations = &observations[observations.len() - batch * image_len..];
+        row(
+            format!("{what} {batch}, forward"),
+            forward(&|| acting_model.sparse_trunk(observations)),
+            forward(&|| acting_model.dense_trunk(observations)),
+        );
+        row(
+            format!("{what} {batch}, forward+backward"),
+            backward(&|| model.sparse_trunk(observations)),
+            backward(&|| model.dense_trunk(observations)),
         );
     }
     Ok(())

@@ -17,12 +17,13 @@ use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind, unary};
 use burn::backend::flex::FlexTensor;
 use burn::backend::tensor::FloatTensor;
-use burn::backend::{Autodiff, Dispatch, Flex, TensorMetadata, backend_extension};
+use burn::backend::{Autodiff, Dispatch, DispatchTensorKind, Flex, TensorMetadata, backend_extension};
 use burn::nn::Linear;
 use burn::prelude::*;
 use std::borrow::Cow;
 
-use super::sparse_trunk::{self, TrunkParams, TrunkPass, TrunkShape};
+use super::sparse_trunk::{self, TrunkParams, TrunkPass, TrunkReference, TrunkShape};
+use std::sync::Arc;
 
 /// How a batch of images lies in memory.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -446,8 +447,9 @@ impl FlexOps for Flex {
             fc_weight,
             fc_bias,
         ];
-        let pass = trunk_pass(&observations, &params, stride);
-        let [n, hidden] = [pass.shape.images, pass.shape.hidden];
+        let shape = trunk_shape(&observations, &params, stride);
+        let pass = trunk_pass(&values(&observations), &shape, &params, &mut None);
+        let [n, hidden] = [shape.images, shape.hidden];
         flex_tensor(pass.output, [n, hidden])
     }
 }
@@ -471,10 +473,14 @@ fn trunk_shape(observations: &FlexTensor, params: &[FlexTensor; 6], stride: usiz
 }
 
 /// The sparse trunk's forward pass on flex tensors.
-fn trunk_pass(observations: &FlexTensor, params: &[FlexTensor; 6], stride: usize) -> TrunkPass {
-    let shape = trunk_shape(observations, params, stride);
+fn trunk_pass(
+    observations: &[f32],
+    shape: &TrunkShape,
+    params: &[FlexTensor; 6],
+    cache: &mut Option<Arc<TrunkReference>>,
+) -> TrunkPass {
     let values = params.each_ref().map(values);
-    sparse_trunk::forward(&self::values(observations), &shape, &trunk_params(&values))
+    sparse_trunk::forward(observations, shape, &trunk_params(&values), cache)
 }
 
 fn trunk_params<'a>(values: &'a [Cow<'a, [f32]>; 6]) -> TrunkParams<'a> {
@@ -598,7 +604,9 @@ impl<C: CheckpointStrategy> FlexOps for Autodiff<Flex, C> {
         ];
         let nodes = tracked.each_ref().map(|p| p.node());
         let params = tracked.map(|p| p.into_primitive());
-        let mut pass = trunk_pass(&observations.into_primitive(), &params, stride);
+        let observations = observations.into_primitive();
+        let shape = trunk_shape(&observations, &params, stride);
+        let mut pass = trunk_pass(&values(&observations), &shape, &params, &mut None);
         let [n, hidden] = [pass.shape.images, pass.shape.hidden];
         let output = flex_tensor(std::mem::take(&mut pass.output), [n, hidden]);
         match TrunkBack.prepare::<C>(nodes).compute_bound().stateful() {
@@ -668,6 +676,50 @@ pub fn sparse_trunk(
         bf,
         stride,
     ))
+}
+
+/// The sparse trunk's reference pass, kept across calls with the same weights: acting's steps
+/// of one unroll, which share the weights and (in the global view) the reference image.
+#[derive(Default)]
+pub struct TrunkCache {
+    /// The weights the reference was computed with, held so their values cannot change: flex
+    /// writes in place only into storage it alone holds.
+    weights: Option<[FlexTensor; 6]>,
+    reference: Option<Arc<TrunkReference>>,
+}
+
+/// `sparse_trunk` of a network on the plain flex device, reusing `cache`'s reference pass while
+/// its weights are the same tensors; `None` for a network elsewhere (autodiff included).
+pub fn sparse_trunk_cached(
+    observations: &[f32],
+    shape: &TrunkShape,
+    [conv1, conv2, fc]: [&Linear; 3],
+    cache: &mut TrunkCache,
+) -> Option<Tensor<2>> {
+    fn plain_flex<const D: usize>(tensor: Tensor<D>) -> Option<FlexTensor> {
+        match tensor.into_dispatch().kind {
+            DispatchTensorKind::Flex(tensor) => Some(tensor.float()),
+            _ => None,
+        }
+    }
+    let [[w1, b1], [w2, b2], [wf, bf]] = [conv1, conv2, fc].map(|layer| {
+        let bias = layer.bias.as_ref().expect("a bias");
+        [plain_flex(layer.weight.val()), plain_flex(bias.val())]
+    });
+    let params = [w1?, b1?, w2?, b2?, wf?, bf?];
+    let same = |held: &[FlexTensor; 6]| {
+        held.iter().zip(&params).all(|(held, param)| {
+            held.storage::<f32>().as_ptr() == param.storage::<f32>().as_ptr()
+                && held.layout() == param.layout()
+        })
+    };
+    if !cache.weights.as_ref().is_some_and(same) {
+        cache.reference = None;
+    }
+    let pass = trunk_pass(observations, shape, &params, &mut cache.reference);
+    cache.weights = Some(params);
+    let output = TensorData::new(pass.output, [shape.images, shape.hidden]);
+    Some(Tensor::from_data(output, &conv1.weight.device()))
 }
 
 /// `layer.forward(x)` when `output` already holds it (computed with the same weights, on the

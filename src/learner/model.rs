@@ -9,7 +9,8 @@ use burn::tensor::ops::ConvOptions;
 
 use super::config::{LearnerConfig, NetworkConfig};
 use super::flex_ops::{
-    ImageLayout, PatchShape, flex_patches, gather, linear, linear_known, runs_flex_ops, sparse_trunk,
+    ImageLayout, PatchShape, TrunkCache, flex_patches, gather, linear, linear_known, runs_flex_ops,
+    sparse_trunk, sparse_trunk_cached,
 };
 use super::sparse_trunk::{self, TrunkShape};
 use crate::world::ACTIONS;
@@ -174,10 +175,19 @@ impl ActorCritic {
     /// Trunk up to the fully connected layer: observations `[n, planes, h, w]` (row-major, as
     /// the world writes them) -> `[n, hidden]`.
     pub fn features(&self, observations: &[f32]) -> Tensor<2> {
-        relu(if self.runs_sparse_trunk(observations) {
-            self.sparse_trunk(observations)
-        } else {
+        self.features_cached(observations, &mut TrunkCache::default())
+    }
+
+    /// `features`, where a network on the plain flex device reuses the sparse trunk's reference
+    /// pass in `cache` while its weights stay the same (acting's steps of an unroll).
+    pub fn features_cached(&self, observations: &[f32], cache: &mut TrunkCache) -> Tensor<2> {
+        relu(if !self.runs_sparse_trunk(observations) {
             self.dense_trunk(observations)
+        } else {
+            let shape = self.trunk_shape(observations);
+            let layers = [&self.conv1.taps, &self.conv2.taps, &self.fc];
+            sparse_trunk_cached(observations, &shape, layers, cache)
+                .unwrap_or_else(|| self.sparse_trunk(observations))
         })
     }
 
@@ -409,6 +419,42 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    /// Acting's cached reference pass is reused across batches of one network and dropped for
+    /// another network's weights: the cached features are the dense ones throughout.
+    #[test]
+    fn trunk_cache_follows_the_weights() {
+        use crate::learner::config::LearnerConfig;
+        use crate::world::{BatchEnv, Channels, Level, Rng, View, WorldConfig};
+
+        let device = Device::flex();
+        let mut env = BatchEnv::new(WorldConfig::new(Level::L1, View::Global, Channels::LAGT), 16, 3);
+        let mut rng = Rng::new(4);
+        let mut batches = Vec::new();
+        for _ in 0..2 {
+            let actions: Vec<usize> = (0..env.len()).map(|_| rng.below(ACTIONS)).collect();
+            env.step(&actions);
+            batches.push(env.observations().to_vec());
+        }
+        let config = LearnerConfig::default();
+        let [first, second] = [0, 1].map(|_| ActorCritic::new(&config, env.obs_shape(), &device));
+        let mut cache = TrunkCache::default();
+        for (model, observations) in [
+            (&first, &batches[0]),
+            (&first, &batches[1]),
+            (&second, &batches[1]),
+        ] {
+            assert!(model.runs_sparse_trunk(observations));
+            let cached = model.features_cached(observations, &mut cache);
+            let dense = relu(model.dense_trunk(observations));
+            let scale = dense.clone().abs().max().into_scalar::<f32>();
+            let diff = (cached - dense).abs().max().into_scalar::<f32>();
+            assert!(
+                diff < 1e-5 * scale,
+                "cached features differ by {diff} (largest {scale})"
+            );
         }
     }
 }

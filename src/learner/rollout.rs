@@ -4,6 +4,7 @@
 use burn::prelude::*;
 use burn::tensor::activation::{relu, softmax};
 
+use super::flex_ops::TrunkCache;
 use super::model::{ActorCritic, LstmState};
 use crate::world::env::Env;
 use crate::world::{ACTIONS, BatchEnv, EpisodeResult, Rng};
@@ -48,6 +49,8 @@ pub struct Actor {
     rng: Rng,
     actions: Vec<usize>,
     device: Device,
+    /// The sparse trunk's reference pass, for the steps of one unroll (same weights).
+    trunk_cache: TrunkCache,
 }
 
 /// What an actor carries from one unroll to the next, for resuming a stage part-way.
@@ -83,6 +86,7 @@ impl Actor {
             rng,
             actions: vec![0; n],
             device: device.clone(),
+            trunk_cache: TrunkCache::default(),
         }
     }
 
@@ -103,7 +107,7 @@ impl Actor {
                 });
                 relu(fully_connected)
             }
-            _ => model.features(observations),
+            _ => model.features_cached(observations, &mut self.trunk_cache),
         };
         let (x, state) = model.recur(features, self.state.take());
         self.state = state;
@@ -191,6 +195,8 @@ impl Actor {
         rollout.rewards.clear();
         rollout.dones.clear();
         rollout.kept.clear();
+        // A new acting copy of the network: the last unroll's reference pass is stale.
+        self.trunk_cache = TrunkCache::default();
         rollout.initial_state = self.state.clone();
         for _ in 0..t_max {
             rollout.observations.extend_from_slice(self.env.observations());

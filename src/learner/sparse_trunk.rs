@@ -16,6 +16,8 @@
 //! hidden]`, its rows ordered pixel-major, channel-minor (channels last), as `convolutions`
 //! flattens.
 
+use std::sync::Arc;
+
 use super::flex_ops::{
     ImageLayout, Mat, PatchShape, add_product, add_stretch, channels_last, column_sums, gather, product,
     push_stretch, scatter_add, window_stretches,
@@ -164,13 +166,51 @@ fn push_window(patches: &mut Vec<f32>, images: &[f32], shape: &PatchShape, image
     });
 }
 
+/// The reference image's pass through the trunk, densely; it depends only on the image and the
+/// weights, so acting keeps it across an unroll's steps (`TrunkCache`).
+#[derive(Debug)]
+pub struct TrunkReference {
+    /// `[cells, planes]`, channels last.
+    image: Vec<f32>,
+    /// conv1's patches `[cells, 9 * planes]` and output `[cells, conv1]`.
+    patches1: Vec<f32>,
+    conv1: Vec<f32>,
+    /// conv2's patches `[positions, 9 * conv1]` and output `[positions, conv2]`.
+    patches2: Vec<f32>,
+    conv2: Vec<f32>,
+    /// The trunk's output `[hidden]`.
+    output: Vec<f32>,
+}
+
+impl TrunkReference {
+    fn new(image: Vec<f32>, shape: &TrunkShape, params: &TrunkParams) -> Self {
+        let features = shape.positions() * shape.conv2;
+        let patches1 = gather(&image, ImageLayout::ChannelsLast, &shape.patches(1, 1));
+        let conv1 = linear_relu(&patches1, params.conv1);
+        let patches2 = gather(&conv1, ImageLayout::ChannelsLast, &shape.patches(2, 1));
+        let conv2 = linear_relu(&patches2, params.conv2);
+        let mut output = params.fc[1].to_vec();
+        add_product(
+            &mut output,
+            Mat::new(&conv2, 1, features),
+            Mat::new(params.fc[0], features, shape.hidden),
+        );
+        Self {
+            image,
+            patches1,
+            conv1,
+            patches2,
+            conv2,
+            output,
+        }
+    }
+}
+
 /// What the forward pass computed, kept for the backward.
 #[derive(Clone, Debug)]
 pub struct TrunkPass {
     pub shape: TrunkShape,
-    /// The reference's conv1 patches `[cells, 9 * planes]`, conv1 output `[cells, conv1]`,
-    /// conv2 patches `[positions, 9 * conv1]` and conv2 output `[positions, conv2]`.
-    reference: [Vec<f32>; 4],
+    reference: Arc<TrunkReference>,
     /// The differing conv1 outputs, image-major: `(image, cell)` each, their patches and outputs.
     conv1_at: Vec<(usize, usize)>,
     conv1_patches: Vec<f32>,
@@ -185,8 +225,14 @@ pub struct TrunkPass {
     pub output: Vec<f32>,
 }
 
-/// The trunk of `observations` (`[n, planes, h, w]`).
-pub fn forward(observations: &[f32], shape: &TrunkShape, params: &TrunkParams) -> TrunkPass {
+/// The trunk of `observations` (`[n, planes, h, w]`). `cache` holds the last reference pass,
+/// reused if its image is this batch's reference; the caller must not reuse it across weights.
+pub fn forward(
+    observations: &[f32],
+    shape: &TrunkShape,
+    params: &TrunkParams,
+    cache: &mut Option<Arc<TrunkReference>>,
+) -> TrunkPass {
     let (cells, positions) = (shape.cells(), shape.positions());
     let [_, out_w] = shape.out();
     let [c1, c2, hidden] = [shape.conv1, shape.conv2, shape.hidden];
@@ -204,17 +250,11 @@ pub fn forward(observations: &[f32], shape: &TrunkShape, params: &TrunkParams) -
     let reference_image = reference(&images, shape);
     let dirty = dirty(&images, &reference_image, shape);
 
-    // The reference, densely.
-    let reference_patches1 = gather(&reference_image, ImageLayout::ChannelsLast, &shape.patches(1, 1));
-    let reference_conv1 = linear_relu(&reference_patches1, params.conv1);
-    let reference_patches2 = gather(&reference_conv1, ImageLayout::ChannelsLast, &shape.patches(2, 1));
-    let reference_conv2 = linear_relu(&reference_patches2, params.conv2);
-    let mut reference_output = params.fc[1].to_vec();
-    add_product(
-        &mut reference_output,
-        Mat::new(&reference_conv2, 1, positions * c2),
-        Mat::new(params.fc[0], positions * c2, hidden),
-    );
+    let reference = match cache.take() {
+        Some(kept) if kept.image == reference_image => kept,
+        _ => Arc::new(TrunkReference::new(reference_image, shape, params)),
+    };
+    *cache = Some(reference.clone());
 
     // conv1 where it differs, written over the reference's output.
     let conv1_at: Vec<(usize, usize)> = (0..shape.images * cells)
@@ -228,7 +268,7 @@ pub fn forward(observations: &[f32], shape: &TrunkShape, params: &TrunkParams) -
         push_window(&mut conv1_patches, &images, &conv1_shape, b, [y, x]);
     }
     let conv1 = linear_relu(&conv1_patches, params.conv1);
-    let mut conv1_images: Vec<f32> = reference_conv1.repeat(shape.images);
+    let mut conv1_images: Vec<f32> = reference.conv1.repeat(shape.images);
     for (&(b, cell), row) in conv1_at.iter().zip(conv1.chunks_exact(c1)) {
         conv1_images[(b * cells + cell) * c1..][..c1].copy_from_slice(row);
     }
@@ -251,21 +291,18 @@ pub fn forward(observations: &[f32], shape: &TrunkShape, params: &TrunkParams) -
 
     // The output: the reference's, plus each differing conv2 output's change through its rows of
     // the fully connected weight.
-    let mut output = reference_output.repeat(shape.images);
+    let mut output = reference.output.repeat(shape.images);
     let mut change = Vec::new();
     for p in 0..positions {
         let rows = blocks[p]..blocks[p + 1];
         if rows.is_empty() {
             continue;
         }
-        change.clear();
-        for row in conv2[rows.start * c2..rows.end * c2].chunks_exact(c2) {
-            change.extend(
-                row.iter()
-                    .zip(&reference_conv2[p * c2..][..c2])
-                    .map(|(y, r)| y - r),
-            );
-        }
+        changes(
+            &mut change,
+            &conv2[rows.start * c2..rows.end * c2],
+            &reference.conv2[p * c2..][..c2],
+        );
         let weight = Mat::new(&params.fc[0][p * c2 * hidden..], c2, hidden);
         let added = product(Mat::new(&change, rows.len(), c2), weight);
         for (&b, added) in conv2_image[rows].iter().zip(added.chunks_exact(hidden)) {
@@ -276,12 +313,7 @@ pub fn forward(observations: &[f32], shape: &TrunkShape, params: &TrunkParams) -
 
     TrunkPass {
         shape: *shape,
-        reference: [
-            reference_patches1,
-            reference_conv1,
-            reference_patches2,
-            reference_conv2,
-        ],
+        reference,
         conv1_at,
         conv1_patches,
         conv1,
@@ -298,12 +330,13 @@ pub fn backward(pass: &TrunkPass, params: &TrunkParams, grad: &[f32]) -> TrunkGr
     let shape = &pass.shape;
     let (cells, positions) = (shape.cells(), shape.positions());
     let [c1, c2, hidden] = [shape.conv1, shape.conv2, shape.hidden];
-    let [
-        reference_patches1,
-        reference_conv1,
-        reference_patches2,
-        reference_conv2,
-    ] = &pass.reference;
+    let TrunkReference {
+        patches1: reference_patches1,
+        conv1: reference_conv1,
+        patches2: reference_patches2,
+        conv2: reference_conv2,
+        ..
+    } = &*pass.reference;
     let fc_weight = params.fc[0];
     let rows2 = pass.conv2_image.len();
 
@@ -311,7 +344,7 @@ pub fn backward(pass: &TrunkPass, params: &TrunkParams, grad: &[f32]) -> TrunkGr
     // gradient, plus each differing output's change times its image's gradient.
     let total = column_sums(grad, hidden);
     let mut fc_grad = Vec::with_capacity(positions * c2 * hidden);
-    for &r in reference_conv2 {
+    for &r in reference_conv2.iter() {
         fc_grad.extend(total.iter().map(|g| r * g));
     }
     let mut grad_rows = Vec::with_capacity(rows2 * hidden);
@@ -328,14 +361,11 @@ pub fn backward(pass: &TrunkPass, params: &TrunkParams, grad: &[f32]) -> TrunkGr
         }
         let n_p = rows.len();
         let grads = Mat::new(&grad_rows[rows.start * hidden..rows.end * hidden], n_p, hidden);
-        change.clear();
-        for row in pass.conv2[rows.start * c2..rows.end * c2].chunks_exact(c2) {
-            change.extend(
-                row.iter()
-                    .zip(&reference_conv2[p * c2..][..c2])
-                    .map(|(y, r)| y - r),
-            );
-        }
+        changes(
+            &mut change,
+            &pass.conv2[rows.start * c2..rows.end * c2],
+            &reference_conv2[p * c2..][..c2],
+        );
         let block = p * c2 * hidden..(p + 1) * c2 * hidden;
         add_product(&mut fc_grad[block.clone()], Mat::new(&change, n_p, c2).t(), grads);
         let weight = Mat::new(&fc_weight[block], c2, hidden);
@@ -409,6 +439,14 @@ pub fn backward(pass: &TrunkPass, params: &TrunkParams, grad: &[f32]) -> TrunkGr
         conv1: [conv1_weight_grad, conv1_bias_grad],
         conv2: [conv2_weight_grad, conv2_bias_grad],
         fc: [fc_grad, total],
+    }
+}
+
+/// `change` = each of the `rows` (conv2 outputs at one position) minus the reference's `row`.
+fn changes(change: &mut Vec<f32>, rows: &[f32], reference: &[f32]) {
+    change.clear();
+    for row in rows.chunks_exact(reference.len()) {
+        change.extend(row.iter().zip(reference).map(|(y, r)| y - r));
     }
 }
 
