@@ -203,6 +203,13 @@ pub fn bench_conv(runs: usize) -> anyhow::Result<()> {
             forward(&|| acting_model.sparse_trunk(observations)),
             forward(&|| acting_model.dense_trunk(observations)),
         );
+        // Acting keeps the reference pass across an unroll's steps (`TrunkCache`).
+        let cache = std::cell::RefCell::new(crate::learner::flex_ops::TrunkCache::default());
+        row(
+            format!("{what} {batch}, fwd, reference kept"),
+            forward(&|| acting_model.features_cached(observations, &mut cache.borrow_mut())),
+            forward(&|| relu(acting_model.dense_trunk(observations))),
+        );
         row(
             format!("{what} {batch}, forward+backward"),
             backward(&|| model.sparse_trunk(observations)),
