@@ -89,8 +89,8 @@ struct Dirty {
     conv2: Vec<bool>,
 }
 
-/// The reference image `[cells, planes]` (channels last): each value is 1 where most images
-/// have 1 there, else 0. For one-hot planes and the walls of one level this is the walls-only
+/// The reference image, in the images' layout: each value is 1 where most images have 1
+/// there, else 0. For one-hot planes and the walls of one level this is the walls-only
 /// image, so the images differ from it only in their agents' and goal's cells. Any batch gives
 /// exact results; one that differs in many cells is only slower.
 fn reference(images: &[f32], shape: &TrunkShape) -> Vec<f32> {
@@ -139,12 +139,26 @@ fn dirty(images: &[f32], reference: &[f32], shape: &TrunkShape) -> Dirty {
 }
 
 /// Whether the sparse trunk is likely faster than the dense one for these observations: at most
-/// half of the conv2 outputs differ from the reference's. The global view differs in about a
-/// fifth, the local view in nearly all.
+/// half of conv2's outputs differ from the reference's, by a bound from the cells that differ
+/// (each reaches at most `(4 / stride + 1)^2` of them), which costs one pass over the values. It
+/// holds in the global view, where at most three cells differ (the agents and the goal), and
+/// not in the local view.
 pub fn pays(observations: &[f32], shape: &TrunkShape) -> bool {
-    let images = channels_last(observations, shape.planes, shape.cells());
-    let dirty = dirty(&images, &reference(&images, shape), shape);
-    2 * dirty.conv2.iter().filter(|&&d| d).count() <= dirty.conv2.len()
+    let cells = shape.cells();
+    let reference = reference(observations, shape);
+    let reach = (4 / shape.stride + 1).pow(2);
+    let mut differs = vec![false; cells];
+    let mut bound = 0;
+    for image in observations.chunks_exact(cells * shape.planes) {
+        differs.fill(false);
+        for (plane, reference) in image.chunks_exact(cells).zip(reference.chunks_exact(cells)) {
+            for ((differs, value), reference) in differs.iter_mut().zip(plane).zip(reference) {
+                *differs |= value != reference;
+            }
+        }
+        bound += (differs.iter().filter(|&&d| d).count() * reach).min(shape.positions());
+    }
+    2 * bound <= shape.images * shape.positions()
 }
 
 /// `x . weight + bias` for rows `x [m, in]`, then ReLU.
