@@ -356,11 +356,6 @@ unsafe fn gemm_raw(out: *mut f32, read_dst: bool, lhs: Mat, rhs: Mat) {
         }
         return;
     }
-    let parallelism = if m * n * k >= PARALLEL_GEMM && rayon::current_num_threads() > 1 {
-        gemm::Parallelism::Rayon(0)
-    } else {
-        gemm::Parallelism::None
-    };
     let last = |mat: Mat| {
         (mat.shape[0] - 1) * mat.strides[0] as usize + (mat.shape[1] - 1) * mat.strides[1] as usize
     };
@@ -390,13 +385,12 @@ unsafe fn gemm_raw(out: *mut f32, read_dst: bool, lhs: Mat, rhs: Mat) {
             false,
             false,
             false,
-            parallelism,
+            // Serial even with more threads: gemm's threading made one job slower here
+            // (`obslearn bench train --threads 2`), and so did splitting products over threads.
+            gemm::Parallelism::None,
         )
     }
 }
-
-/// Products at least this large (m * n * k) use all of rayon's threads, as flex's own matmul.
-const PARALLEL_GEMM: usize = 192 * 192 * 192;
 
 /// A 2-d operand, transposed if asked.
 fn operand(x: &FlexTensor, transpose: bool) -> Mat<'_> {
