@@ -44,9 +44,8 @@ enum Command {
         seed: u64,
         #[arg(long, value_enum, default_value_t = Algorithm::A2c)]
         algorithm: Algorithm,
-        /// CPU threads of the backend. One is the fastest for this small network: two threads
-        /// give about 0.9x the steps/s of one (`obslearn train --threads N`); run several
-        /// jobs instead.
+        /// CPU threads of the backend. One is enough for this small network: two threads give
+        /// about the steps/s of one (`obslearn train --threads N`); run several jobs instead.
         #[arg(long, default_value_t = 1)]
         threads: usize,
         #[arg(long, value_enum, default_value_t = Backend::Flex)]
