@@ -106,6 +106,9 @@ fn reference(images: &[f32], shape: &TrunkShape) -> Vec<f32> {
         .collect()
 }
 
+/// Which conv outputs of each channels-last image differ from the reference's: the conv1
+/// outputs within one cell of a differing cell, and the conv2 outputs whose window covers one
+/// of those.
 fn dirty(images: &[f32], reference: &[f32], shape: &TrunkShape) -> Dirty {
     let [h, w] = shape.image;
     let [out_h, out_w] = shape.out();
@@ -290,8 +293,9 @@ pub fn forward(
     // conv2 where it differs, grouped by position.
     let conv2_shape = shape.patches(2, shape.images);
     let mut blocks = Vec::with_capacity(positions + 1);
-    let mut conv2_image = Vec::new();
-    let mut conv2_patches = Vec::new();
+    let rows = dirty.conv2.iter().filter(|&&d| d).count();
+    let mut conv2_image = Vec::with_capacity(rows);
+    let mut conv2_patches = Vec::with_capacity(rows * conv2_shape.row_len());
     for p in 0..positions {
         blocks.push(conv2_image.len());
         let centre = [p / out_w * shape.stride, p % out_w * shape.stride];
