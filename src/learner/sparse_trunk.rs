@@ -395,17 +395,8 @@ pub fn backward(pass: &TrunkPass, params: &TrunkParams, grad: &[f32]) -> TrunkGr
         Mat::new(&total, 1, hidden),
         Mat::new(fc_weight, positions * c2, hidden).t(),
     );
-    for p in 0..positions {
-        let clean = &mut clean2[p * c2..][..c2];
-        for row in conv2_grad[pass.blocks[p] * c2..pass.blocks[p + 1] * c2].chunks_exact(c2) {
-            clean.iter_mut().zip(row).for_each(|(c, g)| *c -= g);
-        }
-        let reference = &reference_conv2[p * c2..][..c2];
-        clean
-            .iter_mut()
-            .zip(reference)
-            .for_each(|(c, &r)| *c = if r > 0.0 { *c } else { 0.0 });
-    }
+    add_by_position(&mut clean2, -1.0, &conv2_grad, &pass.blocks);
+    relu_backward(&mut clean2, reference_conv2);
     relu_backward(&mut conv2_grad, &pass.conv2);
 
     // conv2's weights: the reference's patches with the clean gradients, plus the differing.
@@ -417,12 +408,7 @@ pub fn backward(pass: &TrunkPass, params: &TrunkParams, grad: &[f32]) -> TrunkGr
     // image) and per image at the differing conv1 outputs, whose conv2 neighbours all differ.
     let conv2_weight = Mat::new(params.conv2[0], 9 * c1, c2);
     let mut summed2 = clean2;
-    for p in 0..positions {
-        let sum = &mut summed2[p * c2..][..c2];
-        for row in conv2_grad[pass.blocks[p] * c2..pass.blocks[p + 1] * c2].chunks_exact(c2) {
-            sum.iter_mut().zip(row).for_each(|(s, g)| *s += g);
-        }
-    }
+    add_by_position(&mut summed2, 1.0, &conv2_grad, &pass.blocks);
     let summed_patches = product(Mat::new(&summed2, positions, c2), conv2_weight.t());
     let mut clean1 = scatter_add(&summed_patches, &shape.patches(2, 1));
     let row_patches = product(Mat::new(&conv2_grad, rows2, c2), conv2_weight.t());
@@ -460,7 +446,18 @@ pub fn backward(pass: &TrunkPass, params: &TrunkParams, grad: &[f32]) -> TrunkGr
     }
 }
 
-/// `change` = each of the `rows` (conv2 outputs at one position) minus the reference's `row`.
+/// Adds `sign` times each of `rows` onto its position's row of `sums` (`[positions, columns]`;
+/// `blocks` as in `TrunkPass`), one row after another.
+fn add_by_position(sums: &mut [f32], sign: f32, rows: &[f32], blocks: &[usize]) {
+    let columns = sums.len() / (blocks.len() - 1);
+    for (sum, block) in sums.chunks_exact_mut(columns).zip(blocks.windows(2)) {
+        for row in rows[block[0] * columns..block[1] * columns].chunks_exact(columns) {
+            sum.iter_mut().zip(row).for_each(|(s, r)| *s += sign * r);
+        }
+    }
+}
+
+/// `change` = each of the `rows` (conv2 outputs at one position) minus `reference` there.
 fn changes(change: &mut Vec<f32>, rows: &[f32], reference: &[f32]) {
     change.clear();
     for row in rows.chunks_exact(reference.len()) {
