@@ -10,6 +10,12 @@
 //! - A linear layer whose output is already known: the update's forward pass repeats what
 //!   acting computed with the same weights, so it takes acting's output and only records the
 //!   backward, the same as the layer above (`ActorCritic::features_known`).
+//! - The sparse trunk (`sparse_trunk.rs`): conv1, conv2 and the fully connected layer from
+//!   where observations differ from a reference image, with its own backward; for plain
+//!   (acting) networks also with the reference's pass kept across calls (`TrunkCache`).
+//!
+//! gemm always runs serially: its own threading, and splitting products over threads, made a
+//! two-thread job slower on the 2-core machine (`obslearn bench train --threads 2`).
 
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
@@ -21,9 +27,9 @@ use burn::backend::{Autodiff, Dispatch, DispatchTensorKind, Flex, TensorMetadata
 use burn::nn::Linear;
 use burn::prelude::*;
 use std::borrow::Cow;
+use std::sync::Arc;
 
 use super::sparse_trunk::{self, TrunkParams, TrunkPass, TrunkReference, TrunkShape};
-use std::sync::Arc;
 
 /// How a batch of images lies in memory.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
