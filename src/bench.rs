@@ -207,7 +207,7 @@ pub fn bench_conv(runs: usize) -> anyhow::Result<()> {
         let cache = std::cell::RefCell::new(crate::learner::flex_ops::TrunkCache::default());
         row(
             format!("{what} {batch}, fwd, reference kept"),
-            forward(&|| acting_model.features_cached(observations, &mut cache.borrow_mut())),
+            forward(&|| acting_model.features_cached(observations, true, &mut cache.borrow_mut())),
             forward(&|| relu(acting_model.dense_trunk(observations))),
         );
         row(

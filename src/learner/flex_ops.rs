@@ -274,16 +274,20 @@ fn matmul(
     let [m, n] = [lhs.shape[0], rhs.shape[1]];
     let out = match bias {
         None => product(lhs, rhs),
-        Some(bias) => {
-            let mut out = Vec::with_capacity(m * n);
-            let bias = values(bias);
-            (0..m).for_each(|_| out.extend_from_slice(&bias));
-            assert_eq!(out.len(), m * n, "a bias of {n} values");
-            add_product(&mut out, lhs, rhs);
-            out
-        }
+        Some(bias) => affine(lhs, rhs, &values(bias)),
     };
     flex_tensor(out, [m, n])
+}
+
+/// `lhs . rhs` plus `bias` on every row, into a fresh row-major buffer (the bias rows are gemm's
+/// initial values, so nothing is zeroed first).
+pub(super) fn affine(lhs: Mat, rhs: Mat, bias: &[f32]) -> Vec<f32> {
+    let [m, n] = [lhs.shape[0], rhs.shape[1]];
+    assert_eq!(bias.len(), n, "a bias of {n} values");
+    let mut out = Vec::with_capacity(m * n);
+    (0..m).for_each(|_| out.extend_from_slice(bias));
+    add_product(&mut out, lhs, rhs);
+    out
 }
 
 /// The sums of the columns of row-major `x` (`columns` wide).

@@ -175,13 +175,15 @@ impl ActorCritic {
     /// Trunk up to the fully connected layer: observations `[n, planes, h, w]` (row-major, as
     /// the world writes them) -> `[n, hidden]`.
     pub fn features(&self, observations: &[f32]) -> Tensor<2> {
-        self.features_cached(observations, &mut TrunkCache::default())
+        let sparse = self.runs_sparse_trunk(observations);
+        self.features_cached(observations, sparse, &mut TrunkCache::default())
     }
 
     /// `features`, where a network on the plain flex device reuses the sparse trunk's reference
-    /// pass in `cache` while its weights stay the same (acting's steps of an unroll).
-    pub fn features_cached(&self, observations: &[f32], cache: &mut TrunkCache) -> Tensor<2> {
-        relu(if !self.runs_sparse_trunk(observations) {
+    /// pass in `cache` while its weights stay the same (acting's steps of an unroll); `sparse`
+    /// is what `runs_sparse_trunk` says of these observations.
+    pub fn features_cached(&self, observations: &[f32], sparse: bool, cache: &mut TrunkCache) -> Tensor<2> {
+        relu(if !sparse {
             self.dense_trunk(observations)
         } else {
             let shape = self.trunk_shape(observations);
@@ -299,9 +301,13 @@ mod tests {
     use super::*;
     use burn::tensor::Distribution;
 
-    fn largest_difference(a: Tensor<4>, b: Tensor<4>) -> f32 {
+    fn largest_difference<const D: usize>(a: Tensor<D>, b: Tensor<D>) -> f32 {
         assert_eq!(a.dims(), b.dims());
-        (a - b).abs().max().into_scalar::<f32>()
+        largest(a - b)
+    }
+
+    fn largest<const D: usize>(x: Tensor<D>) -> f32 {
+        x.abs().max().into_scalar::<f32>()
     }
 
     /// The gather-and-matmul convolution against burn's `conv2d` with the same weights:
@@ -326,7 +332,7 @@ mod tests {
             let diff = largest_difference(grad(&ours), grad(&theirs));
             assert!(diff < 1e-5, "stride {stride}: input gradients differ by {diff}");
             let taps = |grads| conv.taps.weight.grad(grads).expect("taps gradient");
-            let diff = (taps(&ours) - taps(&theirs)).abs().max().into_scalar::<f32>();
+            let diff = largest_difference(taps(&ours), taps(&theirs));
             assert!(diff < 1e-4, "stride {stride}: taps gradients differ by {diff}");
             let bias = |grads| {
                 conv.taps
@@ -336,7 +342,7 @@ mod tests {
                     .grad(grads)
                     .expect("bias gradient")
             };
-            let diff = (bias(&ours) - bias(&theirs)).abs().max().into_scalar::<f32>();
+            let diff = largest_difference(bias(&ours), bias(&theirs));
             assert!(diff < 1e-4, "stride {stride}: bias gradients differ by {diff}");
         }
     }
@@ -381,8 +387,8 @@ mod tests {
                 assert_eq!(model.runs_sparse_trunk(observations), sparse, "{name}: pays");
                 let dense = model.dense_trunk(observations);
                 let ours = model.sparse_trunk(observations);
-                let scale = dense.clone().abs().max().into_scalar::<f32>();
-                let diff = (ours.clone() - dense.clone()).abs().max().into_scalar::<f32>();
+                let scale = largest(dense.clone());
+                let diff = largest_difference(ours.clone(), dense.clone());
                 assert!(
                     diff < 1e-5 * scale,
                     "stride {stride}, {name}: outputs differ by {diff}"
@@ -409,8 +415,8 @@ mod tests {
                         ),
                     ];
                     for (ours, theirs) in pairs {
-                        let scale = theirs.clone().abs().max().into_scalar::<f32>();
-                        let diff = (ours - theirs).abs().max().into_scalar::<f32>();
+                        let scale = largest(theirs.clone());
+                        let diff = largest_difference(ours, theirs);
                         assert!(scale > 0.0, "stride {stride}, {name}: {layer} has no gradient");
                         assert!(
                             diff < 1e-4 * scale,
@@ -447,10 +453,10 @@ mod tests {
             (&second, &batches[1]),
         ] {
             assert!(model.runs_sparse_trunk(observations));
-            let cached = model.features_cached(observations, &mut cache);
+            let cached = model.features_cached(observations, true, &mut cache);
             let dense = relu(model.dense_trunk(observations));
-            let scale = dense.clone().abs().max().into_scalar::<f32>();
-            let diff = (cached - dense).abs().max().into_scalar::<f32>();
+            let scale = largest(dense.clone());
+            let diff = largest_difference(cached, dense);
             assert!(
                 diff < 1e-5 * scale,
                 "cached features differ by {diff} (largest {scale})"

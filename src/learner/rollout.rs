@@ -95,10 +95,11 @@ impl Actor {
     /// weights as `model`, tracked) and the forward pass is pushed for the update.
     fn policy(&mut self, model: &ActorCritic, keep: Option<Keep>) -> (Vec<f32>, Vec<f32>) {
         let observations = self.env.observations();
+        let sparse = model.runs_sparse_trunk(observations);
         let features = match keep {
             // The update recomputes the sparse trunk on the whole unroll, which costs less than
             // keeping per-step graphs.
-            Some((training, kept)) if !model.runs_sparse_trunk(observations) => {
+            Some((training, kept)) if !sparse => {
                 let convolutions = training.convolutions(observations);
                 let fully_connected = model.fully_connected(convolutions.clone().inner());
                 kept.push(KeptStep {
@@ -107,7 +108,7 @@ impl Actor {
                 });
                 relu(fully_connected)
             }
-            _ => model.features_cached(observations, &mut self.trunk_cache),
+            _ => model.features_cached(observations, sparse, &mut self.trunk_cache),
         };
         let (x, state) = model.recur(features, self.state.take());
         self.state = state;

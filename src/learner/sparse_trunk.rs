@@ -19,8 +19,8 @@
 use std::sync::Arc;
 
 use super::flex_ops::{
-    ImageLayout, Mat, PatchShape, add_product, add_stretch, channels_last, column_sums, gather, product,
-    push_stretch, scatter_add, window_stretches,
+    ImageLayout, Mat, PatchShape, add_product, add_stretch, affine, channels_last, column_sums, gather,
+    product, push_stretch, scatter_add, window_stretches,
 };
 
 /// The sizes of a trunk and of its batch.
@@ -42,7 +42,7 @@ impl TrunkShape {
 
     /// conv2's output `[height, width]`.
     fn out(&self) -> [usize; 2] {
-        self.image.map(|n| n.div_ceil(self.stride))
+        self.patches(2, 1).out()
     }
 
     fn positions(&self) -> usize {
@@ -169,8 +169,7 @@ fn linear_relu(x: &[f32], [weight, bias]: [&[f32]; 2]) -> Vec<f32> {
     let out = bias.len();
     let inputs = weight.len() / out;
     let rows = x.len() / inputs;
-    let mut y: Vec<f32> = bias.iter().copied().cycle().take(rows * out).collect();
-    add_product(&mut y, Mat::new(x, rows, inputs), Mat::new(weight, inputs, out));
+    let mut y = affine(Mat::new(x, rows, inputs), Mat::new(weight, inputs, out), bias);
     y.iter_mut().for_each(|v| *v = v.max(0.0));
     y
 }
