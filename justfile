@@ -17,6 +17,14 @@ status NAME *ARGS:
 collect NAME *ARGS:
     cargo run --release -- collect sweeps/{{NAME}}.yaml {{ARGS}}
 
+# Gather sweeps/NAME.yaml and write it into the shipped results/ (then commit them).
+publish NAME *ARGS:
+    cargo run --release -- collect sweeps/{{NAME}}.yaml --publish {{ARGS}}
+
+# Your runs against the shipped results (e.g. --profile quick --runs-dir runs).
+compare *ARGS:
+    cargo run --release -- compare {{ARGS}}
+
 # Draw figure N (1, 2, 3, 4, transfer, masking, opposite).
 report N *ARGS:
     cargo run --release -- report --figure {{N}} {{ARGS}}

@@ -299,17 +299,24 @@ pub fn print_status(sweep: &crate::sweep::Sweep, runs_dir: &Path) {
 }
 
 /// `obslearn collect`: the sweep's tables, with a note on what is missing.
-pub fn collect(sweep: &crate::sweep::Sweep, runs_dir: &Path) -> Result<()> {
+/// With `publish`, the shipped results folder to write the sweep's results into as well.
+pub fn collect(sweep: &crate::sweep::Sweep, runs_dir: &Path, publish: Option<&Path>) -> Result<()> {
     let c = crate::sweep::collect::collect(sweep, runs_dir)?;
     println!(
         "{} episode rows -> {}",
         c.episodes.height(),
-        c.episodes_path.display()
+        c.paths.episodes.display()
+    );
+    println!(
+        "{} curve bins ({} per stage) -> {}",
+        c.curves.height(),
+        crate::results::CURVE_BINS,
+        c.paths.curves.display()
     );
     println!(
         "{} evaluation rows -> {}",
         c.evaluations.height(),
-        c.evaluations_path.display()
+        c.paths.evaluations.display()
     );
     if !c.incomplete.is_empty() {
         println!(
@@ -319,6 +326,11 @@ pub fn collect(sweep: &crate::sweep::Sweep, runs_dir: &Path) -> Result<()> {
         );
         for (index, state) in &c.incomplete {
             println!("  job {index}: {state}");
+        }
+    }
+    if let Some(results_dir) = publish {
+        for path in crate::shipped::publish(sweep, &c, runs_dir, results_dir)? {
+            println!("published -> {}", path.display());
         }
     }
     Ok(())
@@ -415,7 +427,7 @@ pub fn report(
     all: bool,
     sweep: Option<&Path>,
     profile: Option<&str>,
-    runs_dir: &Path,
+    source: &crate::report::Source,
     output_dir: &Path,
 ) -> Result<()> {
     let figures: Vec<&str> = if all {
@@ -425,7 +437,7 @@ pub fn report(
     };
     let mut missing = 0;
     for f in &figures {
-        match crate::report::draw_figure(f, if all { None } else { sweep }, runs_dir, output_dir, profile) {
+        match crate::report::draw_figure(f, if all { None } else { sweep }, source, output_dir, profile) {
             Ok(files) => println!(
                 "figure {f}: {}",
                 files
@@ -448,16 +460,30 @@ pub fn report(
 }
 
 /// `obslearn verify`: the paper's findings as checks over the collected tables.
-pub fn verify(sweeps_dir: &Path, runs_dir: &Path, profile: Option<&str>) -> Result<()> {
+pub fn verify(sweeps_dir: &Path, source: &crate::report::Source, profile: Option<&str>) -> Result<()> {
     println!(
         "the paper's findings against {} (sweeps in {}, profile {}):",
-        runs_dir.display(),
+        source.describe(),
         sweeps_dir.display(),
         profile.unwrap_or("each sweep's default")
     );
-    let checks = crate::report::verify::verify(sweeps_dir, runs_dir, profile);
+    let checks = crate::report::verify::verify(sweeps_dir, source, profile);
     if !crate::report::verify::print_checks(&checks) {
         anyhow::bail!("not every finding holds (or none could be checked); see the FAIL and NOT RUN lines");
+    }
+    Ok(())
+}
+
+/// `obslearn compare`: your runs' final values beside the shipped ones.
+pub fn compare(runs_dir: &Path, results_dir: &Path, profile: Option<&str>) -> Result<()> {
+    use crate::report::{Source, compare};
+    let report = compare::compare(
+        &Source::Shipped(results_dir.to_owned()),
+        &Source::Runs(runs_dir.to_owned()),
+        profile,
+    );
+    if !compare::print(&report) {
+        anyhow::bail!("your runs do not match the shipped results (or nothing could be compared)");
     }
     Ok(())
 }

@@ -4,8 +4,10 @@
 pub mod bench;
 pub mod commands;
 pub mod learner;
+pub mod provenance;
 pub mod recording;
 pub mod report;
 pub mod results;
+pub mod shipped;
 pub mod sweep;
 pub mod world;

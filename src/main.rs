@@ -3,6 +3,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use obslearn::learner::{Algorithm, Backend, LearnerConfig};
+use obslearn::report::Source;
 use obslearn::world::{Channels, Level, View, WorldConfig};
 
 /// Reproduce "Observational Learning by Reinforcement Learning" (Borsa et al., 2017).
@@ -127,6 +128,12 @@ enum Command {
         profile: Option<String>,
         #[arg(long, default_value = "runs")]
         runs_dir: PathBuf,
+        /// Also write the binned curves, the evaluations and a manifest (build, machine, wall
+        /// time) into the shipped results, `--results-dir`/<profile>/<sweep>.*, for commit.
+        #[arg(long)]
+        publish: bool,
+        #[arg(long, default_value = "results")]
+        results_dir: PathBuf,
     },
     /// Write a rerun recording of evaluation episodes of a trained learner.
     Record {
@@ -159,10 +166,15 @@ enum Command {
         /// Sweep file to draw from (default: the figure's own, e.g. sweeps/global_view.yaml).
         #[arg(long)]
         sweep: Option<PathBuf>,
+        /// quick or paper (the sweep's default_profile if absent).
         #[arg(long)]
         profile: Option<String>,
-        #[arg(long, default_value = "runs")]
-        runs_dir: PathBuf,
+        /// Draw from your own runs in this folder (collected now) instead of the shipped results.
+        #[arg(long)]
+        runs_dir: Option<PathBuf>,
+        /// The shipped results (the repository's `results/`), read when no --runs-dir is given.
+        #[arg(long, default_value = "results")]
+        results_dir: PathBuf,
         #[arg(long, default_value = "reports")]
         output_dir: PathBuf,
     },
@@ -172,12 +184,29 @@ enum Command {
         /// Profile of the sweeps (their default_profile if absent), e.g. quick or paper.
         #[arg(long)]
         profile: Option<String>,
-        #[arg(long, default_value = "runs")]
-        runs_dir: PathBuf,
+        /// Check your own runs in this folder instead of the shipped results.
+        #[arg(long)]
+        runs_dir: Option<PathBuf>,
+        /// The shipped results (the repository's `results/`), read when no --runs-dir is given.
+        #[arg(long, default_value = "results")]
+        results_dir: PathBuf,
         /// Folder of the sweep files (global_view.yaml, curriculum.yaml, local_view.yaml,
         /// transfer_rooms9.yaml, teacher_masking.yaml).
         #[arg(long, default_value = "sweeps")]
         sweeps_dir: PathBuf,
+    },
+    /// Put every curve's final value from your runs beside the shipped one, with each seed
+    /// spread, and name the curves that differ by more than seed noise (exit status 1 if any).
+    Compare {
+        /// quick or paper (each sweep's default_profile if absent).
+        #[arg(long)]
+        profile: Option<String>,
+        /// Your runs (`obslearn sweep --runs-dir`).
+        #[arg(long, default_value = "runs")]
+        runs_dir: PathBuf,
+        /// The shipped results (the repository's `results/`).
+        #[arg(long, default_value = "results")]
+        results_dir: PathBuf,
     },
     /// Print throughput figures.
     Bench {
@@ -381,8 +410,11 @@ fn main() -> ExitCode {
             file,
             profile,
             runs_dir,
-        } => obslearn::sweep::load_sweep(&file, profile.as_deref())
-            .and_then(|sweep| obslearn::commands::collect(&sweep, &runs_dir)),
+            publish,
+            results_dir,
+        } => obslearn::sweep::load_sweep(&file, profile.as_deref()).and_then(|sweep| {
+            obslearn::commands::collect(&sweep, &runs_dir, publish.then_some(results_dir.as_path()))
+        }),
         Command::Record {
             source,
             level,
@@ -398,20 +430,31 @@ fn main() -> ExitCode {
             sweep,
             profile,
             runs_dir,
+            results_dir,
             output_dir,
         } => obslearn::commands::report(
             figure.as_deref(),
             all,
             sweep.as_deref(),
             profile.as_deref(),
-            &runs_dir,
+            &Source::new(runs_dir.as_deref(), &results_dir),
             &output_dir,
         ),
         Command::Verify {
             profile,
             runs_dir,
+            results_dir,
             sweeps_dir,
-        } => obslearn::commands::verify(&sweeps_dir, &runs_dir, profile.as_deref()),
+        } => obslearn::commands::verify(
+            &sweeps_dir,
+            &Source::new(runs_dir.as_deref(), &results_dir),
+            profile.as_deref(),
+        ),
+        Command::Compare {
+            profile,
+            runs_dir,
+            results_dir,
+        } => obslearn::commands::compare(&runs_dir, &results_dir, profile.as_deref()),
         Command::Reference { json } => obslearn::commands::print_reference(json),
         Command::Bench {
             command:

@@ -31,6 +31,7 @@ pub struct EvaluationRow {
     pub episodes: u32,
     pub mean_steps: f64,
     pub success_rate: f64,
+    pub behaviour: crate::learner::evaluate::Behaviour,
 }
 
 /// Columns every job table starts with: the job id and its sweep labels (axes and seed).
@@ -99,8 +100,70 @@ pub fn evaluations_frame(
         column("episodes", rows, |r| r.episodes),
         column("mean_steps", rows, |r| r.mean_steps),
         column("success_rate", rows, |r| r.success_rate),
+        column("teacher_distance", rows, |r| r.behaviour.teacher_distance),
+        column("teacher_in_window", rows, |r| r.behaviour.teacher_in_window),
+        column("first_sight_step", rows, |r| r.behaviour.first_sight_step),
+        column("left_spawn_room", rows, |r| r.behaviour.left_spawn_room),
+        column("steps_after_teacher", rows, |r| r.behaviour.steps_after_teacher),
     ]);
     Ok(DataFrame::new(rows.len(), columns)?)
+}
+
+/// Bins per stage of the curves table: fine enough for every figure (40 points per curve) and
+/// every check (the last 10% of a stage is its last 20 bins).
+pub const CURVE_BINS: u64 = 200;
+
+/// One stage's episodes binned by stage step: bin `k` holds the episodes that ended in
+/// `[k, k + 1) * steps / CURVE_BINS` (an unroll past the stage's end falls into the last bin).
+/// This is what the reports and shipped results are drawn from: a few hundred rows a stage
+/// instead of one row an episode. `episodes` is one stage's table of `episodes_frame`.
+pub fn curves_frame(episodes: &DataFrame, stage_steps: u64) -> Result<DataFrame> {
+    let n = episodes.height();
+    let int = |name: &str| -> Result<Vec<u64>> {
+        let s = episodes
+            .column(name)?
+            .as_materialized_series()
+            .cast(&DataType::UInt64)?;
+        let ca = s.u64()?;
+        Ok((0..ca.len()).map(|i| ca.get(i).unwrap_or(0)).collect())
+    };
+    let (stage_step, steps_to_goal) = (int("stage_step")?, int("steps_to_goal")?);
+    let success = episodes.column("success")?.bool()?;
+    let success: Vec<bool> = (0..n).map(|i| success.get(i).unwrap_or(false)).collect();
+    let mut sums = vec![(0u32, 0u64, 0u32); CURVE_BINS as usize];
+    for i in 0..n {
+        let bin = (stage_step[i] * CURVE_BINS / stage_steps.max(1)).min(CURVE_BINS - 1) as usize;
+        sums[bin].0 += 1;
+        sums[bin].1 += steps_to_goal[i];
+        sums[bin].2 += u32::from(success[i]);
+    }
+    let bins: Vec<u32> = (0..CURVE_BINS as u32)
+        .filter(|&b| sums[b as usize].0 > 0)
+        .collect();
+    // The key columns: everything before `stage` in the episodes table (job id and labels),
+    // then stage and level, taken from the first row.
+    let keys: Vec<Column> = episodes
+        .columns()
+        .iter()
+        .take_while(|c| c.name() != "stage")
+        .chain([episodes.column("stage")?, episodes.column("level")?])
+        .map(|c| c.new_from_index(0, bins.len()))
+        .collect();
+    let mut columns = keys;
+    columns.extend([
+        Column::new("stage_steps".into(), vec![stage_steps; bins.len()]),
+        column("bin", &bins, |&b| b),
+        column("episodes", &bins, |&b| sums[b as usize].0),
+        column("mean_steps", &bins, |&b| {
+            let (count, steps, _) = sums[b as usize];
+            steps as f64 / f64::from(count)
+        }),
+        column("success_rate", &bins, |&b| {
+            let (count, _, successes) = sums[b as usize];
+            f64::from(successes) / f64::from(count)
+        }),
+    ]);
+    Ok(DataFrame::new(bins.len(), columns)?)
 }
 
 /// Writes `frame` to `path` through a temporary file and a rename, so a reader never sees a
@@ -110,6 +173,7 @@ pub fn write_parquet(frame: &mut DataFrame, path: &Path) -> Result<()> {
     {
         let file = File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
         ParquetWriter::new(file)
+            .with_compression(ParquetCompression::Zstd(None))
             .finish(frame)
             .map_err(|e| anyhow!("writing {}: {e}", tmp.display()))?;
     }

@@ -56,6 +56,84 @@ fn short_run(seed: u64, memory: usize) -> String {
         .join(";")
 }
 
+/// Every parameter's values, flattened in visiting order.
+struct Weights(Vec<f32>);
+
+impl ModuleVisitor for Weights {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        self.0
+            .extend(param.val().into_data().try_to_vec::<f32>().expect("f32 weights"));
+    }
+}
+
+/// SHA-256 of every weight (bit for bit) of the network a short training run saves. (The
+/// saved file itself differs between identical runs: burn's record holds fresh parameter ids.)
+fn trained_weights_hash(memory: usize) -> String {
+    use sha2::{Digest, Sha256};
+    let dir = scratch(&format!("pinned-{memory}"));
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_obslearn"))
+        .args([
+            "train",
+            "--channels",
+            "LAT",
+            "--steps",
+            "4000",
+            "--num-envs",
+            "8",
+            "--hidden",
+            "16",
+        ])
+        .args(["--conv2-stride", "2", "--threads", "1", "--seed", "5"])
+        .args(["--memory", &memory.to_string(), "--save", dir.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let mut config = LearnerConfig {
+        num_envs: 8,
+        memory,
+        ..Default::default()
+    };
+    config.network.hidden = 16;
+    config.network.conv2_stride = 2;
+    let agent = checkpoint::load(&dir, config, [4, 13, 13], burn::prelude::Device::flex()).unwrap();
+    let mut weights = Weights(Vec::new());
+    agent.model.visit(&mut weights);
+    let _ = std::fs::remove_dir_all(dir);
+    let bits: Vec<u8> = weights.0.iter().flat_map(|w| w.to_le_bytes()).collect();
+    Sha256::digest(&bits)
+        .iter()
+        .take(8)
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+/// The training arithmetic is pinned to `NUMERICS_VERSION`: a change that moves any weight of a
+/// short run fails here until the version is bumped (which changes every job id, so sweeps do
+/// not count old runs as done) and the new hashes are pinned. The hashes hold for one set of
+/// gemm kernels (`provenance::gemm_kernels`); elsewhere the test says it cannot check.
+#[test]
+fn the_numerics_version_pins_the_arithmetic() {
+    // (gemm kernels, numerics version, feed-forward hash, LSTM-8 hash)
+    const PINNED: &[(&str, u32, &str, &str)] =
+        &[("x86-v4 (AVX-512)", 1, "06c693e81c87ad91", "0021c1c5dd1a54e1")];
+    let kernels = obslearn::provenance::gemm_kernels();
+    let Some(&(_, version, ff, lstm)) = PINNED.iter().find(|p| p.0 == kernels) else {
+        eprintln!("no pinned hashes for gemm kernels {kernels}: the numerics version is not checked here");
+        return;
+    };
+    let (got_ff, got_lstm) = (trained_weights_hash(0), trained_weights_hash(8));
+    assert_eq!(
+        version,
+        obslearn::learner::NUMERICS_VERSION,
+        "NUMERICS_VERSION was bumped: pin the new hashes here (feed-forward {got_ff}, LSTM-8 {got_lstm})"
+    );
+    assert_eq!(
+        (got_ff.as_str(), got_lstm.as_str()),
+        (ff, lstm),
+        "the training arithmetic changed: bump learner::NUMERICS_VERSION and pin the new hashes"
+    );
+}
+
 /// Bit-identity holds per process with a fixed thread count, which is how jobs run. (Two
 /// trainings running at once in one process were seen to differ in the last digits; some state
 /// inside burn is process-wide.)

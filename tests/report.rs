@@ -130,8 +130,18 @@ fn every_figure_is_drawn_with_its_table() {
 
     draw("masking", "tests/fixtures/teacher_masking.yaml", &runs, &out);
     let rows = table(&out, "masking");
+    let curves_of = |prefix: &str| -> Vec<String> {
+        rows.iter()
+            .filter(|r| r[0].starts_with(prefix))
+            .map(|r| r[1].clone())
+            .collect()
+    };
     assert_eq!(
-        rows.iter().map(|r| r[1].as_str()).collect::<Vec<_>>(),
+        curves_of("masking stage"),
+        vec!["teacher masked", "teacher shown"]
+    );
+    assert_eq!(
+        curves_of("before masking"),
         vec!["teacher masked", "teacher shown"]
     );
 
@@ -144,6 +154,63 @@ fn every_figure_is_drawn_with_its_table() {
         "{rows:?}"
     );
 
+    // Published into a results folder, the runs draw the same figures and pass the same checks
+    // with no runs folder (what a fresh clone does with the shipped results).
+    let results = root.join("results");
+    let shipped_out = root.join("from-shipped");
+    for (figure, sweep) in [
+        ("2", "tests/fixtures/global_view.yaml"),
+        ("4", "tests/fixtures/local_view.yaml"),
+        ("masking", "tests/fixtures/teacher_masking.yaml"),
+    ] {
+        let publish = obslearn(&[
+            "collect",
+            sweep,
+            "--runs-dir",
+            runs.to_str().unwrap(),
+            "--publish",
+            "--results-dir",
+            results.to_str().unwrap(),
+        ]);
+        assert!(
+            publish.status.success(),
+            "{}",
+            String::from_utf8_lossy(&publish.stderr)
+        );
+        let report = obslearn(&[
+            "report",
+            "--figure",
+            figure,
+            "--sweep",
+            sweep,
+            "--results-dir",
+            results.to_str().unwrap(),
+            "--output-dir",
+            shipped_out.to_str().unwrap(),
+        ]);
+        assert!(
+            report.status.success(),
+            "{}",
+            String::from_utf8_lossy(&report.stderr)
+        );
+        assert_eq!(
+            table(&shipped_out, figure),
+            table(&out, figure),
+            "figure {figure}"
+        );
+    }
+    let manifest: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(results.join("default/global_view.manifest.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(manifest["jobs"], 16);
+    assert_eq!(manifest["jobs_done"], 16);
+    assert!(manifest["wall_seconds"].as_u64().is_some(), "{manifest}");
+    assert_eq!(
+        manifest["numerics_version"][0],
+        obslearn::learner::NUMERICS_VERSION
+    );
+
     // The findings as checks over the same small runs: every claim is there with the numbers
     // of the figures' tables, and the exit status follows the outcomes.
     let verify = verify_fixtures(&runs);
@@ -152,8 +219,9 @@ fn every_figure_is_drawn_with_its_table() {
     let claims = lines
         .iter()
         .filter(|l| l.starts_with("PASS") || l.starts_with("FAIL"));
-    // 2 panels x 2 (fig. 2), 2 levels x (1 + 3) (fig. 3), 3 levels x 2 (fig. 4), 2 (rooms9), 1.
-    assert_eq!(claims.count(), 4 + 8 + 6 + 2 + 1, "{text}");
+    // 2 panels x 3 (fig. 2), 2 levels x (1 + 3) + 1 (fig. 3), 2 + 3 levels x 2 (fig. 4),
+    // 2 (rooms9), 2 (masking), 1 (opposite).
+    assert_eq!(claims.count(), 6 + 9 + 8 + 2 + 2 + 1, "{text}");
     assert!(!text.contains("NOT RUN"), "{text}");
     let lat = table(&out, "2")
         .into_iter()

@@ -234,14 +234,53 @@ fn killed_sweep_resumes_and_matches_an_uninterrupted_run() {
             "missing column {column}"
         );
     }
-    let back = read_parquet(&expected.episodes_path).unwrap();
+    let back = read_parquet(&expected.paths.episodes).unwrap();
     assert_eq!(back.height(), total_episodes);
     assert_eq!(back.column("job_id").unwrap().n_unique().unwrap(), 4);
-    let evals = read_parquet(&expected.evaluations_path).unwrap();
+    let evals = read_parquet(&expected.paths.evaluations).unwrap();
     assert!(
         evals.height() >= 4 * 2 * 2,
         "an evaluation per stage end at least"
     );
+    // The behaviour columns, in range. On level 0 learner and teacher share the one 5x5 room,
+    // so the teacher is outside the learner's 7x7 window only when they stand on opposite
+    // edges: most of the time it is in.
+    let values = |name: &str| -> Vec<f64> {
+        let s = evals
+            .column(name)
+            .unwrap()
+            .as_materialized_series()
+            .cast(&DataType::Float64)
+            .unwrap();
+        let ca = s.f64().unwrap();
+        (0..ca.len()).map(|i| ca.get(i).unwrap_or(f64::NAN)).collect()
+    };
+    let levels = evals.column("level").unwrap().str().unwrap();
+    for (i, in_window) in values("teacher_in_window").into_iter().enumerate() {
+        if levels.get(i) == Some("0") {
+            assert!(
+                in_window > 0.5,
+                "level 0: the teacher is mostly in the window ({in_window})"
+            );
+        }
+    }
+    for fraction in ["teacher_in_window", "left_spawn_room"] {
+        assert!(
+            values(fraction).iter().all(|v| (0.0..=1.0).contains(v)),
+            "{fraction}"
+        );
+    }
+    assert!(
+        values("teacher_distance")
+            .iter()
+            .all(|&d| (0.0..=24.0).contains(&d))
+    );
+    assert!(
+        values("left_spawn_room").iter().any(|&v| v > 0.0),
+        "level 1 episodes leave the spawn room"
+    );
+    let after = values("steps_after_teacher");
+    assert!(after.iter().all(|v| v.is_nan() || *v >= 1.0), "{after:?}");
 
     // Kill the launcher once the first stage of some job is on disk.
     let runs = scratch("killed");

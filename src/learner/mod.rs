@@ -23,3 +23,11 @@ pub use agent::Agent;
 pub use backend::Backend;
 pub use config::{Algorithm, LearnerConfig, NetworkConfig};
 pub use trainer::{Progress, StageSpec, train_stage};
+
+/// The version of the training arithmetic. A job's id hashes it with the resolved config, so a
+/// change that moves any number a job writes (an operation's order of additions, a kernel, the
+/// loss, the sampling) must bump it: otherwise a sweep counts runs of the old arithmetic as done.
+/// `tests/learner.rs` pins a short run's result to this version to make forgetting it hard.
+///
+/// 1: everything up to and including the sparse trunk (session 7).
+pub const NUMERICS_VERSION: u32 = 1;

@@ -5,6 +5,7 @@
 //! figure gives the final value of every curve (mean over the last 10% of training, then mean,
 //! min and max over seeds).
 
+pub mod compare;
 pub mod plot;
 pub mod verify;
 
@@ -16,6 +17,7 @@ use anyhow::{Context, Result, bail};
 use plotters::style::RGBColor;
 use polars::prelude::*;
 
+use crate::results::CURVE_BINS;
 use crate::sweep::collect::collect;
 use crate::sweep::load_sweep;
 use crate::world::reference::reference;
@@ -25,6 +27,10 @@ use plot::{Bar, Content, Curve, PANEL_SIZE, Panel, save};
 
 /// Bins along the x axis of a curve.
 const BINS: usize = 40;
+
+/// The masking figure's panel, and the table's row group for the evaluation before it.
+pub const MASKING_STAGE: &str = "masking stage (p = 0.25 / 0.5 / 0.75 / 1.0 by quarters)";
+pub const MASKING_BEFORE: &str = "before masking (last evaluation of the stage before)";
 
 pub const FIGURES: [&str; 7] = ["1", "2", "3", "4", "transfer", "masking", "opposite"];
 
@@ -75,28 +81,91 @@ fn column_f64(df: &DataFrame, name: &str) -> Result<Vec<f64>> {
     Ok((0..ca.len()).map(|i| ca.get(i).unwrap_or(f64::NAN)).collect())
 }
 
-/// Samples `(x, y)` per curve and seed.
+/// Samples `(x, y, weight)` per curve and seed, and the extent of x (the stage's steps for
+/// episode curves; for evaluation points, none: the largest x).
 #[derive(Default)]
-struct Samples(BTreeMap<String, BTreeMap<String, Vec<(f64, f64)>>>);
+struct Samples {
+    curves: BTreeMap<String, BTreeMap<String, Vec<(f64, f64, f64)>>>,
+    x_extent: Option<f64>,
+}
 
 impl Samples {
-    fn push(&mut self, curve: &str, seed: &str, x: f64, y: f64) {
-        self.0
+    fn push(&mut self, curve: &str, seed: &str, (x, y, weight): (f64, f64, f64)) {
+        self.curves
             .entry(curve.to_owned())
             .or_default()
             .entry(seed.to_owned())
             .or_default()
-            .push((x, y));
+            .push((x, y, weight));
     }
 }
 
-/// Final value of a curve: per seed the mean over the last 10% of x, then mean/min/max.
+/// Final value of a curve: per seed the mean over the last 10% of x, then statistics over
+/// the seeds.
 #[derive(Clone, Debug)]
 pub struct FinalValue {
     pub seeds: usize,
     pub mean: f64,
     pub min: f64,
     pub max: f64,
+    /// 95% percentile-bootstrap interval of the mean over seeds (`BOOTSTRAP_RESAMPLES`
+    /// resamples, a fixed stream, so a table always reads the same).
+    pub ci_low: f64,
+    pub ci_high: f64,
+    /// Interquartile mean: the mean of the seeds left after dropping a quarter at each end.
+    pub iqm: f64,
+    /// Each seed's final value, in seed order.
+    pub per_seed: Vec<f64>,
+}
+
+pub const BOOTSTRAP_RESAMPLES: usize = 2000;
+
+impl FinalValue {
+    pub fn of(per_seed: Vec<f64>) -> Self {
+        if per_seed.is_empty() {
+            return Self {
+                seeds: 0,
+                mean: f64::NAN,
+                min: f64::NAN,
+                max: f64::NAN,
+                ci_low: f64::NAN,
+                ci_high: f64::NAN,
+                iqm: f64::NAN,
+                per_seed,
+            };
+        }
+        let (mean, min, max) = spread(&per_seed);
+        let n = per_seed.len();
+        let mut rng = crate::world::Rng::derive(0, "bootstrap", n as u64);
+        let mut means: Vec<f64> = (0..BOOTSTRAP_RESAMPLES)
+            .map(|_| (0..n).map(|_| per_seed[rng.below(n)]).sum::<f64>() / n as f64)
+            .collect();
+        means.sort_by(f64::total_cmp);
+        let quantile = |q: f64| means[((q * (BOOTSTRAP_RESAMPLES - 1) as f64).round()) as usize];
+        let mut sorted = per_seed.clone();
+        sorted.sort_by(f64::total_cmp);
+        let kept = &sorted[n / 4..n - n / 4];
+        Self {
+            seeds: n,
+            mean,
+            min,
+            max,
+            ci_low: quantile(0.025),
+            ci_high: quantile(0.975),
+            iqm: kept.iter().sum::<f64>() / kept.len() as f64,
+            per_seed,
+        }
+    }
+
+    /// Sample standard deviation over seeds (0 for one seed).
+    pub fn std(&self) -> f64 {
+        let n = self.per_seed.len();
+        if n < 2 {
+            return 0.0;
+        }
+        let var = self.per_seed.iter().map(|v| (v - self.mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+        var.sqrt()
+    }
 }
 
 fn spread(values: &[f64]) -> (f64, f64, f64) {
@@ -106,21 +175,32 @@ fn spread(values: &[f64]) -> (f64, f64, f64) {
     (mean, min, max)
 }
 
-/// Bins each seed's samples by x, then takes mean and min-max over seeds per bin.
-fn curve_points(per_seed: &BTreeMap<String, Vec<(f64, f64)>>) -> (Vec<(f64, f64, f64, f64)>, FinalValue) {
-    let x_max = per_seed.values().flatten().map(|p| p.0).fold(1.0, f64::max);
+/// Weighted mean of `(value, weight)` pairs; None when they weigh nothing.
+fn weighted_mean(pairs: impl Iterator<Item = (f64, f64)>) -> Option<f64> {
+    let (sum, weight) = pairs.fold((0.0, 0.0), |(s, w), (y, v)| (s + y * v, w + v));
+    (weight > 0.0).then(|| sum / weight)
+}
+
+/// Bins each seed's samples by x (weighted), then takes mean and min-max over seeds per bin.
+/// The final value of a seed is the weighted mean of its samples in the last 10% of x.
+fn curve_points(
+    per_seed: &BTreeMap<String, Vec<(f64, f64, f64)>>,
+    x_extent: Option<f64>,
+) -> (Vec<(f64, f64, f64, f64)>, FinalValue) {
+    let x_max = x_extent.unwrap_or_else(|| per_seed.values().flatten().map(|p| p.0).fold(1.0, f64::max));
     let width = x_max / BINS as f64;
     let binned: Vec<Vec<Option<f64>>> = per_seed
         .values()
         .map(|samples| {
-            let mut sums = vec![(0.0, 0usize); BINS];
-            for &(x, y) in samples {
-                let b = ((x / width) as usize).min(BINS - 1);
-                sums[b].0 += y;
-                sums[b].1 += 1;
-            }
-            sums.into_iter()
-                .map(|(s, n)| (n > 0).then(|| s / n as f64))
+            (0..BINS)
+                .map(|b| {
+                    weighted_mean(
+                        samples
+                            .iter()
+                            .filter(|p| ((p.0 / width) as usize).min(BINS - 1) == b)
+                            .map(|p| (p.1, p.2)),
+                    )
+                })
                 .collect()
         })
         .collect();
@@ -136,28 +216,10 @@ fn curve_points(per_seed: &BTreeMap<String, Vec<(f64, f64)>>) -> (Vec<(f64, f64,
     let finals: Vec<f64> = per_seed
         .values()
         .filter_map(|samples| {
-            let tail: Vec<f64> = samples
-                .iter()
-                .filter(|p| p.0 >= 0.9 * x_max)
-                .map(|p| p.1)
-                .collect();
-            (!tail.is_empty()).then(|| tail.iter().sum::<f64>() / tail.len() as f64)
+            weighted_mean(samples.iter().filter(|p| p.0 >= 0.9 * x_max).map(|p| (p.1, p.2)))
         })
         .collect();
-    let (mean, min, max) = if finals.is_empty() {
-        (f64::NAN, f64::NAN, f64::NAN)
-    } else {
-        spread(&finals)
-    };
-    (
-        points,
-        FinalValue {
-            seeds: per_seed.len(),
-            mean,
-            min,
-            max,
-        },
-    )
+    (points, FinalValue::of(finals))
 }
 
 /// One curve's final value and its binned points (x, mean, min, max over seeds).
@@ -189,15 +251,17 @@ impl Table {
     }
 
     fn to_csv(&self) -> String {
-        let mut csv = "panel,curve,seeds,final_mean,final_min,final_max\n".to_owned();
+        let mut csv =
+            "panel,curve,seeds,final_mean,final_min,final_max,final_ci_low,final_ci_high,final_iqm\n"
+                .to_owned();
         for r in &self.0 {
             // Labels are free text; keep the CSV's columns intact.
             let (panel, curve) = (r.panel.replace(',', ";"), r.curve.replace(',', ";"));
             let v = &r.value;
             let _ = writeln!(
                 csv,
-                "{panel},{curve},{},{:.3},{:.3},{:.3}",
-                v.seeds, v.mean, v.min, v.max
+                "{panel},{curve},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3}",
+                v.seeds, v.mean, v.min, v.max, v.ci_low, v.ci_high, v.iqm
             );
         }
         csv
@@ -224,10 +288,10 @@ fn panel(
     table: &mut Table,
 ) -> Panel {
     let curves = samples
-        .0
+        .curves
         .iter()
         .map(|(label, per_seed)| {
-            let (points, fin) = curve_points(per_seed);
+            let (points, fin) = curve_points(per_seed, samples.x_extent);
             table.row(&title, label, &fin, points.clone());
             let (color, bold) = style(label);
             Curve {
@@ -247,40 +311,89 @@ fn panel(
     }
 }
 
-struct Loaded {
-    episodes: DataFrame,
-    evaluations: DataFrame,
+/// Where the results a figure or a check is drawn from.
+#[derive(Clone, Debug)]
+pub enum Source {
+    /// The jobs under a runs folder (`obslearn sweep --runs-dir`), collected now.
+    Runs(PathBuf),
+    /// Results shipped in the repository: `DIR/<profile>/<sweep>.{curves,evaluations}.parquet`
+    /// and `<sweep>.manifest.json` (`obslearn collect --publish`).
+    Shipped(PathBuf),
 }
 
-fn load(figure: &str, sweep_file: &Path, runs_dir: &Path, profile: Option<&str>) -> Result<Loaded> {
+impl Source {
+    /// A runs folder when one is named, else the shipped results.
+    pub fn new(runs_dir: Option<&Path>, results_dir: &Path) -> Self {
+        match runs_dir {
+            Some(runs) => Source::Runs(runs.to_owned()),
+            None => Source::Shipped(results_dir.to_owned()),
+        }
+    }
+
+    pub fn describe(&self) -> String {
+        match self {
+            Source::Runs(dir) => format!("the runs under {}", dir.display()),
+            Source::Shipped(dir) => format!("the shipped results under {}", dir.display()),
+        }
+    }
+}
+
+/// A sweep's tables as the reports use them.
+pub struct Loaded {
+    /// Episodes binned per job and stage (`results::curves_frame`).
+    pub curves: DataFrame,
+    pub evaluations: DataFrame,
+    /// Jobs of the sweep, and how many of them are done.
+    pub jobs: usize,
+    pub jobs_done: usize,
+}
+
+/// The tables of `sweep_file` under `profile`, from `source`.
+pub fn load(sweep_file: &Path, source: &Source, profile: Option<&str>) -> Result<Loaded> {
     let sweep = load_sweep(sweep_file, profile)?;
-    let collected = collect(&sweep, runs_dir)?;
-    if collected.episodes.height() == 0 {
-        let p = sweep
-            .profile
-            .as_deref()
-            .map(|p| format!(" --profile {p}"))
-            .unwrap_or_default();
+    let profile_note = sweep
+        .profile
+        .as_deref()
+        .map(|p| format!(" --profile {p}"))
+        .unwrap_or_default();
+    let loaded = match source {
+        Source::Runs(runs_dir) => {
+            let collected = collect(&sweep, runs_dir)?;
+            Loaded {
+                curves: collected.curves,
+                evaluations: collected.evaluations,
+                jobs: sweep.jobs.len(),
+                jobs_done: sweep.jobs.len() - collected.incomplete.len(),
+            }
+        }
+        Source::Shipped(dir) => {
+            let shipped = crate::shipped::read(dir, &sweep)?;
+            Loaded {
+                curves: shipped.curves,
+                evaluations: shipped.evaluations,
+                jobs: sweep.jobs.len(),
+                jobs_done: shipped.jobs_done,
+            }
+        }
+    };
+    if loaded.curves.height() == 0 && loaded.evaluations.height() == 0 {
         bail!(
-            "figure {figure} needs the results of {} (profile {}), and there are none under {}; run:\n  obslearn sweep {}{p}\nthen again: obslearn report --figure {figure}",
+            "{} (profile {}) has no results in {}; run:\n  obslearn sweep {}{profile_note}\nthen draw from your runs with --runs-dir runs",
             sweep_file.display(),
             sweep.profile.as_deref().unwrap_or("none"),
-            runs_dir.display(),
-            sweep_file.display()
+            source.describe(),
+            sweep_file.display(),
         );
     }
-    if !collected.incomplete.is_empty() {
+    if loaded.jobs_done < loaded.jobs {
         eprintln!(
             "note: {} of {} jobs of {} are not done; drawing what there is",
-            collected.incomplete.len(),
-            sweep.jobs.len(),
+            loaded.jobs - loaded.jobs_done,
+            loaded.jobs,
             sweep.name
         );
     }
-    Ok(Loaded {
-        episodes: collected.episodes,
-        evaluations: collected.evaluations,
-    })
+    Ok(loaded)
 }
 
 const FIGURE_1_LEVELS: [Level; 5] = [Level::L0, Level::L1, Level::L2, Level::L3, Level::Rooms9];
@@ -333,28 +446,32 @@ fn figure_1(stem: &Path) -> Result<String> {
     Ok(table)
 }
 
-/// Episode curves: `curve` names the curve of a row, `panel_of` its panel (None: skip the row).
+/// Episode curves from the curves table: `curve` names the curve of a row, `panel_of` its
+/// panel (None: skip the row). x is the step within the stage (every figure drawn against
+/// training steps has a single stage).
 fn episode_panels(
-    episodes: &DataFrame,
-    x_column: &str,
+    curves: &DataFrame,
     panel_of: &dyn Fn(usize) -> Option<(String, Level)>,
     curve: &dyn Fn(usize) -> String,
     style: &dyn Fn(&str) -> (RGBColor, bool),
     table: &mut Table,
 ) -> Result<Vec<Panel>> {
-    let seeds = column_strings(episodes, "seed")?;
-    let xs = column_f64(episodes, x_column)?;
-    let ys = column_f64(episodes, "steps_to_goal")?;
+    let seeds = column_strings(curves, "seed")?;
+    let (bins, stage_steps) = (column_f64(curves, "bin")?, column_f64(curves, "stage_steps")?);
+    let (ys, weights) = (column_f64(curves, "mean_steps")?, column_f64(curves, "episodes")?);
     // Panels in the order they first appear (the sweep's job order: feed-forward before LSTM,
     // level 0 before level 1).
     let mut by_panel: Vec<(String, Level, Samples)> = Vec::new();
-    for i in 0..episodes.height() {
+    for i in 0..curves.height() {
         if let Some((name, level)) = panel_of(i) {
             let k = by_panel.iter().position(|p| p.0 == name).unwrap_or_else(|| {
                 by_panel.push((name, level, Samples::default()));
                 by_panel.len() - 1
             });
-            by_panel[k].2.push(&curve(i), &seeds[i], xs[i], ys[i]);
+            let samples = &mut by_panel[k].2;
+            samples.x_extent = Some(samples.x_extent.unwrap_or(0.0).max(stage_steps[i]));
+            let x = (bins[i] + 0.5) * stage_steps[i] / CURVE_BINS as f64;
+            samples.push(&curve(i), &seeds[i], (x, ys[i], weights[i]));
         }
     }
     Ok(by_panel
@@ -377,7 +494,7 @@ fn episode_panels(
 pub fn draw_figure(
     figure: &str,
     sweep_file: Option<&Path>,
-    runs_dir: &Path,
+    source: &Source,
     reports_dir: &Path,
     profile: Option<&str>,
 ) -> Result<Vec<PathBuf>> {
@@ -386,7 +503,7 @@ pub fn draw_figure(
     let csv = if figure == "1" {
         figure_1(&stem)?
     } else {
-        figure_table(figure, sweep_file, runs_dir, profile, Some(&stem))?.to_csv()
+        figure_table(figure, sweep_file, source, profile, Some(&stem))?.to_csv()
     };
     std::fs::write(stem.with_extension("csv"), csv)?;
     Ok(["png", "svg", "csv"]
@@ -400,7 +517,7 @@ pub fn draw_figure(
 pub fn figure_table(
     figure: &str,
     sweep_file: Option<&Path>,
-    runs_dir: &Path,
+    source: &Source,
     profile: Option<&str>,
     stem: Option<&Path>,
 ) -> Result<Table> {
@@ -414,8 +531,8 @@ pub fn figure_table(
     match figure {
         "1" => bail!("figure 1 is drawn from the layouts, not from results"),
         "2" | "3" | "4" | "opposite" => {
-            let data = load(figure, sweep_file.as_deref().expect("a sweep"), runs_dir, profile)?;
-            let e = &data.episodes;
+            let data = load(sweep_file.as_deref().expect("a sweep"), source, profile)?;
+            let e = &data.curves;
             let channels = column_strings(e, "channels")?;
             let levels: Vec<Level> = column_strings(e, "level")?
                 .iter()
@@ -434,14 +551,8 @@ pub fn figure_table(
                             levels[i],
                         ))
                     };
-                    let panels = episode_panels(
-                        e,
-                        "global_step",
-                        &panel_of,
-                        &|i| channels[i].clone(),
-                        &variant_style,
-                        &mut table,
-                    )?;
+                    let panels =
+                        episode_panels(e, &panel_of, &|i| channels[i].clone(), &variant_style, &mut table)?;
                     (panels, "Figure 2: global view, level 1", "global_step")
                 }
                 "3" => {
@@ -469,7 +580,7 @@ pub fn figure_table(
                             bold,
                         )
                     };
-                    let panels = episode_panels(e, "stage_step", &panel_of, &curve, &style, &mut table)?;
+                    let panels = episode_panels(e, &panel_of, &curve, &style, &mut table)?;
                     (
                         panels,
                         "Figure 3: global view, LSTM-32, curriculum against from scratch",
@@ -478,14 +589,8 @@ pub fn figure_table(
                 }
                 "4" => {
                     let panel_of = |i: usize| Some((format!("level {}", levels[i]), levels[i]));
-                    let panels = episode_panels(
-                        e,
-                        "stage_step",
-                        &panel_of,
-                        &|i| channels[i].clone(),
-                        &variant_style,
-                        &mut table,
-                    )?;
+                    let panels =
+                        episode_panels(e, &panel_of, &|i| channels[i].clone(), &variant_style, &mut table)?;
                     (
                         panels,
                         "Figure 4: local view, curriculum over levels 0-3",
@@ -509,7 +614,7 @@ pub fn figure_table(
                             variant_style(label.split(' ').next().unwrap_or(""))
                         }
                     };
-                    let panels = episode_panels(e, "global_step", &panel_of, &curve, &style, &mut table)?;
+                    let panels = episode_panels(e, &panel_of, &curve, &style, &mut table)?;
                     (
                         panels,
                         "Appendix: negatively correlated (opposite-goal) teacher, global view",
@@ -535,7 +640,7 @@ pub fn figure_table(
             }
         }
         "transfer" => {
-            let data = load(figure, sweep_file.as_deref().expect("a sweep"), runs_dir, profile)?;
+            let data = load(sweep_file.as_deref().expect("a sweep"), source, profile)?;
             let v = &data.evaluations;
             let (levels, channels, shown, seeds) = (
                 column_strings(v, "level")?,
@@ -562,20 +667,10 @@ pub fn figure_table(
             let bars: Vec<Bar> = groups
                 .iter()
                 .map(|((c, s), per_seed)| {
-                    let vals: Vec<f64> = per_seed.values().copied().collect();
-                    let (mean, low, high) = spread(&vals);
+                    let value = FinalValue::of(per_seed.values().copied().collect());
+                    let (mean, low, high) = (value.mean, value.ci_low, value.ci_high);
                     let label = format!("{c} teacher {}", if s == "true" { "shown" } else { "hidden" });
-                    table.row(
-                        "rooms9",
-                        &label,
-                        &FinalValue {
-                            seeds: vals.len(),
-                            mean,
-                            min: low,
-                            max: high,
-                        },
-                        Vec::new(),
-                    );
+                    table.row("rooms9", &label, &value, Vec::new());
                     Bar {
                         label,
                         color: if s == "true" { GREEN } else { RED },
@@ -585,7 +680,7 @@ pub fn figure_table(
                     }
                 })
                 .collect();
-            let caption = "Zero-shot transfer to rooms9 (no learning): success rate over evaluation episodes; bar: mean over seeds, whisker: min-max.";
+            let caption = "Zero-shot transfer to rooms9 (no learning): success rate over evaluation episodes; bar: mean over seeds, whisker: 95% bootstrap interval over seeds.";
             if let Some(stem) = stem {
                 save(
                     stem,
@@ -600,7 +695,7 @@ pub fn figure_table(
             }
         }
         "masking" => {
-            let data = load(figure, sweep_file.as_deref().expect("a sweep"), runs_dir, profile)?;
+            let data = load(sweep_file.as_deref().expect("a sweep"), source, profile)?;
             let v = &data.evaluations;
             let (stages, shown, seeds) = (
                 column_strings(v, "stage")?,
@@ -614,6 +709,39 @@ pub fn figure_table(
                 .max()
                 .unwrap_or(0)
                 .to_string();
+            // The dependence before masking: the last evaluation of the stage before, the
+            // teacher shown and masked in the same evaluation.
+            let before = last
+                .parse::<u32>()
+                .unwrap_or(0)
+                .checked_sub(1)
+                .map(|s| s.to_string());
+            let mut before_final: BTreeMap<(&str, &str), (f64, f64)> = BTreeMap::new();
+            for i in 0..v.height() {
+                if Some(&stages[i]) == before.as_ref() {
+                    let label = if shown[i] == "true" {
+                        "teacher shown"
+                    } else {
+                        "teacher masked"
+                    };
+                    let entry = before_final
+                        .entry((label, seeds[i].as_str()))
+                        .or_insert((f64::MIN, 0.0));
+                    if xs[i] >= entry.0 {
+                        *entry = (xs[i], success[i]);
+                    }
+                }
+            }
+            for label in ["teacher masked", "teacher shown"] {
+                let per_seed: Vec<f64> = before_final
+                    .iter()
+                    .filter(|((l, _), _)| *l == label)
+                    .map(|(_, &(_, y))| y)
+                    .collect();
+                if !per_seed.is_empty() {
+                    table.row(MASKING_BEFORE, label, &FinalValue::of(per_seed), Vec::new());
+                }
+            }
             let mut samples = Samples::default();
             for i in 0..v.height() {
                 if stages[i] == last {
@@ -624,14 +752,13 @@ pub fn figure_table(
                             "teacher masked"
                         },
                         &seeds[i],
-                        xs[i],
-                        success[i],
+                        (xs[i], success[i], 1.0),
                     );
                 }
             }
             let style = |label: &str| (if label.contains("shown") { GREEN } else { RED }, true);
             let p = panel(
-                "masking stage (p = 0.25 / 0.5 / 0.75 / 1.0 by quarters)".into(),
+                MASKING_STAGE.into(),
                 "environment steps",
                 "success rate",
                 &samples,

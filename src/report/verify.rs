@@ -6,7 +6,7 @@ use std::path::Path;
 
 use anyhow::Result;
 
-use super::{CurveSummary, Table, figure_table};
+use super::{CurveSummary, FinalValue, MASKING_BEFORE, MASKING_STAGE, Source, Table, figure_table};
 use crate::sweep::job::{JobState, job_dir, job_state};
 use crate::sweep::load_sweep;
 use crate::world::Level;
@@ -26,6 +26,8 @@ pub const HIGH_SUCCESS: f64 = 0.8;
 pub const MUCH_LOWER: f64 = 0.5;
 /// After the masking curriculum, success without the teacher at least this fraction of with.
 pub const CLOSE_SUCCESS: f64 = 0.9;
+/// "Near the blind tour": at most this multiple of the best blind tour's steps to goal.
+pub const NEAR_BLIND_TOUR: f64 = 1.25;
 
 #[derive(Clone, Debug, PartialEq)]
 pub enum Outcome {
@@ -51,23 +53,31 @@ fn check(claim: String, evidence: String, pass: bool) -> Check {
     }
 }
 
-/// The final mean of a curve, or why there is none.
-fn final_mean(table: &Table, panel: &str, curve: &str) -> Result<f64, String> {
+/// The final value of a curve, or why there is none.
+fn final_value<'a>(table: &'a Table, panel: &str, curve: &str) -> Result<&'a FinalValue, String> {
     match table.get(panel, curve) {
-        Some(CurveSummary { value, .. }) if value.mean.is_finite() => Ok(value.mean),
+        Some(CurveSummary { value, .. }) if value.mean.is_finite() => Ok(value),
         _ => Err(format!("no final value for {curve} in panel `{panel}`")),
     }
 }
 
-/// `claim` holds when `holds(a, b)` for the final means of curves `a` and `b` of `panel`.
+/// A final value as the checks print it: mean [95% interval] over n seeds.
+fn show(v: &FinalValue) -> String {
+    format!(
+        "{:.2} [{:.2}, {:.2}] (n={})",
+        v.mean, v.ci_low, v.ci_high, v.seeds
+    )
+}
+
+/// `claim` holds when `holds(a, b)` for the final values of curves `a` and `b` of `panel`.
 fn compare(
     table: &Table,
     claim: String,
     panel: &str,
     (a, b): (&str, &str),
-    holds: impl Fn(f64, f64) -> (bool, String),
+    holds: impl Fn(&FinalValue, &FinalValue) -> (bool, String),
 ) -> Check {
-    match (final_mean(table, panel, a), final_mean(table, panel, b)) {
+    match (final_value(table, panel, a), final_value(table, panel, b)) {
         (Ok(x), Ok(y)) => {
             let (pass, evidence) = holds(x, y);
             check(claim, evidence, pass)
@@ -76,33 +86,69 @@ fn compare(
     }
 }
 
-/// LAT's final steps to goal (`lat`, a curve of `panel`) clearly below LA's (`la`).
+/// `claim` holds when `holds(v)` for the final value of one curve.
+fn judge(
+    table: &Table,
+    claim: String,
+    panel: &str,
+    curve: &str,
+    holds: impl Fn(&FinalValue) -> (bool, String),
+) -> Check {
+    match final_value(table, panel, curve) {
+        Ok(v) => {
+            let (pass, evidence) = holds(v);
+            check(claim, evidence, pass)
+        }
+        Err(why) => check(claim, why, false),
+    }
+}
+
+/// LAT's final steps to goal (`lat`, a curve of `panel`) clearly below LA's (`la`): the top
+/// of LAT's interval at most `CLEARLY_BELOW` of the bottom of LA's.
 fn clearly_below(table: &Table, claim: String, panel: &str, (lat, la): (&str, &str)) -> Check {
-    compare(table, claim, panel, (lat, la), |lat, la| {
+    compare(table, claim, panel, (lat, la), |t, a| {
         (
-            lat <= CLEARLY_BELOW * la,
+            t.ci_high <= CLEARLY_BELOW * a.ci_low,
             format!(
-                "LAT {lat:.2} steps, LA {la:.2}; needs LAT <= {CLEARLY_BELOW} x LA = {:.2}",
-                CLEARLY_BELOW * la
+                "LAT {} steps, LA {}; needs LAT's upper bound <= {CLEARLY_BELOW} x LA's lower bound = {:.2}",
+                show(t),
+                show(a),
+                CLEARLY_BELOW * a.ci_low
             ),
         )
     })
 }
 
-fn within_margin(table: &Table, panel: &str, setting: &str) -> Check {
-    compare(
-        table,
-        format!("goal visible, {setting}: with and without the teacher (LAGT, LAG) within a small margin"),
-        panel,
-        ("LAGT", "LAG"),
-        |lagt, lag| {
-            let margin = (SMALL_MARGIN * lag).max(1.0);
-            (
-                (lagt - lag).abs() <= margin,
-                format!("LAGT {lagt:.2} steps, LAG {lag:.2}; needs |difference| <= {margin:.2}"),
-            )
-        },
-    )
+/// Curves `a` and `b` of `panel` within a small margin: their intervals, widened by
+/// `SMALL_MARGIN` of `b` (at least one step), overlap.
+fn within_margin(table: &Table, claim: String, panel: &str, (a, b): (&str, &str)) -> Check {
+    compare(table, claim, panel, (a, b), |x, y| {
+        let margin = (SMALL_MARGIN * y.mean).max(1.0);
+        (
+            x.ci_low <= y.ci_high + margin && x.ci_high >= y.ci_low - margin,
+            format!(
+                "{a} {} steps, {b} {}; needs the intervals within {margin:.2} of each other",
+                show(x),
+                show(y)
+            ),
+        )
+    })
+}
+
+/// A curve of `panel` ends below the best blind tour of `level`: the top of its interval.
+fn below_blind_tour(table: &Table, claim: String, panel: &str, curve: &str, level: Level) -> Check {
+    let Some(tour) = reference(level).blind_tour else {
+        return check(claim, format!("level {level} has no blind-tour reference"), false);
+    };
+    judge(table, claim, panel, curve, |v| {
+        (
+            v.ci_high < tour,
+            format!(
+                "{curve} {} steps; needs its upper bound below the blind tour {tour:.2}",
+                show(v)
+            ),
+        )
+    })
 }
 
 /// Global view, level 1 (figure 2): both panels.
@@ -116,7 +162,22 @@ fn global_view_checks(table: &Table) -> Vec<Check> {
             &panel,
             ("LAT", "LA"),
         ));
-        checks.push(within_margin(table, &panel, &setting));
+        // The paper's eq. 1: the learner that sees the teacher beats every stationary blind policy.
+        checks.push(below_blind_tour(
+            table,
+            format!("goal hidden, {setting}: with the teacher (LAT) below the best blind tour"),
+            &panel,
+            "LAT",
+            Level::L1,
+        ));
+        checks.push(within_margin(
+            table,
+            format!(
+                "goal visible, {setting}: with and without the teacher (LAGT, LAG) within a small margin"
+            ),
+            &panel,
+            ("LAGT", "LAG"),
+        ));
     }
     checks
 }
@@ -153,6 +214,9 @@ fn curriculum_checks(table: &Table) -> Vec<Check> {
             &panel,
             ("LAT curriculum", "LA curriculum"),
         ));
+        if level == Level::L3 {
+            checks.push(zero_shot(table, &panel));
+        }
         let target = TARGET_OVER_ORACLE * reference(level).oracle;
         // LA cannot reach twice the oracle on these levels (its best is the blind tour).
         for channels in ["LAG", "LAT", "LAGT"] {
@@ -188,9 +252,55 @@ fn curriculum_checks(table: &Table) -> Vec<Check> {
     checks
 }
 
-/// Local view curriculum (figure 4): with the teacher matches or beats alone, levels 1-3.
+/// Global curriculum, level 3: LAT arrives from level 2 already following the teacher, so its
+/// first points on level 3 (every seed's) are below the blind tour.
+fn zero_shot(table: &Table, panel: &str) -> Check {
+    let claim = "goal hidden, global curriculum level 3: LAT near zero-shot (its first 1/40 of the level already below the blind tour, every seed)".to_owned();
+    let tour = reference(Level::L3).blind_tour.unwrap_or(f64::NAN);
+    match table.get(panel, "LAT curriculum").and_then(|c| c.points.first()) {
+        Some(&(x, mean, _, worst)) => check(
+            claim,
+            format!(
+                "LAT over its first {x:.0} x 2 steps: {mean:.2} (worst seed {worst:.2}); needs the worst seed below the blind tour {tour:.2}"
+            ),
+            worst < tour,
+        ),
+        None => check(
+            claim,
+            format!("no LAT curriculum curve in panel `{panel}`"),
+            false,
+        ),
+    }
+}
+
+/// Local view curriculum (figure 4): on level 0 the teacher gives no benefit (a lone learner
+/// tours the four corners); on levels 1-3 with the teacher matches or beats alone.
 fn local_view_checks(table: &Table) -> Vec<Check> {
-    let mut checks = Vec::new();
+    let mut checks = vec![
+        within_margin(
+            table,
+            "local view level 0: the teacher gives no benefit (LAT within a small margin of LA)".into(),
+            "level 0",
+            ("LAT", "LA"),
+        ),
+        judge(
+            table,
+            "local view level 0: alone (LA) ends near the best blind tour".into(),
+            "level 0",
+            "LA",
+            |v| {
+                let tour = reference(Level::L0).blind_tour.unwrap_or(f64::NAN);
+                (
+                    v.ci_low <= NEAR_BLIND_TOUR * tour,
+                    format!(
+                        "LA {} steps; needs its lower bound <= {NEAR_BLIND_TOUR} x the blind tour {tour:.2} = {:.2}",
+                        show(v),
+                        NEAR_BLIND_TOUR * tour
+                    ),
+                )
+            },
+        ),
+    ];
     for level in [Level::L1, Level::L2, Level::L3] {
         let panel = format!("level {level}");
         for (with, alone) in [("LAT", "LA"), ("LAGT", "LAG")] {
@@ -201,10 +311,12 @@ fn local_view_checks(table: &Table) -> Vec<Check> {
                 (with, alone),
                 |w, a| {
                     (
-                        w <= MATCHES * a,
+                        w.ci_low <= MATCHES * a.ci_high,
                         format!(
-                            "{with} {w:.2} steps, {alone} {a:.2}; needs {with} <= {:.2}",
-                            MATCHES * a
+                            "{with} {} steps, {alone} {}; needs {with}'s lower bound <= {MATCHES} x {alone}'s upper bound = {:.2}",
+                            show(w),
+                            show(a),
+                            MATCHES * a.ci_high
                         ),
                     )
                 },
@@ -226,10 +338,12 @@ fn transfer_checks(table: &Table) -> Vec<Check> {
                 (&format!("{channels} teacher shown"), &format!("{channels} teacher hidden")),
                 |shown, hidden| {
                     (
-                        shown >= HIGH_SUCCESS && hidden <= MUCH_LOWER * shown,
+                        shown.ci_low >= HIGH_SUCCESS && hidden.ci_high <= MUCH_LOWER * shown.ci_low,
                         format!(
-                            "success {shown:.2} shown, {hidden:.2} hidden; needs shown >= {HIGH_SUCCESS} and hidden <= {:.2}",
-                            MUCH_LOWER * shown
+                            "success {} shown, {} hidden; needs shown's lower bound >= {HIGH_SUCCESS} and hidden's upper bound <= {MUCH_LOWER} x shown's lower bound = {:.2}",
+                            show(shown),
+                            show(hidden),
+                            MUCH_LOWER * shown.ci_low
                         ),
                     )
                 },
@@ -238,75 +352,119 @@ fn transfer_checks(table: &Table) -> Vec<Check> {
         .collect()
 }
 
-/// Teacher masking: afterwards, success without the teacher close to success with it.
+/// Teacher masking: before it, the learner depends on the teacher (success with it hidden far
+/// below success with it shown, in the same evaluations); afterwards, success without the
+/// teacher close to success with it. Without the first, the second would not show masking did
+/// anything.
 fn masking_checks(table: &Table) -> Vec<Check> {
-    let panel = table.0.first().map(|r| r.panel.clone()).unwrap_or_default();
-    vec![compare(
+    vec![
+        compare(
+            table,
+            "before the masking stage: success with the teacher hidden much lower than with it shown".into(),
+            MASKING_BEFORE,
+            ("teacher masked", "teacher shown"),
+            |masked, shown| {
+                (
+                    masked.ci_high <= MUCH_LOWER * shown.ci_low,
+                    format!(
+                        "success {} masked, {} shown; needs masked's upper bound <= {MUCH_LOWER} x shown's lower bound = {:.2}",
+                        show(masked),
+                        show(shown),
+                        MUCH_LOWER * shown.ci_low
+                    ),
+                )
+            },
+        ),
+        compare(
+            table,
+            "after the masking curriculum: success without the teacher close to with it".into(),
+            MASKING_STAGE,
+            ("teacher masked", "teacher shown"),
+            |masked, shown| {
+                (
+                    masked.ci_low >= CLOSE_SUCCESS * shown.ci_high,
+                    format!(
+                        "success {} masked, {} shown; needs masked's lower bound >= {CLOSE_SUCCESS} x shown's upper bound = {:.2}",
+                        show(masked),
+                        show(shown),
+                        CLOSE_SUCCESS * shown.ci_high
+                    ),
+                )
+            },
+        ),
+    ]
+}
+
+/// The opposite-goal teacher (appendix): the learner reads the goal from where the teacher
+/// goes, so even a teacher heading elsewhere leaves it clearly below alone.
+fn opposite_checks(table: &Table) -> Vec<Check> {
+    vec![clearly_below(
         table,
-        "after the masking curriculum: success without the teacher close to with it".into(),
-        &panel,
-        ("teacher masked", "teacher shown"),
-        |masked, shown| {
-            (
-                masked >= CLOSE_SUCCESS * shown,
-                format!(
-                    "success {masked:.2} masked, {shown:.2} shown; needs masked >= {:.2}",
-                    CLOSE_SUCCESS * shown
-                ),
-            )
-        },
+        "goal hidden, global view level 1: with the opposite-goal teacher (LAT) clearly below alone (LA)"
+            .into(),
+        "level 1",
+        ("LAT opposite teacher", "LA (alone)"),
     )]
 }
 
 /// The sweeps behind the findings: (figure, sweep file name, its checks).
 type Checks = fn(&Table) -> Vec<Check>;
-const FINDINGS: [(&str, &str, Checks); 5] = [
+const FINDINGS: [(&str, &str, Checks); 6] = [
     ("2", "global_view.yaml", global_view_checks),
     ("3", "curriculum.yaml", curriculum_checks),
     ("4", "local_view.yaml", local_view_checks),
     ("transfer", "transfer_rooms9.yaml", transfer_checks),
     ("masking", "teacher_masking.yaml", masking_checks),
+    ("opposite", "opposite_teacher.yaml", opposite_checks),
 ];
 
-/// How many jobs of the sweep in `file` are not done under `runs_dir`.
-fn jobs_not_done(file: &Path, runs_dir: &Path, profile: Option<&str>) -> Result<(usize, usize)> {
+/// How many jobs of the sweep in `file` are not done in `source`, of how many.
+fn jobs_not_done(file: &Path, source: &Source, profile: Option<&str>) -> Result<(usize, usize)> {
     let sweep = load_sweep(file, profile)?;
-    let not_done = sweep
-        .jobs
-        .iter()
-        .filter(|job| job_state(&job_dir(runs_dir, &sweep, job), job) != JobState::Done)
-        .count();
+    let not_done = match source {
+        Source::Runs(runs_dir) => sweep
+            .jobs
+            .iter()
+            .filter(|job| job_state(&job_dir(runs_dir, &sweep, job), job) != JobState::Done)
+            .count(),
+        Source::Shipped(results_dir) => {
+            let manifest = crate::shipped::read_manifest(results_dir, &sweep)?;
+            sweep.jobs.len() - manifest["jobs_done"].as_u64().unwrap_or(0) as usize
+        }
+    };
     Ok((not_done, sweep.jobs.len()))
 }
 
-/// Every check, from the sweeps in `sweeps_dir` and their results under `runs_dir`. A sweep
-/// with jobs not done yet is not checked: a finding is judged on every seed and variant.
-pub fn verify(sweeps_dir: &Path, runs_dir: &Path, profile: Option<&str>) -> Vec<Check> {
+/// Every check, from the sweeps in `sweeps_dir` and their results in `source`. A sweep with
+/// jobs not done yet is not checked: a finding is judged on every seed and variant.
+pub fn verify(sweeps_dir: &Path, source: &Source, profile: Option<&str>) -> Vec<Check> {
     let mut checks = Vec::new();
     for (figure, file, checks_of) in FINDINGS {
         let sweep = sweeps_dir.join(file);
-        if let Ok((not_done, jobs)) = jobs_not_done(&sweep, runs_dir, profile)
-            && not_done > 0
-        {
-            checks.push(Check {
-                claim: format!("the findings of {}", sweep.display()),
-                evidence: String::new(),
-                outcome: Outcome::NotRun(format!(
-                    "{not_done} of its {jobs} jobs are not done under {}; finish them (the sweep resumes):\n  obslearn sweep {}{}",
-                    runs_dir.display(),
+        let not_run = |why: String| Check {
+            claim: format!("the findings of {}", sweep.display()),
+            evidence: String::new(),
+            outcome: Outcome::NotRun(why),
+        };
+        match jobs_not_done(&sweep, source, profile) {
+            Ok((0, _)) => {}
+            Ok((not_done, jobs)) => {
+                checks.push(not_run(format!(
+                    "{not_done} of its {jobs} jobs are not done in {}; finish them (the sweep resumes):\n  obslearn sweep {}{}",
+                    source.describe(),
                     sweep.display(),
                     profile.map(|p| format!(" --profile {p}")).unwrap_or_default()
-                )),
-            });
-            continue;
+                )));
+                continue;
+            }
+            Err(e) => {
+                checks.push(not_run(format!("{e:#}")));
+                continue;
+            }
         }
-        match figure_table(figure, Some(&sweep), runs_dir, profile, None) {
+        match figure_table(figure, Some(&sweep), source, profile, None) {
             Ok(table) => checks.extend(checks_of(&table)),
-            Err(e) => checks.push(Check {
-                claim: format!("the findings of {}", sweep.display()),
-                evidence: String::new(),
-                outcome: Outcome::NotRun(format!("{e:#}")),
-            }),
+            Err(e) => checks.push(not_run(format!("{e:#}"))),
         }
     }
     checks
@@ -349,12 +507,7 @@ mod tests {
         CurveSummary {
             panel: panel.into(),
             curve: curve.into(),
-            value: FinalValue {
-                seeds: 3,
-                mean,
-                min: mean,
-                max: mean,
-            },
+            value: FinalValue::of(vec![mean; 3]),
             points: points.iter().map(|&(x, y)| (x, y, y, y)).collect(),
         }
     }
@@ -376,11 +529,14 @@ mod tests {
             curve("LSTM-32", "LAGT", 12.0, &[]),
         ]);
         let checks = global_view_checks(&table);
-        assert_eq!(
-            outcomes(&checks),
-            vec![Outcome::Pass, Outcome::Pass, Outcome::Fail, Outcome::Fail]
+        use Outcome::{Fail, Pass};
+        assert_eq!(outcomes(&checks), vec![Pass, Pass, Pass, Fail, Fail, Fail]);
+        assert!(checks[3].evidence.contains("LAT 35.00") && checks[3].evidence.contains("30.00"));
+        assert!(
+            checks[4].evidence.contains("blind tour 16.9"),
+            "{}",
+            checks[4].evidence
         );
-        assert!(checks[2].evidence.contains("LAT 35.00") && checks[2].evidence.contains("30.00"));
     }
 
     #[test]
@@ -440,13 +596,18 @@ mod tests {
             outcomes(&transfer_checks(&table)),
             vec![Outcome::Pass, Outcome::Fail]
         );
-        let masking = |masked| {
+        let masking = |before, after| {
             Table(vec![
-                curve("masking", "teacher masked", masked, &[]),
-                curve("masking", "teacher shown", 0.9, &[]),
+                curve(MASKING_BEFORE, "teacher masked", before, &[]),
+                curve(MASKING_BEFORE, "teacher shown", 0.9, &[]),
+                curve(MASKING_STAGE, "teacher masked", after, &[]),
+                curve(MASKING_STAGE, "teacher shown", 0.9, &[]),
             ])
         };
-        assert_eq!(masking_checks(&masking(0.85))[0].outcome, Outcome::Pass);
-        assert_eq!(masking_checks(&masking(0.5))[0].outcome, Outcome::Fail);
+        use Outcome::{Fail, Pass};
+        assert_eq!(outcomes(&masking_checks(&masking(0.2, 0.85))), vec![Pass, Pass]);
+        assert_eq!(outcomes(&masking_checks(&masking(0.2, 0.5))), vec![Pass, Fail]);
+        // Autonomous without the masking having mattered: the dependence check fails.
+        assert_eq!(outcomes(&masking_checks(&masking(0.85, 0.85))), vec![Fail, Pass]);
     }
 }

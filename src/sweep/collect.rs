@@ -7,29 +7,45 @@ use polars::prelude::DataFrame;
 
 use super::job::{EPISODES_FILE, EVALUATIONS_FILE, JobState, job_dir, job_state, stage_dir};
 use super::spec::Sweep;
-use crate::results::{concat, read_parquet, write_parquet};
+use crate::results::{concat, curves_frame, read_parquet, write_parquet};
 
 pub struct Collected {
     pub episodes: DataFrame,
+    /// The episodes binned per job and stage (`results::curves_frame`).
+    pub curves: DataFrame,
     pub evaluations: DataFrame,
-    pub episodes_path: PathBuf,
-    pub evaluations_path: PathBuf,
+    pub paths: TablePaths,
     /// Jobs not (or not fully) done, with their state.
     pub incomplete: Vec<(usize, JobState)>,
 }
 
-/// Where the collected tables of `sweep` (under its profile) live.
-pub fn table_paths(runs_dir: &Path, sweep_name: &str, profile: Option<&str>) -> (PathBuf, PathBuf) {
-    let dir = runs_dir.join(sweep_name);
-    let p = profile.unwrap_or("default");
-    (
-        dir.join(format!("{p}.episodes.parquet")),
-        dir.join(format!("{p}.evaluations.parquet")),
-    )
+/// Where the collected tables of a sweep live.
+pub struct TablePaths {
+    pub episodes: PathBuf,
+    pub curves: PathBuf,
+    pub evaluations: PathBuf,
+}
+
+impl TablePaths {
+    /// `DIR/STEM.episodes.parquet` and its siblings.
+    pub fn new(dir: &Path, stem: &str) -> Self {
+        let path = |kind: &str| dir.join(format!("{stem}.{kind}.parquet"));
+        Self {
+            episodes: path("episodes"),
+            curves: path("curves"),
+            evaluations: path("evaluations"),
+        }
+    }
+
+    /// Under `runs_dir/<sweep>/`, named by the profile.
+    pub fn in_runs(runs_dir: &Path, sweep_name: &str, profile: Option<&str>) -> Self {
+        Self::new(&runs_dir.join(sweep_name), profile.unwrap_or("default"))
+    }
 }
 
 pub fn collect(sweep: &Sweep, runs_dir: &Path) -> Result<Collected> {
-    let (mut episodes, mut evaluations, mut incomplete) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut episodes, mut curves, mut evaluations) = (Vec::new(), Vec::new(), Vec::new());
+    let mut incomplete = Vec::new();
     for job in &sweep.jobs {
         let dir = job_dir(runs_dir, sweep, job);
         let state = job_state(&dir, job);
@@ -41,22 +57,28 @@ pub fn collect(sweep: &Sweep, runs_dir: &Path) -> Result<Collected> {
         if state != JobState::Done {
             incomplete.push((job.index, state));
         }
-        for k in 0..stages_done {
-            episodes.push(read_parquet(&stage_dir(&dir, k).join(EPISODES_FILE))?);
+        for (k, stage) in job.config.curriculum.iter().enumerate().take(stages_done) {
+            let stage_episodes = read_parquet(&stage_dir(&dir, k).join(EPISODES_FILE))?;
+            if stage.learn && stage_episodes.height() > 0 {
+                curves.push(curves_frame(&stage_episodes, stage.steps)?);
+            }
+            episodes.push(stage_episodes);
             evaluations.push(read_parquet(&stage_dir(&dir, k).join(EVALUATIONS_FILE))?);
         }
     }
-    let (episodes_path, evaluations_path) = table_paths(runs_dir, &sweep.name, sweep.profile.as_deref());
+    let paths = TablePaths::in_runs(runs_dir, &sweep.name, sweep.profile.as_deref());
     let mut episodes = concat(episodes)?;
+    let mut curves = concat(curves)?;
     let mut evaluations = concat(evaluations)?;
     std::fs::create_dir_all(runs_dir.join(&sweep.name))?;
-    write_parquet(&mut episodes, &episodes_path)?;
-    write_parquet(&mut evaluations, &evaluations_path)?;
+    write_parquet(&mut episodes, &paths.episodes)?;
+    write_parquet(&mut curves, &paths.curves)?;
+    write_parquet(&mut evaluations, &paths.evaluations)?;
     Ok(Collected {
         episodes,
+        curves,
         evaluations,
-        episodes_path,
-        evaluations_path,
+        paths,
         incomplete,
     })
 }

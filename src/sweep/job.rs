@@ -240,10 +240,11 @@ impl JobProgress {
     }
 }
 
-fn hostname() -> String {
-    fs::read_to_string("/etc/hostname")
-        .map(|h| h.trim().to_owned())
-        .unwrap_or_else(|_| "unknown".into())
+/// Seconds since the Unix epoch, for a manifest's start and end.
+fn unix_seconds() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs())
 }
 
 /// A finished job with `job`'s config (so the same id) in another sweep's folder under `runs_dir`.
@@ -367,6 +368,7 @@ fn run_stages(
 ) -> Result<()> {
     let config = &job.config;
     let started = Instant::now();
+    let started_at = unix_seconds();
     backend::set_threads(config.threads)?;
     let device = backend::device(config.backend)?;
     let mut progress = verified_stages(dir, say)?;
@@ -483,6 +485,7 @@ fn run_stages(
                     episodes: e.episodes as u32,
                     mean_steps: e.mean_steps,
                     success_rate: e.success_rate,
+                    behaviour: e.behaviour,
                 });
             }
         };
@@ -572,20 +575,23 @@ fn run_stages(
         let _ = fs::remove_dir_all(dir.join(MID_STAGE));
     }
     let wall = started.elapsed().as_secs_f64();
-    let manifest = json!({
-        "obslearn": env!("CARGO_PKG_VERSION"),
-        "burn": "0.22.1",
-        "polars": "0.55.2",
-        "rerun": "0.36.3",
-        "backend": config.backend,
-        "threads": config.threads,
-        "host": hostname(),
-        "wall_seconds_this_run": wall,
-        "resumed_after_stage": resume_from.checked_sub(1),
-        "resumed_at": resumed_at,
-        "training_steps": total,
-        "steps_per_second_this_run": (total - steps_done_before) as f64 / wall,
-    });
+    let mut manifest = crate::provenance::describe();
+    manifest.as_object_mut().expect("an object").extend(
+        json!({
+            "backend": config.backend,
+            "threads": config.threads,
+            "started_at": started_at,
+            "ended_at": unix_seconds(),
+            "wall_seconds_this_run": wall,
+            "resumed_after_stage": resume_from.checked_sub(1),
+            "resumed_at": resumed_at,
+            "training_steps": total,
+            "steps_per_second_this_run": (total - steps_done_before) as f64 / wall,
+        })
+        .as_object()
+        .expect("an object")
+        .clone(),
+    );
     write_atomic(&dir.join("manifest.json"), &serde_json::to_vec_pretty(&manifest)?)?;
     write_atomic(&dir.join("DONE"), b"done\n")?;
     Ok(())

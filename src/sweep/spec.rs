@@ -62,7 +62,7 @@ fn one() -> f64 {
 #[derive(Clone, Debug)]
 pub struct Job {
     pub index: usize,
-    /// Stable hash of the resolved config and the crate version.
+    /// Stable hash of the resolved config and the numerics version (`learner::NUMERICS_VERSION`).
     pub id: String,
     /// (axis, value label) in axis order, then ("seed", seed).
     pub labels: Vec<(String, String)>,
@@ -243,9 +243,12 @@ fn apply(config: &mut Json, sets: &Mapping) -> Result<(), (String, anyhow::Error
     Ok(())
 }
 
-fn job_id(config: &Experiment) -> String {
+/// The id of a job with `config` under the training arithmetic of `numerics_version` (the
+/// current one is `learner::NUMERICS_VERSION`): the version, not the crate's, since the crate
+/// version has not moved when the numbers did.
+pub fn job_id(config: &Experiment, numerics_version: u32) -> String {
     let mut hasher = Sha256::new();
-    hasher.update(env!("CARGO_PKG_VERSION").as_bytes());
+    hasher.update(format!("numerics {numerics_version}").as_bytes());
     hasher.update(serde_json::to_vec(config).expect("serialisable config"));
     hasher
         .finalize()
@@ -364,7 +367,7 @@ pub fn load_sweep(path: &Path, profile: Option<&str>) -> Result<Sweep> {
         experiment
             .validate()
             .map_err(|e| anyhow!("{}: job {labels:?}: {e}", describe("axes")))?;
-        let id = job_id(&experiment);
+        let id = job_id(&experiment, crate::learner::NUMERICS_VERSION);
         if let Some(twin) = jobs.iter().find(|j| j.id == id) {
             bail!(
                 "{}: jobs {:?} and {labels:?} resolve to the same config",

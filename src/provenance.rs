@@ -1,0 +1,78 @@
+//! What produced a result: the build (commit, dirty tree, features, numerics version) and the
+//! machine (CPU model, gemm kernels, host). Written into every job's manifest and every shipped
+//! results manifest.
+
+use std::fs;
+
+use serde_json::{Value, json};
+
+/// The git commit this binary was built from (`unknown` outside a git checkout).
+pub const COMMIT: &str = env!("OBSLEARN_COMMIT");
+/// Whether the compiled sources differed from that commit: `true`, `false` or `unknown`.
+pub const DIRTY: &str = env!("OBSLEARN_DIRTY");
+
+/// Cargo features of this build that change what runs.
+pub fn features() -> Vec<&'static str> {
+    let mut out = Vec::new();
+    if cfg!(feature = "wgpu") {
+        out.push("wgpu");
+    }
+    out
+}
+
+/// The CPU model, from /proc/cpuinfo.
+pub fn cpu_model() -> String {
+    fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|text| {
+            text.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|m| m.trim().to_owned())
+        })
+        .unwrap_or_else(|| "unknown".into())
+}
+
+/// The gemm kernels picked at run time. gemm (built with burn's `x86-v4`) takes its AVX-512
+/// kernels where the CPU has AVX-512F, else AVX2 with FMA, else scalar ones; the kernels fix
+/// the rounding of every matrix product, so results are bit-identical only between machines
+/// with the same kernels.
+pub fn gemm_kernels() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            "x86-v4 (AVX-512)"
+        } else if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            "x86-v3 (AVX2, FMA)"
+        } else {
+            "x86 (SSE)"
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        std::env::consts::ARCH
+    }
+}
+
+pub fn hostname() -> String {
+    fs::read_to_string("/etc/hostname")
+        .map(|h| h.trim().to_owned())
+        .unwrap_or_else(|_| "unknown".into())
+}
+
+/// The build and the machine, as JSON fields of a manifest.
+pub fn describe() -> Value {
+    json!({
+        "obslearn": env!("CARGO_PKG_VERSION"),
+        "commit": COMMIT,
+        "dirty": DIRTY,
+        "numerics_version": crate::learner::NUMERICS_VERSION,
+        "features": features(),
+        "burn": "0.22.1",
+        "polars": "0.55.2",
+        "rerun": "0.36.3",
+        "cpu": cpu_model(),
+        "gemm_kernels": gemm_kernels(),
+        "host": hostname(),
+    })
+}

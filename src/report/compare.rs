@@ -1,0 +1,111 @@
+//! `obslearn compare`: a rerun's curves beside the shipped ones. Every curve's final value from
+//! the user's runs is put next to the shipped value with the seed spread of each, and the
+//! curves that differ by more than seed noise are named. This is how a researcher checks that
+//! their machine reproduces ours.
+
+use std::path::Path;
+
+use super::{FIGURES, FinalValue, Source, default_sweep, figure_table};
+
+/// One curve in both tables.
+pub struct Comparison {
+    pub figure: String,
+    pub panel: String,
+    pub curve: String,
+    pub shipped: FinalValue,
+    pub yours: Option<FinalValue>,
+}
+
+impl Comparison {
+    /// More apart than seed noise: the means differ by more than twice the standard error of
+    /// their difference (Welch), or by more than 1% where both seed spreads are zero.
+    pub fn differs(&self) -> bool {
+        let Some(yours) = &self.yours else { return false };
+        let (a, b) = (&self.shipped, yours);
+        let se = (a.std().powi(2) / a.seeds as f64 + b.std().powi(2) / b.seeds as f64).sqrt();
+        (a.mean - b.mean).abs() > (2.0 * se).max(0.01 * a.mean.abs())
+    }
+}
+
+/// What `compare` found: the comparisons, and the figures that could not be compared (why).
+pub struct Report {
+    pub comparisons: Vec<Comparison>,
+    pub skipped: Vec<(String, String)>,
+}
+
+pub fn compare(shipped: &Source, yours: &Source, profile: Option<&str>) -> Report {
+    let mut report = Report {
+        comparisons: Vec::new(),
+        skipped: Vec::new(),
+    };
+    for figure in FIGURES.iter().copied().filter(|f| default_sweep(f).is_some()) {
+        let sweep = default_sweep(figure).map(Path::new);
+        let theirs = match figure_table(figure, sweep, shipped, profile, None) {
+            Ok(table) => table,
+            Err(e) => {
+                report
+                    .skipped
+                    .push((figure.to_owned(), format!("shipped: {e:#}")));
+                continue;
+            }
+        };
+        let ours = match figure_table(figure, sweep, yours, profile, None) {
+            Ok(table) => Some(table),
+            Err(e) => {
+                report.skipped.push((figure.to_owned(), format!("yours: {e:#}")));
+                None
+            }
+        };
+        for row in &theirs.0 {
+            report.comparisons.push(Comparison {
+                figure: figure.to_owned(),
+                panel: row.panel.clone(),
+                curve: row.curve.clone(),
+                shipped: row.value.clone(),
+                yours: ours
+                    .as_ref()
+                    .and_then(|t| t.get(&row.panel, &row.curve))
+                    .map(|r| r.value.clone()),
+            });
+        }
+    }
+    report
+}
+
+/// Prints the report; true when nothing differs and something was compared.
+pub fn print(report: &Report) -> bool {
+    let value = |v: &FinalValue| format!("{:>8.2} +- {:<6.2} (n={})", v.mean, v.std(), v.seeds);
+    println!(
+        "{:<9} {:<44} {:<22} {:>25} {:>25}",
+        "figure", "panel", "curve", "shipped: mean +- sd", "yours: mean +- sd"
+    );
+    let (mut compared, mut differ) = (0, 0);
+    for c in &report.comparisons {
+        let yours = c.yours.as_ref().map_or("not in your runs".to_owned(), value);
+        let verdict = if c.yours.is_none() {
+            ""
+        } else if c.differs() {
+            differ += 1;
+            "  DIFFERS"
+        } else {
+            ""
+        };
+        compared += usize::from(c.yours.is_some());
+        println!(
+            "{:<9} {:<44} {:<22} {:>25} {:>25}{verdict}",
+            c.figure,
+            c.panel,
+            c.curve,
+            value(&c.shipped),
+            yours
+        );
+    }
+    for (figure, why) in &report.skipped {
+        println!(
+            "figure {figure}: not compared: {}",
+            why.lines().next().unwrap_or("")
+        );
+    }
+    println!("{compared} curves compared, {differ} differ by more than seed noise");
+    compared > 0 && differ == 0
+}

@@ -1,0 +1,72 @@
+//! The results shipped in `results/` are read as a fresh clone reads them: every figure whose
+//! sweep has shipped results draws, and `verify` judges every finding it has results for. A
+//! change to the report, verify or the sweeps that breaks the shipped results fails here.
+
+use std::path::Path;
+
+mod common;
+use common::{obslearn, repo, scratch};
+use obslearn::report::{FIGURES, default_sweep};
+
+/// (profile, sweep name) of every shipped manifest.
+fn shipped() -> Vec<(String, String)> {
+    let mut out = Vec::new();
+    for profile in std::fs::read_dir(repo().join("results")).expect("results/ is shipped") {
+        let profile = profile.unwrap().path();
+        for file in std::fs::read_dir(&profile).unwrap() {
+            let name = file.unwrap().file_name().into_string().unwrap();
+            if let Some(sweep) = name.strip_suffix(".manifest.json") {
+                let p = profile.file_name().unwrap().to_str().unwrap().to_owned();
+                out.push((p, sweep.to_owned()));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+#[test]
+fn every_shipped_sweep_draws_its_figures_and_is_verified() {
+    let shipped = shipped();
+    assert!(!shipped.is_empty(), "no results are shipped under results/");
+    let out = scratch("shipped");
+    for (profile, sweep) in &shipped {
+        let figures: Vec<&str> = FIGURES
+            .iter()
+            .copied()
+            .filter(|f| default_sweep(f).is_some_and(|s| Path::new(s).file_stem().unwrap() == sweep.as_str()))
+            .collect();
+        for figure in figures {
+            let report = obslearn(&[
+                "report",
+                "--figure",
+                figure,
+                "--profile",
+                profile,
+                "--output-dir",
+                out.to_str().unwrap(),
+            ]);
+            assert!(
+                report.status.success(),
+                "figure {figure} from results/{profile}/{sweep}: {}",
+                String::from_utf8_lossy(&report.stderr)
+            );
+            let csv = std::fs::read_to_string(out.join(format!("figure-{figure}.csv"))).unwrap();
+            assert!(csv.lines().count() > 1, "figure {figure}: an empty table");
+        }
+    }
+    // verify reads the same results: a shipped sweep's findings are judged (PASS or FAIL with
+    // numbers), never NOT RUN.
+    let profiles: std::collections::BTreeSet<&String> = shipped.iter().map(|(p, _)| p).collect();
+    for profile in profiles {
+        let verify = obslearn(&["verify", "--profile", profile]);
+        let text = String::from_utf8_lossy(&verify.stdout);
+        for (_, sweep) in shipped.iter().filter(|(p, _)| p == profile) {
+            assert!(
+                !text.contains(&format!("NOT RUN  the findings of sweeps/{sweep}.yaml")),
+                "{text}"
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(out);
+}
