@@ -8,7 +8,10 @@ channels: LA
 curriculum:
   - { level: 0, steps: 400000 }
 learner:
+  # The settings before the study, written out so the study keeps its meaning as defaults move.
   num_envs: 16
+  t_max: 20
+  beta: 0.01
   memory: 32
 evaluation: { every: 100000, episodes: 100 }
 recorded_episodes: 0

@@ -206,6 +206,50 @@ pub fn print_job_table(sweep: &crate::sweep::Sweep, runs_dir: &Path) {
     }
     let counts: Vec<String> = counts.iter().map(|(k, n)| format!("{n} {k}")).collect();
     println!("{}", counts.join(", "));
+    for warning in status_warnings(sweep, runs_dir) {
+        println!("warning: {warning}");
+    }
+}
+
+/// What `status` should warn of: job folders the sweep no longer expands to (an older
+/// numerics version, or a changed config), and finished jobs made by different builds.
+fn status_warnings(sweep: &crate::sweep::Sweep, runs_dir: &Path) -> Vec<String> {
+    let mut warnings = Vec::new();
+    let ids: std::collections::BTreeSet<&str> = sweep.jobs.iter().map(|j| j.id.as_str()).collect();
+    let stale = std::fs::read_dir(runs_dir.join(&sweep.name))
+        .map(|entries| {
+            entries
+                .filter_map(|e| e.ok())
+                .filter(|e| e.path().join("config.json").exists())
+                .filter(|e| !ids.contains(e.file_name().to_str().unwrap_or("")))
+                .count()
+        })
+        .unwrap_or(0);
+    if stale > 0 {
+        warnings.push(format!(
+            "{stale} job folders under {} are not jobs of this sweep as it expands now (made under another numerics version than {}, or another config); they are ignored",
+            runs_dir.join(&sweep.name).display(),
+            crate::learner::NUMERICS_VERSION
+        ));
+    }
+    let mut builds = std::collections::BTreeSet::new();
+    for job in &sweep.jobs {
+        let manifest = crate::sweep::job::job_dir(runs_dir, sweep, job).join("manifest.json");
+        if let Some(m) = std::fs::read_to_string(manifest)
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        {
+            builds.insert(format!("commit {} (dirty {})", m["commit"], m["dirty"]));
+        }
+    }
+    if builds.len() > 1 {
+        warnings.push(format!(
+            "the finished jobs come from {} builds: {}",
+            builds.len(),
+            builds.into_iter().collect::<Vec<_>>().join(", ")
+        ));
+    }
+    warnings
 }
 
 /// `obslearn sweep`: runs the jobs not done; an error if any failed.

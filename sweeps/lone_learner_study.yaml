@@ -18,6 +18,8 @@ axes:
       set: { learner.value_loss_coef: 0.25 }
     - label: t_max_5_clip_40
       set: { learner.t_max: 5, learner.max_grad_norm: 40.0 }
+    - label: t_max_5_beta_1e-3
+      set: { learner.t_max: 5, learner.beta: 0.001 }
   channels: [LA, LAT]
 seeds: [1, 2]
 default_profile: study

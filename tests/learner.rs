@@ -110,12 +110,14 @@ fn trained_weights_hash(memory: usize) -> String {
 /// The training arithmetic is pinned to `NUMERICS_VERSION`: a change that moves any weight of a
 /// short run fails here until the version is bumped (which changes every job id, so sweeps do
 /// not count old runs as done) and the new hashes are pinned. The hashes hold for one set of
-/// gemm kernels (`provenance::gemm_kernels`); elsewhere the test says it cannot check.
+/// gemm kernels (`provenance::gemm_kernels`); elsewhere the test says it cannot check. The run
+/// takes `LearnerConfig`'s defaults, so changing a default moves the hashes too: that is a
+/// change of config, which moves job ids by itself, so re-pin without bumping the version.
 #[test]
 fn the_numerics_version_pins_the_arithmetic() {
     // (gemm kernels, numerics version, feed-forward hash, LSTM-8 hash)
     const PINNED: &[(&str, u32, &str, &str)] =
-        &[("x86-v4 (AVX-512)", 1, "06c693e81c87ad91", "0021c1c5dd1a54e1")];
+        &[("x86-v4 (AVX-512)", 1, "5e4a3117ddf80382", "31be07fc3b90c519")];
     let kernels = obslearn::provenance::gemm_kernels();
     let Some(&(_, version, ff, lstm)) = PINNED.iter().find(|p| p.0 == kernels) else {
         eprintln!("no pinned hashes for gemm kernels {kernels}: the numerics version is not checked here");

@@ -91,3 +91,32 @@ fn asynchronous_workers_learn_too() {
         s.mean_steps
     );
 }
+
+#[test]
+fn lone_blind_learner_tours_the_corners() {
+    let _one_at_a_time = serial();
+    // The lone-learner study (reports/README.md): LA with LSTM-32 on level 0 of the local view
+    // leaves the uniform policy (about 60 steps to goal) after about 140k steps and ends near
+    // the best blind tour (7.92): 8.5 steps at 250k-400k here, two seeds. With the old t_max 20
+    // and beta 0.01 it was still uniform at 250k.
+    let tour = reference(Level::L0).blind_tour.unwrap();
+    let args = TrainArgs {
+        world: WorldConfig::new(Level::L0, View::Local, Channels::LA),
+        learner: LearnerConfig {
+            memory: 32,
+            ..LearnerConfig::default()
+        },
+        steps: 250_000,
+        seed: 3,
+        threads: 1,
+        backend: Backend::Flex,
+        save: None,
+    };
+    let s = train(&args, false).unwrap();
+    eprintln!("LA LSTM-32 local level 0, 250k steps: {s:?}");
+    assert!(
+        s.mean_steps < 1.5 * tour,
+        "LA alone: {:.2} steps over the last 500 episodes, blind tour {tour:.2}",
+        s.mean_steps
+    );
+}

@@ -124,8 +124,14 @@ fn every_figure_is_drawn_with_its_table() {
 
     draw("transfer", "tests/fixtures/transfer_rooms9.yaml", &runs, &out);
     let rows = table(&out, "transfer");
-    assert_eq!(rows.len(), 4, "2 variants x teacher shown/hidden: {rows:?}");
-    assert!(rows.iter().all(|r| r[0] == "rooms9" && r[2] == "2"));
+    let success: Vec<_> = rows.iter().filter(|r| r[0] == "rooms9").collect();
+    assert_eq!(success.len(), 4, "2 variants x teacher shown/hidden: {rows:?}");
+    assert!(success.iter().all(|r| r[2] == "2"));
+    assert_eq!(
+        rows.iter().filter(|r| r[0] == "rooms9 behaviour").count(),
+        8,
+        "2 variants x shown/hidden x 2 behaviours: {rows:?}"
+    );
     png_size(&out.join("figure-transfer.png"));
 
     draw("masking", "tests/fixtures/teacher_masking.yaml", &runs, &out);
@@ -220,8 +226,8 @@ fn every_figure_is_drawn_with_its_table() {
         .iter()
         .filter(|l| l.starts_with("PASS") || l.starts_with("FAIL"));
     // 2 panels x 3 (fig. 2), 2 levels x (1 + 3) + 1 (fig. 3), 2 + 3 levels x 2 (fig. 4),
-    // 2 (rooms9), 2 (masking), 1 (opposite).
-    assert_eq!(claims.count(), 6 + 9 + 8 + 2 + 2 + 1, "{text}");
+    // 2 x 2 (rooms9), 2 (masking), 1 (opposite).
+    assert_eq!(claims.count(), 6 + 9 + 8 + 4 + 2 + 1, "{text}");
     assert!(!text.contains("NOT RUN"), "{text}");
     let lat = table(&out, "2")
         .into_iter()

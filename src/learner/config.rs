@@ -45,9 +45,13 @@ impl Default for LearnerConfig {
             algorithm: Algorithm::A2c,
             num_envs: 16,
             workers: 2,
-            t_max: 20,
+            // t_max 5 (as the A3C paper's Atari runs) and beta 0.001: the lone-learner study
+            // (sweeps/lone_learner_study.yaml, reports/README.md). With t_max 20 and beta 0.01
+            // a goal-blind LA-LSTM stayed at a uniform policy for about 400k steps of level 0
+            // (local view); with these it leaves it after about 140k and ends near the blind tour.
+            t_max: 5,
             gamma: 0.99,
-            beta: 0.01,
+            beta: 0.001,
             value_loss_coef: 0.5,
             learning_rate: 7e-4,
             rmsprop_alpha: 0.99,

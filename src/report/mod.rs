@@ -31,6 +31,8 @@ const BINS: usize = 40;
 /// The masking figure's panel, and the table's row group for the evaluation before it.
 pub const MASKING_STAGE: &str = "masking stage (p = 0.25 / 0.5 / 0.75 / 1.0 by quarters)";
 pub const MASKING_BEFORE: &str = "before masking (last evaluation of the stage before)";
+/// The transfer table's rows of behaviour on rooms9 (not drawn).
+pub const TRANSFER_BEHAVIOUR: &str = "rooms9 behaviour";
 
 pub const FIGURES: [&str; 7] = ["1", "2", "3", "4", "transfer", "masking", "opposite"];
 
@@ -81,11 +83,14 @@ fn column_f64(df: &DataFrame, name: &str) -> Result<Vec<f64>> {
     Ok((0..ca.len()).map(|i| ca.get(i).unwrap_or(f64::NAN)).collect())
 }
 
+/// One curve's `(x, y, weight)` samples per seed.
+type PerSeed = BTreeMap<String, Vec<(f64, f64, f64)>>;
+
 /// Samples `(x, y, weight)` per curve and seed, and the extent of x (the stage's steps for
 /// episode curves; for evaluation points, none: the largest x).
 #[derive(Default)]
 struct Samples {
-    curves: BTreeMap<String, BTreeMap<String, Vec<(f64, f64, f64)>>>,
+    curves: BTreeMap<String, PerSeed>,
     x_extent: Option<f64>,
 }
 
@@ -184,7 +189,7 @@ fn weighted_mean(pairs: impl Iterator<Item = (f64, f64)>) -> Option<f64> {
 /// Bins each seed's samples by x (weighted), then takes mean and min-max over seeds per bin.
 /// The final value of a seed is the weighted mean of its samples in the last 10% of x.
 fn curve_points(
-    per_seed: &BTreeMap<String, Vec<(f64, f64, f64)>>,
+    per_seed: &PerSeed,
     x_extent: Option<f64>,
 ) -> (Vec<(f64, f64, f64, f64)>, FinalValue) {
     let x_max = x_extent.unwrap_or_else(|| per_seed.values().flatten().map(|p| p.0).fold(1.0, f64::max));
@@ -599,7 +604,13 @@ pub fn figure_table(
                 }
                 _ => {
                     let teacher = column_strings(e, "teacher")?;
-                    let panel_of = |i: usize| Some((format!("level {}", levels[i]), levels[i]));
+                    // LA cannot see the teacher, so its jobs beside the opposite teacher are
+                    // more seeds of the same variant: one LA curve, from its "same" jobs, so
+                    // that seeds are not merged.
+                    let panel_of = |i: usize| {
+                        (channels[i] != Channels::LA.to_string() || teacher[i] == "same")
+                            .then(|| (format!("level {}", levels[i]), levels[i]))
+                    };
                     let curve = |i: usize| {
                         if Channels::LA.to_string() == channels[i] {
                             "LA (alone)".to_owned()
@@ -649,14 +660,36 @@ pub fn figure_table(
                 column_strings(v, "seed")?,
             );
             let success = column_f64(v, "success_rate")?;
+            let left_spawn_room = column_f64(v, "left_spawn_room")?;
+            let in_window = column_f64(v, "teacher_in_window")?;
             let mut groups: BTreeMap<(String, String), BTreeMap<String, f64>> = BTreeMap::new();
+            let mut behaviour: BTreeMap<String, BTreeMap<String, f64>> = BTreeMap::new();
             for i in 0..v.height() {
                 if levels[i] == "rooms9" {
                     groups
                         .entry((channels[i].clone(), shown[i].clone()))
                         .or_default()
                         .insert(seeds[i].clone(), success[i]);
+                    let teacher = if shown[i] == "true" { "shown" } else { "hidden" };
+                    for (what, value) in [
+                        ("left spawn room", left_spawn_room[i]),
+                        ("teacher in window", in_window[i]),
+                    ] {
+                        behaviour
+                            .entry(format!("{} teacher {teacher}: {what}", channels[i]))
+                            .or_default()
+                            .insert(seeds[i].clone(), value);
+                    }
                 }
+            }
+            // The behaviour behind the success rates (fractions of episodes and of steps).
+            for (label, per_seed) in &behaviour {
+                table.row(
+                    TRANSFER_BEHAVIOUR,
+                    label,
+                    &FinalValue::of(per_seed.values().copied().collect()),
+                    Vec::new(),
+                );
             }
             if groups.is_empty() {
                 bail!(

@@ -6,7 +6,9 @@ use std::path::Path;
 
 use anyhow::Result;
 
-use super::{CurveSummary, FinalValue, MASKING_BEFORE, MASKING_STAGE, Source, Table, figure_table};
+use super::{
+    CurveSummary, FinalValue, MASKING_BEFORE, MASKING_STAGE, Source, TRANSFER_BEHAVIOUR, Table, figure_table,
+};
 use crate::sweep::job::{JobState, job_dir, job_state};
 use crate::sweep::load_sweep;
 use crate::world::Level;
@@ -26,6 +28,8 @@ pub const HIGH_SUCCESS: f64 = 0.8;
 pub const MUCH_LOWER: f64 = 0.5;
 /// After the masking curriculum, success without the teacher at least this fraction of with.
 pub const CLOSE_SUCCESS: f64 = 0.9;
+/// "Lost without the teacher": at most this fraction of rooms9 episodes leave the spawn room.
+pub const STAYS_IN_SPAWN_ROOM: f64 = 0.5;
 /// "Near the blind tour": at most this multiple of the best blind tour's steps to goal.
 pub const NEAR_BLIND_TOUR: f64 = 1.25;
 
@@ -326,8 +330,26 @@ fn local_view_checks(table: &Table) -> Vec<Check> {
     checks
 }
 
-/// Zero-shot transfer to rooms9: high success with the teacher, much lower without.
+/// Zero-shot transfer to rooms9: high success with the teacher, much lower without; and
+/// without it the learner is lost, "not even attempting to leave the spawning room".
 fn transfer_checks(table: &Table) -> Vec<Check> {
+    let lost = ["LAT", "LAGT"].iter().map(|channels| {
+        judge(
+            table,
+            format!("rooms9, {channels}, teacher hidden: lost, mostly not leaving the spawn room"),
+            TRANSFER_BEHAVIOUR,
+            &format!("{channels} teacher hidden: left spawn room"),
+            |v| {
+                (
+                    v.ci_high <= STAYS_IN_SPAWN_ROOM,
+                    format!(
+                        "left the spawn room in {} of the episodes; needs the upper bound <= {STAYS_IN_SPAWN_ROOM}",
+                        show(v)
+                    ),
+                )
+            },
+        )
+    });
     ["LAT", "LAGT"]
         .iter()
         .map(|channels| {
@@ -349,6 +371,7 @@ fn transfer_checks(table: &Table) -> Vec<Check> {
                 },
             )
         })
+        .chain(lost)
         .collect()
 }
 
@@ -591,11 +614,21 @@ mod tests {
             curve("rooms9", "LAT teacher hidden", 0.2, &[]),
             curve("rooms9", "LAGT teacher shown", 0.95, &[]),
             curve("rooms9", "LAGT teacher hidden", 0.7, &[]),
+            curve(
+                TRANSFER_BEHAVIOUR,
+                "LAT teacher hidden: left spawn room",
+                0.2,
+                &[],
+            ),
+            curve(
+                TRANSFER_BEHAVIOUR,
+                "LAGT teacher hidden: left spawn room",
+                0.9,
+                &[],
+            ),
         ]);
-        assert_eq!(
-            outcomes(&transfer_checks(&table)),
-            vec![Outcome::Pass, Outcome::Fail]
-        );
+        use Outcome::{Fail, Pass};
+        assert_eq!(outcomes(&transfer_checks(&table)), vec![Pass, Fail, Pass, Fail]);
         let masking = |before, after| {
             Table(vec![
                 curve(MASKING_BEFORE, "teacher masked", before, &[]),
@@ -604,7 +637,6 @@ mod tests {
                 curve(MASKING_STAGE, "teacher shown", 0.9, &[]),
             ])
         };
-        use Outcome::{Fail, Pass};
         assert_eq!(outcomes(&masking_checks(&masking(0.2, 0.85))), vec![Pass, Pass]);
         assert_eq!(outcomes(&masking_checks(&masking(0.2, 0.5))), vec![Pass, Fail]);
         // Autonomous without the masking having mattered: the dependence check fails.
