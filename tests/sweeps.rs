@@ -63,22 +63,24 @@ fn expansion_counts_and_stable_ids() {
 
 #[test]
 fn every_shipped_sweep_expands() {
-    for (name, jobs) in [
-        ("global_view", 24),
-        ("curriculum", 36),
-        ("local_view", 12),
-        ("transfer_rooms9", 6),
-        ("teacher_masking", 3),
-        ("opposite_teacher", 12),
-        ("smoke", 4),
+    // (sweep, jobs in its default profile, jobs in the paper profile: 5 seeds instead of 3)
+    for (name, quick, paper) in [
+        ("global_view", 24, 40),
+        ("curriculum", 36, 60),
+        ("local_view", 12, 20),
+        ("transfer_rooms9", 6, 10),
+        ("teacher_masking", 3, 5),
+        ("opposite_teacher", 12, 20),
+        ("smoke", 4, 0),
+        ("lone_learner_study", 32, 0),
     ] {
-        for profile in [None, Some("paper")] {
-            if name == "smoke" && profile.is_some() {
+        for (profile, jobs) in [(None, quick), (Some("paper"), paper)] {
+            if jobs == 0 {
                 continue;
             }
             let sweep = load_sweep(&repo().join(format!("sweeps/{name}.yaml")), profile)
                 .unwrap_or_else(|e| panic!("{name}: {e:#}"));
-            assert_eq!(sweep.jobs.len(), jobs, "{name}");
+            assert_eq!(sweep.jobs.len(), jobs, "{name} {profile:?}");
         }
     }
 }
