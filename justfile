@@ -25,7 +25,7 @@ publish NAME *ARGS:
 compare *ARGS:
     cargo run --release -- compare {{ARGS}}
 
-# Draw figure N (1, 2, 3, 4, transfer, masking, opposite).
+# Draw figure N (1, 2, 3, 4, transfer, masking, opposite, behaviour).
 report N *ARGS:
     cargo run --release -- report --figure {{N}} {{ARGS}}
 

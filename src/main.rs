@@ -157,7 +157,7 @@ enum Command {
     },
     /// Draw a figure of the paper from a sweep's results (PNG, SVG and a CSV of final values).
     Report {
-        /// 1, 2, 3, 4, transfer, masking or opposite.
+        /// 1, 2, 3, 4, transfer, masking, opposite or behaviour.
         #[arg(long, required_unless_present = "all")]
         figure: Option<String>,
         /// Draw every figure whose data is there; say what is missing for the others.

@@ -122,6 +122,23 @@ fn every_figure_is_drawn_with_its_table() {
     assert_eq!(png_size(&out.join("figure-4.png")), (4 * 640, 510));
     assert_eq!(table(&out, "4").len(), 16, "4 levels x 4 variants");
 
+    draw("behaviour", "tests/fixtures/local_view.yaml", &runs, &out);
+    let rows = table(&out, "behaviour");
+    // 2 panels x (LA, LAG shown; LAT, LAGT shown and masked), in the paper's order.
+    assert_eq!(rows.len(), 12, "{rows:?}");
+    assert_eq!(
+        rows.iter().take(6).map(|r| r[1].as_str()).collect::<Vec<_>>(),
+        [
+            "LA shown",
+            "LAG shown",
+            "LAT shown",
+            "LAT masked",
+            "LAGT shown",
+            "LAGT masked"
+        ]
+    );
+    assert_eq!(png_size(&out.join("figure-behaviour.png")).0, 2 * 640);
+
     draw("transfer", "tests/fixtures/transfer_rooms9.yaml", &runs, &out);
     let rows = table(&out, "transfer");
     let success: Vec<_> = rows.iter().filter(|r| r[0] == "rooms9").collect();

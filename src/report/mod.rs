@@ -23,7 +23,7 @@ use crate::sweep::load_sweep;
 use crate::world::reference::reference;
 use crate::world::render::draw_layout;
 use crate::world::{Channels, Layout, Level};
-use plot::{Bar, Content, Curve, PANEL_SIZE, Panel, save};
+use plot::{Bar, BarPanel, Content, Curve, PANEL_SIZE, Panel, save};
 
 /// Bins along the x axis of a curve.
 const BINS: usize = 40;
@@ -34,7 +34,7 @@ pub const MASKING_BEFORE: &str = "before masking (last evaluation of the stage b
 /// The transfer table's rows of behaviour on rooms9 (not drawn).
 pub const TRANSFER_BEHAVIOUR: &str = "rooms9 behaviour";
 
-pub const FIGURES: [&str; 7] = ["1", "2", "3", "4", "transfer", "masking", "opposite"];
+pub const FIGURES: [&str; 8] = ["1", "2", "3", "4", "transfer", "masking", "opposite", "behaviour"];
 
 /// The sweep each figure is drawn from.
 pub fn default_sweep(figure: &str) -> Option<&'static str> {
@@ -45,6 +45,7 @@ pub fn default_sweep(figure: &str) -> Option<&'static str> {
         "transfer" => Some("sweeps/transfer_rooms9.yaml"),
         "masking" => Some("sweeps/teacher_masking.yaml"),
         "opposite" => Some("sweeps/opposite_teacher.yaml"),
+        "behaviour" => Some("sweeps/local_view.yaml"),
         _ => None,
     }
 }
@@ -188,10 +189,7 @@ fn weighted_mean(pairs: impl Iterator<Item = (f64, f64)>) -> Option<f64> {
 
 /// Bins each seed's samples by x (weighted), then takes mean and min-max over seeds per bin.
 /// The final value of a seed is the weighted mean of its samples in the last 10% of x.
-fn curve_points(
-    per_seed: &PerSeed,
-    x_extent: Option<f64>,
-) -> (Vec<(f64, f64, f64, f64)>, FinalValue) {
+fn curve_points(per_seed: &PerSeed, x_extent: Option<f64>) -> (Vec<(f64, f64, f64, f64)>, FinalValue) {
     let x_max = x_extent.unwrap_or_else(|| per_seed.values().flatten().map(|p| p.0).fold(1.0, f64::max));
     let width = x_max / BINS as f64;
     let binned: Vec<Vec<Option<f64>>> = per_seed
@@ -495,6 +493,66 @@ fn episode_panels(
         .collect())
 }
 
+/// The behaviour figure: per variant and teacher shown / masked, the fractions of
+/// `BEHAVIOUR_FRACTIONS` at the last evaluation of the last stage of each job.
+fn behaviour_panels(v: &DataFrame, table: &mut Table) -> Result<Vec<BarPanel>> {
+    let (stages, channels, shown, seeds) = (
+        column_f64(v, "stage")?,
+        column_strings(v, "channels")?,
+        column_strings(v, "teacher_shown")?,
+        column_strings(v, "seed")?,
+    );
+    let steps = column_f64(v, "global_step")?;
+    let last_stage = stages.iter().copied().fold(0.0, f64::max);
+    let mut panels = Vec::new();
+    for (column, title) in BEHAVIOUR_FRACTIONS {
+        let values = column_f64(v, column)?;
+        // (variant, shown) -> seed -> (step, value) of its last evaluation
+        let mut last: BTreeMap<(String, String), BTreeMap<String, (f64, f64)>> = BTreeMap::new();
+        for i in (0..v.height()).filter(|&i| stages[i] == last_stage) {
+            let entry = last
+                .entry((channels[i].clone(), shown[i].clone()))
+                .or_default()
+                .entry(seeds[i].clone())
+                .or_insert((f64::MIN, 0.0));
+            if steps[i] >= entry.0 {
+                *entry = (steps[i], values[i]);
+            }
+        }
+        // Variants in the paper's order, the teacher shown before masked.
+        let mut keys: Vec<&(String, String)> = last.keys().collect();
+        keys.sort_by_key(|(c, s)| (c.parse::<Channels>().map_or(9, |c| c as usize), s != "true"));
+        let bars = keys
+            .into_iter()
+            .map(|key| {
+                let value = FinalValue::of(last[key].values().map(|&(_, y)| y).collect());
+                let label = format!("{} {}", key.0, if key.1 == "true" { "shown" } else { "masked" });
+                table.row(title, &label, &value, Vec::new());
+                let (color, _) = variant_style(&key.0);
+                Bar {
+                    label,
+                    color: if key.1 == "true" { color } else { RED },
+                    mean: value.mean,
+                    low: value.ci_low,
+                    high: value.ci_high,
+                }
+            })
+            .collect();
+        panels.push(BarPanel {
+            title: title.to_owned(),
+            y_label: "fraction".into(),
+            bars,
+        });
+    }
+    Ok(panels)
+}
+
+/// The behaviour columns drawn as fractions: (column, panel title).
+const BEHAVIOUR_FRACTIONS: [(&str, &str); 2] = [
+    ("teacher_in_window", "teacher inside the 7x7 window (of steps)"),
+    ("left_spawn_room", "learner left the spawn room (of episodes)"),
+];
+
 /// Draws one figure into `reports_dir`; returns the files written.
 pub fn draw_figure(
     figure: &str,
@@ -715,15 +773,29 @@ pub fn figure_table(
                 .collect();
             let caption = "Zero-shot transfer to rooms9 (no learning): success rate over evaluation episodes; bar: mean over seeds, whisker: 95% bootstrap interval over seeds.";
             if let Some(stem) = stem {
+                let panel = BarPanel {
+                    title: "Transfer to rooms9".into(),
+                    y_label: "success rate".into(),
+                    bars,
+                };
                 save(
                     stem,
                     caption,
-                    &Content::Bars {
-                        title: "Transfer to rooms9",
-                        y_label: "success rate",
-                        bars: &bars,
-                    },
+                    &Content::Bars(std::slice::from_ref(&panel)),
                     PANEL_SIZE,
+                )?;
+            }
+        }
+        "behaviour" => {
+            let data = load(sweep_file.as_deref().expect("a sweep"), source, profile)?;
+            let panels = behaviour_panels(&data.evaluations, &mut table)?;
+            let caption = "Behaviour at the end of the local-view curriculum (level 3): the last evaluation of each job, the teacher shown and (for the variants that see it) masked; bar: mean over seeds, whisker: 95% bootstrap interval over seeds.";
+            if let Some(stem) = stem {
+                save(
+                    stem,
+                    caption,
+                    &Content::Bars(&panels),
+                    (PANEL_SIZE.0 * panels.len() as u32, PANEL_SIZE.1),
                 )?;
             }
         }

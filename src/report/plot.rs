@@ -189,14 +189,17 @@ fn draw_bars<DB: DrawingBackend>(
     Ok(())
 }
 
-/// What a figure holds: curve panels side by side, or one bar chart.
+/// One bar chart: bars of fractions (0 to 1) with whiskers.
+pub struct BarPanel {
+    pub title: String,
+    pub y_label: String,
+    pub bars: Vec<Bar>,
+}
+
+/// What a figure holds: curve panels side by side, or bar charts side by side.
 pub enum Content<'a> {
     Panels(&'a [Panel]),
-    Bars {
-        title: &'a str,
-        y_label: &'a str,
-        bars: &'a [Bar],
-    },
+    Bars(&'a [BarPanel]),
 }
 
 fn draw_content<DB: DrawingBackend>(
@@ -227,7 +230,15 @@ fn draw_content<DB: DrawingBackend>(
                 draw_panel(area, panel)?;
             }
         }
-        Content::Bars { title, y_label, bars } => draw_bars(&body, title, y_label, bars)?,
+        Content::Bars(panels) => {
+            for (area, panel) in body
+                .split_evenly((1, panels.len().max(1)))
+                .iter()
+                .zip(panels.iter())
+            {
+                draw_bars(area, &panel.title, &panel.y_label, &panel.bars)?;
+            }
+        }
     }
     root.present().map_err(err)?;
     Ok(())
