@@ -1,9 +1,10 @@
 """The lone-learner study's table (reports/README.md), from the collected curves of
-sweeps/lone_learner_study.yaml:
+sweeps/lone_learner_study.yaml, shipped in results/study/ (or your own rerun:
+`obslearn sweep sweeps/lone_learner_study.yaml`, `obslearn collect ...`, then
+runs/lone_learner_study/study.curves.parquet):
 
-    obslearn sweep sweeps/lone_learner_study.yaml
-    obslearn collect sweeps/lone_learner_study.yaml
-    python3 reports/study/lone_learner.py runs/lone_learner_study/study.curves.parquet
+    pip install polars
+    python3 reports/study/lone_learner.py results/study/lone_learner_study.curves.parquet
 
 Per job: the steps to goal at the start (the first 2.5% of the stage, a uniform policy), the
 break-out step (the first point from which the steps to goal, smoothed over 2.5% of the stage,
