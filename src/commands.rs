@@ -519,11 +519,12 @@ pub fn verify(sweeps_dir: &Path, source: &crate::report::Source, profile: Option
 }
 
 /// `obslearn compare`: your runs' final values beside the shipped ones.
-pub fn compare(runs_dir: &Path, results_dir: &Path, profile: Option<&str>) -> Result<()> {
+pub fn compare(runs_dir: &Path, results_dir: &Path, sweeps_dir: &Path, profile: Option<&str>) -> Result<()> {
     use crate::report::{Source, compare};
     let report = compare::compare(
         &Source::Shipped(results_dir.to_owned()),
         &Source::Runs(runs_dir.to_owned()),
+        sweeps_dir,
         profile,
     );
     if !compare::print(&report) {

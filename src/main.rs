@@ -207,6 +207,9 @@ enum Command {
         /// The shipped results (the repository's `results/`).
         #[arg(long, default_value = "results")]
         results_dir: PathBuf,
+        /// Folder of the sweep files (global_view.yaml, ...).
+        #[arg(long, default_value = "sweeps")]
+        sweeps_dir: PathBuf,
     },
     /// Print throughput figures.
     Bench {
@@ -454,7 +457,8 @@ fn main() -> ExitCode {
             profile,
             runs_dir,
             results_dir,
-        } => obslearn::commands::compare(&runs_dir, &results_dir, profile.as_deref()),
+            sweeps_dir,
+        } => obslearn::commands::compare(&runs_dir, &results_dir, &sweeps_dir, profile.as_deref()),
         Command::Reference { json } => obslearn::commands::print_reference(json),
         Command::Bench {
             command:

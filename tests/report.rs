@@ -222,6 +222,27 @@ fn every_figure_is_drawn_with_its_table() {
             "figure {figure}"
         );
     }
+    // Your runs against the published ones: the same runs, so every curve of the figures of
+    // the three published sweeps (local_view's two) is compared and none differs.
+    let compare = obslearn(&[
+        "compare",
+        "--runs-dir",
+        runs.to_str().unwrap(),
+        "--results-dir",
+        results.to_str().unwrap(),
+        "--sweeps-dir",
+        "tests/fixtures",
+    ]);
+    let text = String::from_utf8_lossy(&compare.stdout);
+    assert!(compare.status.success(), "{text}");
+    let compared: usize = ["2", "4", "masking", "behaviour"]
+        .iter()
+        .map(|f| table(&out, f).len())
+        .sum();
+    assert!(
+        text.contains(&format!("{compared} curves compared, 0 differ")),
+        "{compared} curves: {text}"
+    );
     let manifest: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(results.join("default/global_view.manifest.json")).unwrap(),
     )

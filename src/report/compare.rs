@@ -33,13 +33,18 @@ pub struct Report {
     pub skipped: Vec<(String, String)>,
 }
 
-pub fn compare(shipped: &Source, yours: &Source, profile: Option<&str>) -> Report {
+/// Every figure's curves from `shipped` against `yours`, the sweep files from `sweeps_dir`.
+pub fn compare(shipped: &Source, yours: &Source, sweeps_dir: &Path, profile: Option<&str>) -> Report {
     let mut report = Report {
         comparisons: Vec::new(),
         skipped: Vec::new(),
     };
-    for figure in FIGURES.iter().copied().filter(|f| default_sweep(f).is_some()) {
-        let sweep = default_sweep(figure).map(Path::new);
+    for figure in FIGURES {
+        let Some(file) = default_sweep(figure).and_then(|s| Path::new(s).file_name()) else {
+            continue;
+        };
+        let sweep_file = sweeps_dir.join(file);
+        let sweep = Some(sweep_file.as_path());
         let theirs = match figure_table(figure, sweep, shipped, profile, None) {
             Ok(table) => table,
             Err(e) => {
@@ -108,4 +113,35 @@ pub fn print(report: &Report) -> bool {
     }
     println!("{compared} curves compared, {differ} differ by more than seed noise");
     compared > 0 && differ == 0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn comparison(shipped: Vec<f64>, yours: Vec<f64>) -> Comparison {
+        Comparison {
+            figure: "2".into(),
+            panel: "feed-forward".into(),
+            curve: "LAT".into(),
+            shipped: FinalValue::of(shipped),
+            yours: Some(FinalValue::of(yours)),
+        }
+    }
+
+    #[test]
+    fn differs_beyond_seed_noise_only() {
+        // The same numbers: a reproduction.
+        assert!(!comparison(vec![10.0, 12.0, 14.0], vec![10.0, 12.0, 14.0]).differs());
+        // Within two standard errors of the difference (sd 2 each, n 3: 2 SE = 3.27).
+        assert!(!comparison(vec![10.0, 12.0, 14.0], vec![12.0, 14.0, 16.0]).differs());
+        assert!(comparison(vec![10.0, 12.0, 14.0], vec![16.0, 18.0, 20.0]).differs());
+        // No spread at all: more than 1% apart differs.
+        assert!(!comparison(vec![10.0; 3], vec![10.05; 3]).differs());
+        assert!(comparison(vec![10.0; 3], vec![10.2; 3]).differs());
+        // A curve missing from your runs is not a difference (it is reported as missing).
+        let mut missing = comparison(vec![10.0; 3], vec![]);
+        missing.yours = None;
+        assert!(!missing.differs());
+    }
 }
