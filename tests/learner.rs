@@ -23,8 +23,8 @@ fn tiny(memory: usize) -> LearnerConfig {
     }
 }
 
-/// One short training run in its own process, as sweeps run jobs; returns its summary line.
-fn short_run(seed: u64, memory: usize) -> String {
+/// One short training run of LAT (tiny network) in its own process, as sweeps run jobs.
+fn train_short(seed: u64, memory: usize, extra: &[&str]) -> std::process::Output {
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_obslearn"))
         .args([
             "train",
@@ -36,16 +36,19 @@ fn short_run(seed: u64, memory: usize) -> String {
             "8",
             "--hidden",
             "16",
-            "--conv2-stride",
-            "2",
-            "--threads",
-            "1",
         ])
+        .args(["--conv2-stride", "2", "--threads", "1"])
         .args(["--seed", &seed.to_string(), "--memory", &memory.to_string()])
+        .args(extra)
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    out
+}
+
+/// A short run's summary line.
+fn short_run(seed: u64, memory: usize) -> String {
+    let text = String::from_utf8_lossy(&train_short(seed, memory, &[]).stdout).into_owned();
     // The throughput at the end of the line is timing, not a result.
     text.lines()
         .last()
@@ -71,23 +74,7 @@ impl ModuleVisitor for Weights {
 fn trained_weights_hash(memory: usize) -> String {
     use sha2::{Digest, Sha256};
     let dir = scratch(&format!("pinned-{memory}"));
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_obslearn"))
-        .args([
-            "train",
-            "--channels",
-            "LAT",
-            "--steps",
-            "4000",
-            "--num-envs",
-            "8",
-            "--hidden",
-            "16",
-        ])
-        .args(["--conv2-stride", "2", "--threads", "1", "--seed", "5"])
-        .args(["--memory", &memory.to_string(), "--save", dir.to_str().unwrap()])
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    train_short(5, memory, &["--save", dir.to_str().unwrap()]);
     let mut config = LearnerConfig {
         num_envs: 8,
         memory,

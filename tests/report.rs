@@ -45,17 +45,15 @@ fn draw(figure: &str, sweep: &str, runs: &Path, out: &Path) {
         runs.to_str().unwrap(),
     ]);
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
-    let report = obslearn(&[
-        "report",
-        "--figure",
-        figure,
-        "--sweep",
-        sweep,
-        "--runs-dir",
-        runs.to_str().unwrap(),
-        "--output-dir",
-        out.to_str().unwrap(),
-    ]);
+    report(figure, sweep, ["--runs-dir", runs.to_str().unwrap()], out);
+}
+
+/// Draws `figure` from `sweep`'s results in `source` (`--runs-dir R` or `--results-dir S`).
+fn report(figure: &str, sweep: &str, source: [&str; 2], out: &Path) {
+    let mut args = vec!["report", "--figure", figure, "--sweep", sweep, "--output-dir"];
+    args.push(out.to_str().unwrap());
+    args.extend(source);
+    let report = obslearn(&args);
     assert!(
         report.status.success(),
         "figure {figure}: {}",
@@ -200,21 +198,11 @@ fn every_figure_is_drawn_with_its_table() {
             "{}",
             String::from_utf8_lossy(&publish.stderr)
         );
-        let report = obslearn(&[
-            "report",
-            "--figure",
+        report(
             figure,
-            "--sweep",
             sweep,
-            "--results-dir",
-            results.to_str().unwrap(),
-            "--output-dir",
-            shipped_out.to_str().unwrap(),
-        ]);
-        assert!(
-            report.status.success(),
-            "{}",
-            String::from_utf8_lossy(&report.stderr)
+            ["--results-dir", results.to_str().unwrap()],
+            &shipped_out,
         );
         assert_eq!(
             table(&shipped_out, figure),
