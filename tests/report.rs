@@ -117,7 +117,12 @@ fn every_figure_is_drawn_with_its_table() {
     assert!(rows.iter().any(|r| r[0] == "level 2" && r[1] == "LA curriculum"));
 
     draw("4", "tests/fixtures/local_view.yaml", &runs, &out);
-    assert_eq!(png_size(&out.join("figure-4.png")), (4 * 640, 510));
+    // Four levels as a 2x2 grid of 640x480 panels, then the caption.
+    let (width, height) = png_size(&out.join("figure-4.png"));
+    assert!(
+        width == 2 * 640 && height > 2 * 480 && height < 2 * 480 + 100,
+        "{width}x{height}"
+    );
     assert_eq!(table(&out, "4").len(), 16, "4 levels x 4 variants");
 
     draw("behaviour", "tests/fixtures/local_view.yaml", &runs, &out);

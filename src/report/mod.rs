@@ -704,7 +704,7 @@ pub fn figure_table(
                     stem,
                     &caption,
                     &Content::Panels(&panels),
-                    (PANEL_SIZE.0 * panels.len().max(1) as u32, PANEL_SIZE.1),
+                    plot::panels_size(panels.len()),
                 )?;
             }
         }

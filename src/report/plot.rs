@@ -7,6 +7,7 @@ use anyhow::{Result, anyhow};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 /// One line with its band over seeds.
 pub struct Curve {
@@ -56,7 +57,45 @@ fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
     anyhow!("drawing: {e:?}")
 }
 
-fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &Panel) -> Result<()> {
+/// Width of the legend beside each curve panel, outside the plot area.
+const LEGEND_WIDTH: u32 = 150;
+
+/// The top of a panel's y axis: its highest band or reference line, with headroom.
+fn y_top(panel: &Panel) -> f64 {
+    panel
+        .curves
+        .iter()
+        .flat_map(|c| c.points.iter().map(|p| p.3))
+        .chain(panel.references.iter().map(|r| r.1))
+        .fold(1.0, f64::max)
+        * 1.08
+}
+
+/// The line style of a curve: bold and solid for goal-visible variants, light otherwise.
+fn curve_style(curve: &Curve) -> ShapeStyle {
+    if curve.bold {
+        curve.color.to_rgba().stroke_width(3)
+    } else {
+        curve.color.mix(0.75).stroke_width(1)
+    }
+}
+
+/// Rows and columns for `n` panels: four as a 2x2 grid (as the paper's figure 4), else a row.
+pub fn grid(n: usize) -> (usize, usize) {
+    if n == 4 { (2, 2) } else { (1, n.max(1)) }
+}
+
+/// The pixel size of `n` curve panels laid out by `grid`.
+pub fn panels_size(n: usize) -> (u32, u32) {
+    let (rows, cols) = grid(n);
+    (PANEL_SIZE.0 * cols as u32, PANEL_SIZE.1 * rows as u32)
+}
+
+/// One curve panel: the plot, its reference lines labelled on the plot itself, and the legend
+/// to its right. `y_max` is shared by the panels of a figure, so they compare at a glance.
+fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &Panel, y_max: f64) -> Result<()> {
+    let (plot_area, legend_area) =
+        area.split_horizontally(area.dim_in_pixel().0.saturating_sub(LEGEND_WIDTH));
     let xs = || panel.curves.iter().flat_map(|c| c.points.iter().map(|p| p.0));
     let x_max = xs().fold(1.0, f64::max);
     // Data that starts late (a last stage, plotted in global steps) gets the axis to itself.
@@ -66,22 +105,17 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &Panel) 
     } else {
         0.0
     };
-    let y_top = panel
-        .curves
-        .iter()
-        .flat_map(|c| c.points.iter().map(|p| p.3))
-        .chain(panel.references.iter().map(|r| r.1))
-        .fold(1.0, f64::max)
-        * 1.08;
-    let mut chart = ChartBuilder::on(area)
+    let mut chart = ChartBuilder::on(&plot_area)
         .caption(&panel.title, ("sans-serif", 20))
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(55)
-        .build_cartesian_2d(x_min..x_max, 0.0..y_top)
+        .build_cartesian_2d(x_min..x_max, 0.0..y_max)
         .map_err(err)?;
     chart
         .configure_mesh()
+        .light_line_style(TRANSPARENT)
+        .bold_line_style(BLACK.mix(0.1))
         .x_desc(&panel.x_label)
         .y_desc(&panel.y_label)
         .x_label_formatter(&|x: &f64| match *x {
@@ -92,6 +126,14 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &Panel) 
             x if x >= 1e3 => format!("{:.1}k", x / 1e3),
             x => format!("{x:.0}"),
         })
+        // Steps to goal are whole steps; rates keep a decimal.
+        .y_label_formatter(&|y: &f64| {
+            if y_max > 2.0 {
+                format!("{y:.0}")
+            } else {
+                format!("{y:.1}")
+            }
+        })
         .label_style(("sans-serif", 13))
         .draw()
         .map_err(err)?;
@@ -101,42 +143,48 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &Panel) 
         chart
             .draw_series(std::iter::once(Polygon::new(band, curve.color.mix(0.15))))
             .map_err(err)?;
-        let width = if curve.bold { 3 } else { 1 };
-        let color = if curve.bold {
-            curve.color.to_rgba()
-        } else {
-            curve.color.mix(0.75)
-        };
         chart
             .draw_series(LineSeries::new(
                 curve.points.iter().map(|p| (p.0, p.1)),
-                color.stroke_width(width),
+                curve_style(curve),
             ))
-            .map_err(err)?
-            .label(&curve.label)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(width)));
+            .map_err(err)?;
     }
-    for (label, y) in &panel.references {
-        let grey = RGBColor(90, 90, 90);
+    let grey = RGBColor(90, 90, 90);
+    let label_style = TextStyle::from(("sans-serif", 12).into_font())
+        .color(&grey)
+        .pos(Pos::new(HPos::Right, VPos::Bottom));
+    // Distinct dashes: short for the oracle, long for the blind tour.
+    for (i, (label, y)) in panel.references.iter().enumerate() {
+        let (dash, gap) = if i == 0 { (3, 3) } else { (10, 5) };
         chart
             .draw_series(DashedLineSeries::new(
                 vec![(x_min, *y), (x_max, *y)],
-                6,
-                4,
+                dash,
+                gap,
                 grey.stroke_width(1),
             ))
-            .map_err(err)?
-            .label(format!("{label} ({y:.1})"))
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], grey.stroke_width(1)));
+            .map_err(err)?;
+        chart
+            .draw_series(std::iter::once(Text::new(
+                format!("{label} {y:.1}"),
+                (x_max - 0.01 * (x_max - x_min), *y),
+                label_style.clone(),
+            )))
+            .map_err(err)?;
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK.mix(0.3))
-        .label_font(("sans-serif", 12))
-        .position(SeriesLabelPosition::UpperRight)
-        .draw()
-        .map_err(err)?;
+    draw_legend(&legend_area, &panel.curves)
+}
+
+/// The curves' key, one line per curve, beside the plot.
+fn draw_legend<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, curves: &[Curve]) -> Result<()> {
+    let text = ("sans-serif", 13).into_text_style(area);
+    for (i, curve) in curves.iter().enumerate() {
+        let y = 50 + 22 * i as i32;
+        area.draw(&PathElement::new(vec![(4, y), (28, y)], curve_style(curve)))
+            .map_err(err)?;
+        area.draw_text(&curve.label, &text, (34, y - 7)).map_err(err)?;
+    }
     Ok(())
 }
 
@@ -222,12 +270,9 @@ fn draw_content<DB: DrawingBackend>(
     }
     match content {
         Content::Panels(panels) => {
-            for (area, panel) in body
-                .split_evenly((1, panels.len().max(1)))
-                .iter()
-                .zip(panels.iter())
-            {
-                draw_panel(area, panel)?;
+            let y_max = panels.iter().map(y_top).fold(1.0, f64::max);
+            for (area, panel) in body.split_evenly(grid(panels.len())).iter().zip(panels.iter()) {
+                draw_panel(area, panel, y_max)?;
             }
         }
         Content::Bars(panels) => {
