@@ -1,9 +1,9 @@
 //! `obslearn report --figure N`: the paper's figures, drawn from the collected tables.
 //!
 //! Every curve is the mean over seeds of steps to goal, binned by environment steps, with a
-//! min-max band over seeds; reference lines come from `obslearn reference`. A CSV beside each
-//! figure gives the final value of every curve (mean over the last 10% of training, then mean,
-//! min and max over seeds).
+//! band of the 95% bootstrap interval over seeds; reference lines come from `obslearn
+//! reference`. A CSV beside each figure gives the final value of every curve (mean over the
+//! last 10% of training, then over seeds: mean, min, max, bootstrap interval, IQM).
 
 pub mod compare;
 pub mod plot;
@@ -187,7 +187,8 @@ fn weighted_mean(pairs: impl Iterator<Item = (f64, f64)>) -> Option<f64> {
     (weight > 0.0).then(|| sum / weight)
 }
 
-/// Bins each seed's samples by x (weighted), then takes mean and min-max over seeds per bin.
+/// Bins each seed's samples by x (weighted), then takes the mean over seeds per bin and its 95%
+/// bootstrap interval.
 /// The final value of a seed is the weighted mean of its samples in the last 10% of x.
 fn curve_points(per_seed: &PerSeed, x_extent: Option<f64>) -> (Vec<(f64, f64, f64, f64)>, FinalValue) {
     let x_max = x_extent.unwrap_or_else(|| per_seed.values().flatten().map(|p| p.0).fold(1.0, f64::max));
@@ -211,8 +212,8 @@ fn curve_points(per_seed: &PerSeed, x_extent: Option<f64>) -> (Vec<(f64, f64, f6
         .filter_map(|b| {
             let ys: Vec<f64> = binned.iter().filter_map(|seed| seed[b]).collect();
             (!ys.is_empty()).then(|| {
-                let (mean, lo, hi) = spread(&ys);
-                ((b as f64 + 0.5) * width, mean, lo, hi)
+                let v = FinalValue::of(ys);
+                ((b as f64 + 0.5) * width, v.mean, v.ci_low, v.ci_high)
             })
         })
         .collect();
@@ -225,7 +226,7 @@ fn curve_points(per_seed: &PerSeed, x_extent: Option<f64>) -> (Vec<(f64, f64, f6
     (points, FinalValue::of(finals))
 }
 
-/// One curve's final value and its binned points (x, mean, min, max over seeds).
+/// One curve's final value and its binned points (x, mean, and the 95% interval over seeds).
 #[derive(Clone, Debug)]
 pub struct CurveSummary {
     pub panel: String,
@@ -588,7 +589,7 @@ pub fn figure_table(
         .map(Path::to_path_buf)
         .or_else(|| default_sweep(figure).map(PathBuf::from));
     let window = format!(
-        "each point: mean steps to goal of the episodes ending in a window of 1/{BINS} of training; line: mean over seeds; band: min-max over seeds"
+        "each point: mean steps to goal of the episodes ending in a window of 1/{BINS} of training; line: mean over seeds; band: 95% bootstrap interval over seeds"
     );
     let mut table = Table::default();
     match figure {
@@ -691,8 +692,9 @@ pub fn figure_table(
                     )
                 }
             };
+            let seeds = table.0.iter().map(|r| r.value.seeds).max().unwrap_or(0);
             let caption = format!(
-                "{title}. x: {}. {window}.",
+                "{title}. x: {}. {window} ({seeds} seeds).",
                 if x == "stage_step" {
                     "steps within the level"
                 } else {
@@ -871,7 +873,7 @@ pub fn figure_table(
                 &style,
                 &mut table,
             );
-            let caption = "Teacher-masking curriculum: evaluation success with the teacher shown and masked during the masking stage; line: mean over seeds; band: min-max.";
+            let caption = "Teacher-masking curriculum: evaluation success with the teacher shown and masked during the masking stage; line: mean over seeds; band: 95% bootstrap interval over seeds.";
             if let Some(stem) = stem {
                 save(
                     stem,

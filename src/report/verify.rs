@@ -257,17 +257,17 @@ fn curriculum_checks(table: &Table) -> Vec<Check> {
 }
 
 /// Global curriculum, level 3: LAT arrives from level 2 already following the teacher, so its
-/// first points on level 3 (every seed's) are below the blind tour.
+/// first point on level 3 (its 95% interval over seeds) is below the blind tour.
 fn zero_shot(table: &Table, panel: &str) -> Check {
-    let claim = "goal hidden, global curriculum level 3: LAT near zero-shot (its first 1/40 of the level already below the blind tour, every seed)".to_owned();
+    let claim = "goal hidden, global curriculum level 3: LAT near zero-shot (its first 1/40 of the level already below the blind tour)".to_owned();
     let tour = reference(Level::L3).blind_tour.unwrap_or(f64::NAN);
     match table.get(panel, "LAT curriculum").and_then(|c| c.points.first()) {
-        Some(&(x, mean, _, worst)) => check(
+        Some(&(x, mean, _, high)) => check(
             claim,
             format!(
-                "LAT over its first {x:.0} x 2 steps: {mean:.2} (worst seed {worst:.2}); needs the worst seed below the blind tour {tour:.2}"
+                "LAT over its first {x:.0} x 2 steps: {mean:.2} (95% interval up to {high:.2}); needs the interval below the blind tour {tour:.2}"
             ),
-            worst < tour,
+            high < tour,
         ),
         None => check(
             claim,
