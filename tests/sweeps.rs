@@ -142,7 +142,6 @@ fn bad_input_names_file_line_and_key() {
         let e = load_error(&dir, experiment, sweep);
         assert!(names.iter().all(|n| e.contains(n)), "{e} should name {names:?}");
     }
-
     // The command line exits non-zero and writes nothing.
     let runs = dir.join("runs");
     let out = obslearn(&[
@@ -154,6 +153,27 @@ fn bad_input_names_file_line_and_key() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("axis"));
     assert!(!runs.exists());
+    // Values out of bounds are refused with their key, never trained on.
+    for (key, value) in [
+        ("max_grad_norm", "-1"),
+        ("max_grad_norm", "0"),
+        ("gamma", "2"),
+        ("beta", "-5"),
+        ("rmsprop_epsilon", "-1"),
+        ("value_loss_coef", ".nan"),
+    ] {
+        let experiment = format!("{GOOD_EXPERIMENT}learner: {{ {key}: {value} }}\n");
+        let e = load_error(&dir, &experiment, two_channels);
+        assert!(
+            e.contains(&format!("learner.{key}")) && e.contains("exp.yaml"),
+            "{key}: {e}"
+        );
+    }
+    for scale in ["0", "-2"] {
+        let sweep = format!("{two_channels}default_profile: p\nprofiles:\n  p: {{ steps_scale: {scale} }}\n");
+        let e = load_error(&dir, GOOD_EXPERIMENT, &sweep);
+        assert!(e.contains("steps_scale") && e.contains("line"), "{scale}: {e}");
+    }
 }
 
 fn sorted_episodes(frame: DataFrame) -> DataFrame {

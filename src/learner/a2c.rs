@@ -58,6 +58,10 @@ pub fn train(
             );
         }
         let (grads, norm) = clipped_gradients(loss, &agent.model, agent.config.max_grad_norm);
+        // A NaN norm would skip the clip and apply the step: the learner has diverged.
+        if !norm.is_finite() {
+            bail!("the gradient norm became {norm} at step {}", agent.global_step);
+        }
         stats.grad_norm = norm;
         agent.model = agent
             .optimizer

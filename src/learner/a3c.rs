@@ -80,6 +80,13 @@ pub fn train(
                             break;
                         }
                         let (grads, norm) = clipped_gradients(loss, &local, config.max_grad_norm);
+                        // A NaN norm would skip the clip and apply the step.
+                        if !norm.is_finite() {
+                            let _ = sender.send(Report::Failed(format!(
+                                "the gradient norm became {norm} at step {step}"
+                            )));
+                            break;
+                        }
                         stats.grad_norm = norm;
                         let (model, optimizer) = &mut *guard;
                         *model = optimizer.step(config.learning_rate, model.clone(), grads);

@@ -135,6 +135,45 @@ impl Experiment {
                 l.learning_rate
             ));
         }
+        // Each bound keeps the update what it claims to be: a negative clip turns descent into
+        // ascent, gamma above 1 grows returns without bound, a negative beta rewards certainty.
+        let bounds: [(&str, f32, bool, &str); 6] = [
+            (
+                "max_grad_norm",
+                l.max_grad_norm,
+                l.max_grad_norm > 0.0,
+                "must be positive",
+            ),
+            (
+                "gamma",
+                l.gamma,
+                l.gamma > 0.0 && l.gamma <= 1.0,
+                "must be in (0, 1]",
+            ),
+            ("beta", l.beta, l.beta >= 0.0, "must be at least 0"),
+            (
+                "value_loss_coef",
+                l.value_loss_coef,
+                l.value_loss_coef > 0.0,
+                "must be positive",
+            ),
+            (
+                "rmsprop_alpha",
+                l.rmsprop_alpha,
+                l.rmsprop_alpha > 0.0 && l.rmsprop_alpha < 1.0,
+                "must be in (0, 1)",
+            ),
+            (
+                "rmsprop_epsilon",
+                l.rmsprop_epsilon,
+                l.rmsprop_epsilon > 0.0,
+                "must be positive",
+            ),
+        ];
+        // A NaN fails every comparison, so it fails its bound too.
+        if let Some((key, value, _, why)) = bounds.iter().find(|b| !b.2) {
+            return Err(format!("learner.{key}: {value} {why}"));
+        }
         if self.evaluation.episodes == 0 || self.evaluation.every == 0 {
             return Err("evaluation: every and episodes must be at least 1".into());
         }

@@ -303,6 +303,16 @@ pub fn load_sweep(path: &Path, profile: Option<&str>) -> Result<Sweep> {
         .as_ref()
         .and_then(|p| p.seeds.clone())
         .unwrap_or(file.seeds.clone());
+    if let Some(p) = &chosen
+        && !(p.steps_scale > 0.0 && p.steps_scale.is_finite())
+    {
+        bail!(
+            "{}: profile `{}`: steps_scale {} must be a positive number",
+            at_line(path, &text, "profiles"),
+            profile_name.as_deref().unwrap_or(""),
+            p.steps_scale
+        );
+    }
 
     let mut axes = Vec::new();
     let mut axis_choices = Vec::new();
