@@ -265,3 +265,33 @@ fn kept_forward_pass_gives_the_recomputed_gradients() {
         }
     }
 }
+
+/// One update at a learning rate of 1e38 leaves infinite weights; they are not saved as a
+/// finished learner.
+#[test]
+fn a_diverged_learner_is_not_saved() {
+    let dir = scratch("diverged");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_obslearn"))
+        .args([
+            "train",
+            "--steps",
+            "40",
+            "--num-envs",
+            "8",
+            "--hidden",
+            "16",
+            "--threads",
+            "1",
+        ])
+        .args(["--learning-rate", "1e38", "--save", dir.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        stderr.contains("diverged") || stderr.contains("became"),
+        "{stderr}"
+    );
+    assert!(!dir.join("model.bpk").exists());
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -50,7 +50,27 @@ fn meta_of(config: &LearnerConfig, obs_shape: [usize; 3]) -> Meta {
 
 /// Writes the checkpoint into `dir` atomically: a sibling temporary folder, then a rename, so a
 /// killed process leaves either the old checkpoint or the new one.
+/// Counts the weights that are NaN or infinite.
+struct NonFinite(usize);
+
+impl burn::module::ModuleVisitor for NonFinite {
+    fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<burn::prelude::Tensor<D>>) {
+        let values = param.val().into_data();
+        self.0 += values.iter::<f32>().filter(|v| !v.is_finite()).count();
+    }
+}
+
+/// Refuses a diverged network: a stage whose weights are not all finite is not finished.
 pub fn save(agent: &Agent, dir: &Path) -> Result<()> {
+    let mut non_finite = NonFinite(0);
+    agent.model.visit(&mut non_finite);
+    if non_finite.0 > 0 {
+        bail!(
+            "the learner diverged: {} weights are NaN or infinite at step {}; not saved",
+            non_finite.0,
+            agent.global_step
+        );
+    }
     let tmp = dir.with_extension("tmp");
     if tmp.exists() {
         fs::remove_dir_all(&tmp)?;
