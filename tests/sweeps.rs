@@ -486,3 +486,37 @@ fn a_sweep_survives_its_binary_being_replaced() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stdout).contains("4 done"));
 }
+
+/// A finished job is used only as it was written: a stage file changed after the job was done
+/// (here a flipped byte in a valid-looking episodes table) is found by its SHA-256, the job is
+/// reported damaged, not done, and the next sweep redoes it from its last intact stage, giving
+/// the table of a run never touched.
+#[test]
+fn a_damaged_finished_job_is_found_and_redone() {
+    let sweep = load_sweep(&repo().join("sweeps/smoke.yaml"), None).unwrap();
+    let runs = scratch("damaged");
+    run_smoke(&runs);
+    let expected = sorted_episodes(collect(&sweep, &runs).unwrap().episodes);
+    let job = &sweep.jobs[1];
+    let dir = job_dir(&runs, &sweep, job);
+    let table = dir.join("stage-1/episodes.parquet");
+    let mut bytes = fs::read(&table).unwrap();
+    let middle = bytes.len() / 2;
+    bytes[middle] ^= 0x55;
+    fs::write(&table, bytes).unwrap();
+    assert_eq!(job_state(&dir, job), JobState::Damaged { good: 1, stages: 2 });
+    let status = obslearn(&[
+        "status",
+        "sweeps/smoke.yaml",
+        "--runs-dir",
+        runs.to_str().unwrap(),
+    ]);
+    assert!(String::from_utf8_lossy(&status.stdout).contains("damaged"));
+    run_smoke(&runs);
+    assert_eq!(job_state(&dir, job), JobState::Done);
+    assert_eq!(
+        sorted_episodes(collect(&sweep, &runs).unwrap().episodes),
+        expected
+    );
+    let _ = fs::remove_dir_all(runs);
+}

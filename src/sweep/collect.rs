@@ -52,6 +52,7 @@ pub fn collect(sweep: &Sweep, runs_dir: &Path) -> Result<Collected> {
         let stages_done = match &state {
             JobState::Done => job.config.curriculum.len(),
             JobState::Partial { done, .. } => *done,
+            JobState::Damaged { good, .. } => *good,
             _ => 0,
         };
         if state != JobState::Done {

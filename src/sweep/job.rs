@@ -53,6 +53,13 @@ pub enum JobState {
         stages: usize,
     },
     Done,
+    /// Marked done, but a finished stage's files no longer match the SHA-256 recorded when they
+    /// were written (truncated, altered, missing): the stages before `good` are intact, and the
+    /// next run redoes the job from there.
+    Damaged {
+        good: usize,
+        stages: usize,
+    },
     Failed(String),
     /// The folder holds a job with another config under this id (never mixed).
     Mismatch,
@@ -64,6 +71,10 @@ impl std::fmt::Display for JobState {
             JobState::Pending => write!(f, "pending"),
             JobState::Partial { done, stages } => write!(f, "partial ({done}/{stages} stages)"),
             JobState::Done => write!(f, "done"),
+            JobState::Damaged { good, stages } => write!(
+                f,
+                "damaged (a file of stage {good} changed since it was written; {good}/{stages} stages intact, the next run redoes the rest)"
+            ),
             JobState::Failed(why) => write!(f, "failed: {}", why.lines().next().unwrap_or("")),
             JobState::Mismatch => write!(f, "config mismatch"),
         }
@@ -77,6 +88,7 @@ impl JobState {
             JobState::Pending => "pending",
             JobState::Partial { .. } => "partial",
             JobState::Done => "done",
+            JobState::Damaged { .. } => "damaged",
             JobState::Failed(_) => "failed",
             JobState::Mismatch => "mismatch",
         }
@@ -110,7 +122,15 @@ pub fn job_state(dir: &Path, job: &Job) -> JobState {
         return JobState::Mismatch;
     }
     if dir.join("DONE").exists() {
-        return JobState::Done;
+        // Every stage's files against the hashes recorded when they were written: a finished
+        // job is used only as it was written.
+        let stages = job.config.curriculum.len();
+        let good = verified_stages(dir, &mut |_| {}).map_or(0, |p| p.stages.len());
+        return if good == stages {
+            JobState::Done
+        } else {
+            JobState::Damaged { good, stages }
+        };
     }
     if let Ok(why) = fs::read_to_string(dir.join("FAILED")) {
         return JobState::Failed(why);
@@ -258,7 +278,7 @@ fn finished_twin(runs_dir: &Path, sweep: &Sweep, job: &Job) -> Option<PathBuf> {
         .into_iter()
         .filter(|s| s.file_name() != Some(sweep.name.as_ref()))
         .map(|s| s.join(&job.id))
-        .find(|twin| twin.join("DONE").exists() && config_matches(twin, job).unwrap_or(false))
+        .find(|twin| job_state(twin, job) == JobState::Done)
 }
 
 /// Copies a finished twin of `job` from another sweep (`finished_twin`) into `job`'s folder, its
@@ -344,7 +364,11 @@ pub fn run_job(
             );
         }
         if dir.join("DONE").exists() {
-            return Ok(());
+            if job_state(&dir, job) == JobState::Done {
+                return Ok(());
+            }
+            say("the files of a finished stage changed since they were written; redoing the job from its last intact stage".into());
+            fs::remove_file(dir.join("DONE"))?;
         }
     } else {
         write_atomic(
