@@ -505,15 +505,25 @@ fn a_damaged_finished_job_is_found_and_redone() {
     bytes[middle] ^= 0x55;
     fs::write(&table, bytes).unwrap();
     assert_eq!(job_state(&dir, job), JobState::Damaged { good: 1, stages: 2 });
+    // A truncated config.json is damage too, not "another config under this id".
+    let other = &sweep.jobs[2];
+    let other_dir = job_dir(&runs, &sweep, other);
+    let config = fs::read(other_dir.join("config.json")).unwrap();
+    fs::write(other_dir.join("config.json"), &config[..config.len() / 2]).unwrap();
+    assert_eq!(
+        job_state(&other_dir, other),
+        JobState::Damaged { good: 2, stages: 2 }
+    );
     let status = obslearn(&[
         "status",
         "sweeps/smoke.yaml",
         "--runs-dir",
         runs.to_str().unwrap(),
     ]);
-    assert!(String::from_utf8_lossy(&status.stdout).contains("damaged"));
+    assert!(String::from_utf8_lossy(&status.stdout).contains("2 damaged"));
     run_smoke(&runs);
     assert_eq!(job_state(&dir, job), JobState::Done);
+    assert_eq!(job_state(&other_dir, other), JobState::Done);
     assert_eq!(
         sorted_episodes(collect(&sweep, &runs).unwrap().episodes),
         expected

@@ -73,7 +73,7 @@ impl std::fmt::Display for JobState {
             JobState::Done => write!(f, "done"),
             JobState::Damaged { good, stages } => write!(
                 f,
-                "damaged (a file of stage {good} changed since it was written; {good}/{stages} stages intact, the next run redoes the rest)"
+                "damaged (finished, but a file changed since it was written; {good}/{stages} stages intact, the next run redoes the rest)"
             ),
             JobState::Failed(why) => write!(f, "failed: {}", why.lines().next().unwrap_or("")),
             JobState::Mismatch => write!(f, "config mismatch"),
@@ -118,15 +118,18 @@ pub fn job_state(dir: &Path, job: &Job) -> JobState {
     if !dir.join("config.json").exists() {
         return JobState::Pending;
     }
-    if !config_matches(dir, job).unwrap_or(false) {
-        return JobState::Mismatch;
-    }
+    // An unreadable config.json is damage, not another config: the id is the config's hash.
+    let config_intact = match config_matches(dir, job) {
+        Ok(true) => true,
+        Ok(false) => return JobState::Mismatch,
+        Err(_) => false,
+    };
     if dir.join("DONE").exists() {
         // Every stage's files against the hashes recorded when they were written: a finished
         // job is used only as it was written.
         let stages = job.config.curriculum.len();
         let good = verified_stages(dir, &mut |_| {}).map_or(0, |p| p.stages.len());
-        return if good == stages {
+        return if good == stages && config_intact {
             JobState::Done
         } else {
             JobState::Damaged { good, stages }
@@ -356,12 +359,22 @@ pub fn run_job(
     fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let _lock = lock(&dir)?;
     if dir.join("config.json").exists() {
-        if !config_matches(&dir, job)? {
-            bail!(
+        match config_matches(&dir, job) {
+            Ok(true) => {}
+            Ok(false) => bail!(
                 "{} holds a job with a different config under id {}; move it away to rerun",
                 dir.display(),
                 job.id
-            );
+            ),
+            Err(e) => {
+                say(format!(
+                    "{e:#}; writing it again (the folder's id is this config's hash)"
+                ));
+                write_atomic(
+                    &dir.join("config.json"),
+                    &serde_json::to_vec_pretty(&stored_config(sweep, job))?,
+                )?;
+            }
         }
         if dir.join("DONE").exists() {
             if job_state(&dir, job) == JobState::Done {
