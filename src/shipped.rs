@@ -74,16 +74,18 @@ pub fn read(results_dir: &Path, sweep: &Sweep) -> Result<Shipped> {
         );
     }
     let ours: BTreeSet<String> = sweep.jobs.iter().map(|j| job_id(&j.config, numerics)).collect();
-    let ids = curves.column("job_id")?.str()?;
-    if let Some(stranger) = (0..ids.len())
-        .filter_map(|i| ids.get(i))
-        .find(|id| !ours.contains(*id))
-    {
-        bail!(
-            "{}: job {stranger} is not a job of {} as it expands now (the sweep or its experiment changed since publishing); rerun the sweep and publish again",
-            paths.curves.display(),
-            sweep.path.display()
-        );
+    for (table, path) in [(&curves, &paths.curves), (&evaluations, &paths.evaluations)] {
+        let ids = table.column("job_id")?.str()?;
+        if let Some(stranger) = (0..ids.len())
+            .filter_map(|i| ids.get(i))
+            .find(|id| !ours.contains(*id))
+        {
+            bail!(
+                "{}: job {stranger} is not a job of {} as it expands now (the sweep or its experiment changed since publishing); rerun the sweep and publish again",
+                path.display(),
+                sweep.path.display()
+            );
+        }
     }
     let jobs_done = manifest["jobs_done"]
         .as_u64()
@@ -95,6 +97,21 @@ pub fn read(results_dir: &Path, sweep: &Sweep) -> Result<Shipped> {
         jobs_done,
         manifest,
     })
+}
+
+/// Seconds covered by at least one of the (start, end) intervals.
+fn busy_seconds(intervals: &[(u64, u64)]) -> u64 {
+    let mut sorted = intervals.to_vec();
+    sorted.sort();
+    let (mut total, mut reach) = (0, 0);
+    for (start, end) in sorted {
+        let start = start.max(reach);
+        if end > start {
+            total += end - start;
+            reach = end;
+        }
+    }
+    total
 }
 
 /// The largest number of jobs whose (start, end) intervals overlap.
@@ -146,9 +163,15 @@ pub fn publish(
         }
         values
     };
+    // Only jobs that ran in one go: a resumed job's manifest covers its last run only.
+    let in_one_go = |m: &&Value| {
+        m.get("copied_from").is_none()
+            && m.get("resumed_at").is_none_or(Value::is_null)
+            && m.get("resumed_after_stage").is_none_or(Value::is_null)
+    };
     let intervals: Vec<(u64, u64)> = job_manifests
         .iter()
-        .filter(|m| m.get("copied_from").is_none() && m.get("resumed_at").is_none_or(Value::is_null))
+        .filter(in_one_go)
         .filter_map(|m| Some((m.get("started_at")?.as_u64()?, m.get("ended_at")?.as_u64()?)))
         .collect();
     let steps: u64 = job_manifests
@@ -156,9 +179,10 @@ pub fn publish(
         .filter(|m| m.get("copied_from").is_none())
         .filter_map(|m| m.get("training_steps")?.as_u64())
         .sum();
-    let wall = (intervals.len() == job_manifests.len() && !intervals.is_empty()).then(|| {
-        intervals.iter().map(|i| i.1).max().unwrap_or(0) - intervals.iter().map(|i| i.0).min().unwrap_or(0)
-    });
+    // The time some job was running (the union of the jobs' intervals, so gaps between
+    // launches do not count), where every job ran in one go.
+    let wall =
+        (intervals.len() == job_manifests.len() && !intervals.is_empty()).then(|| busy_seconds(&intervals));
     let manifest = json!({
         "sweep": sweep.path.display().to_string(),
         "profile": sweep.profile,
@@ -174,10 +198,11 @@ pub fn publish(
         "gemm_kernels": distinct("gemm_kernels"),
         "threads": distinct("threads"),
         "host": distinct("host"),
-        "jobs_at_once": peak_overlap(&intervals),
+        "jobs_at_once": wall.map(|_| peak_overlap(&intervals)),
         "training_steps": steps,
         // Only where every job ran in one go (none resumed or copied): else it is not one run's.
         "wall_seconds": wall,
+        "jobs_resumed_or_copied": job_manifests.len() - intervals.len(),
         "machine_steps_per_second": wall.map(|w| steps as f64 / w.max(1) as f64),
         "first_start": intervals.iter().map(|i| i.0).min(),
         "last_end": intervals.iter().map(|i| i.1).max(),
@@ -188,4 +213,17 @@ pub fn publish(
     bytes.push(b'\n');
     fs::write(&manifest_file, bytes).with_context(|| format!("writing {}", manifest_file.display()))?;
     Ok(vec![paths.curves, paths.evaluations, manifest_file])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn busy_time_and_overlap_of_job_intervals() {
+        // Two jobs at once, then a gap (a second launch), then one job.
+        let jobs = [(0, 10), (2, 12), (100, 105)];
+        assert_eq!(busy_seconds(&jobs), 12 + 5);
+        assert_eq!(peak_overlap(&jobs), 2);
+    }
 }

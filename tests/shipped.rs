@@ -30,6 +30,7 @@ fn every_shipped_sweep_draws_its_figures_and_is_verified() {
     let shipped = shipped();
     assert!(!shipped.is_empty(), "no results are shipped under results/");
     let out = scratch("shipped");
+    let mut drawn = 0;
     for (profile, sweep) in &shipped {
         let figures: Vec<&str> = FIGURES
             .iter()
@@ -53,8 +54,10 @@ fn every_shipped_sweep_draws_its_figures_and_is_verified() {
             );
             let csv = std::fs::read_to_string(out.join(format!("figure-{figure}.csv"))).unwrap();
             assert!(csv.lines().count() > 1, "figure {figure}: an empty table");
+            drawn += 1;
         }
     }
+    assert!(drawn > 0, "no shipped sweep is a figure's: {shipped:?}");
     // verify reads the same results: a shipped sweep's findings are judged (PASS or FAIL with
     // numbers), never NOT RUN.
     let profiles: std::collections::BTreeSet<&String> = shipped.iter().map(|(p, _)| p).collect();

@@ -349,7 +349,8 @@ fn killed_sweep_resumes_and_matches_an_uninterrupted_run() {
     let dir = job_dir(&runs, &sweep, job);
     fs::write(dir.join("stage-1/episodes.parquet"), b"PAR1 truncated").unwrap();
     fs::remove_file(dir.join("DONE")).unwrap();
-    assert_eq!(job_state(&dir, job), JobState::Partial { done: 2, stages: 2 });
+    // Only the stages whose files are intact count.
+    assert_eq!(job_state(&dir, job), JobState::Partial { done: 1, stages: 2 });
     run_smoke(&runs);
     assert_eq!(job_state(&dir, job), JobState::Done);
     let repaired = collect(&sweep, &runs).unwrap();

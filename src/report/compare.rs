@@ -18,10 +18,15 @@ pub struct Comparison {
 
 impl Comparison {
     /// More apart than seed noise: the means differ by more than twice the standard error of
-    /// their difference (Welch), or by more than 1% where both seed spreads are zero.
+    /// their difference (Welch), or by more than 1% where both seed spreads are zero; or one
+    /// side has no final value.
     pub fn differs(&self) -> bool {
         let Some(yours) = &self.yours else { return false };
         let (a, b) = (&self.shipped, yours);
+        // A curve without a final value on one side (an unfinished job) is not a match.
+        if !a.mean.is_finite() || !b.mean.is_finite() {
+            return true;
+        }
         let se = (a.std().powi(2) / a.seeds as f64 + b.std().powi(2) / b.seeds as f64).sqrt();
         (a.mean - b.mean).abs() > (2.0 * se).max(0.01 * a.mean.abs())
     }

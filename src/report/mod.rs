@@ -849,6 +849,12 @@ pub fn figure_table(
                     table.row(MASKING_BEFORE, label, &FinalValue::of(per_seed), Vec::new());
                 }
             }
+            // x within the masking stage (from its first evaluation), so that the final value,
+            // the last 10% of x, is the stage's end and not the last half of the whole job.
+            let stage_start = (0..v.height())
+                .filter(|&i| stages[i] == last)
+                .map(|i| xs[i])
+                .fold(f64::INFINITY, f64::min);
             let mut samples = Samples::default();
             for i in 0..v.height() {
                 if stages[i] == last {
@@ -859,14 +865,14 @@ pub fn figure_table(
                             "teacher masked"
                         },
                         &seeds[i],
-                        (xs[i], success[i], 1.0),
+                        (xs[i] - stage_start, success[i], 1.0),
                     );
                 }
             }
             let style = |label: &str| (if label.contains("shown") { GREEN } else { RED }, true);
             let p = panel(
                 MASKING_STAGE.into(),
-                "environment steps",
+                "steps into the masking stage (from its first evaluation)",
                 "success rate",
                 &samples,
                 vec![],

@@ -123,15 +123,15 @@ fn clearly_below(table: &Table, claim: String, panel: &str, (lat, la): (&str, &s
     })
 }
 
-/// Curves `a` and `b` of `panel` within a small margin: their intervals, widened by
-/// `SMALL_MARGIN` of `b` (at least one step), overlap.
+/// Curves `a` and `b` of `panel` within a small margin: every value of either interval within
+/// `SMALL_MARGIN` of `b` (at least one step) of every value of the other.
 fn within_margin(table: &Table, claim: String, panel: &str, (a, b): (&str, &str)) -> Check {
     compare(table, claim, panel, (a, b), |x, y| {
         let margin = (SMALL_MARGIN * y.mean).max(1.0);
         (
-            x.ci_low <= y.ci_high + margin && x.ci_high >= y.ci_low - margin,
+            x.ci_high <= y.ci_low + margin && x.ci_low >= y.ci_high - margin,
             format!(
-                "{a} {} steps, {b} {}; needs the intervals within {margin:.2} of each other",
+                "{a} {} steps, {b} {}; needs every value of either interval within {margin:.2} of every value of the other",
                 show(x),
                 show(y)
             ),
@@ -295,9 +295,9 @@ fn local_view_checks(table: &Table) -> Vec<Check> {
             |v| {
                 let tour = reference(Level::L0).blind_tour.unwrap_or(f64::NAN);
                 (
-                    v.ci_low <= NEAR_BLIND_TOUR * tour,
+                    v.ci_high <= NEAR_BLIND_TOUR * tour,
                     format!(
-                        "LA {} steps; needs its lower bound <= {NEAR_BLIND_TOUR} x the blind tour {tour:.2} = {:.2}",
+                        "LA {} steps; needs its upper bound <= {NEAR_BLIND_TOUR} x the blind tour {tour:.2} = {:.2}",
                         show(v),
                         NEAR_BLIND_TOUR * tour
                     ),
@@ -315,12 +315,12 @@ fn local_view_checks(table: &Table) -> Vec<Check> {
                 (with, alone),
                 |w, a| {
                     (
-                        w.ci_low <= MATCHES * a.ci_high,
+                        w.ci_high <= MATCHES * a.ci_low,
                         format!(
-                            "{with} {} steps, {alone} {}; needs {with}'s lower bound <= {MATCHES} x {alone}'s upper bound = {:.2}",
+                            "{with} {} steps, {alone} {}; needs {with}'s upper bound <= {MATCHES} x {alone}'s lower bound = {:.2}",
                             show(w),
                             show(a),
-                            MATCHES * a.ci_high
+                            MATCHES * a.ci_low
                         ),
                     )
                 },
@@ -450,10 +450,10 @@ fn jobs_not_done(file: &Path, source: &Source, profile: Option<&str>) -> Result<
             .iter()
             .filter(|job| job_state(&job_dir(runs_dir, &sweep, job), job) != JobState::Done)
             .count(),
-        Source::Shipped(results_dir) => {
-            let manifest = crate::shipped::read_manifest(results_dir, &sweep)?;
-            sweep.jobs.len() - manifest["jobs_done"].as_u64().unwrap_or(0) as usize
-        }
+        Source::Shipped(results_dir) => sweep
+            .jobs
+            .len()
+            .saturating_sub(crate::shipped::read(results_dir, &sweep)?.jobs_done),
     };
     Ok((not_done, sweep.jobs.len()))
 }
@@ -560,6 +560,36 @@ mod tests {
             "{}",
             checks[4].evidence
         );
+    }
+
+    /// A check decides on the interval's end on the claim's side, not on the mean.
+    #[test]
+    fn checks_decide_on_the_intervals() {
+        let spread = |panel: &str, name: &str, seeds: Vec<f64>| CurveSummary {
+            panel: panel.into(),
+            curve: name.into(),
+            value: FinalValue::of(seeds),
+            points: Vec::new(),
+        };
+        // Means 20 and 40 (20 <= 0.75 x 40), but LAT's seeds reach 29 and LA's go down to 31.
+        let table = Table(vec![
+            spread("p", "LAT", vec![11.0, 20.0, 29.0]),
+            spread("p", "LA", vec![31.0, 40.0, 49.0]),
+        ]);
+        let c = clearly_below(&table, "claim".into(), "p", ("LAT", "LA"));
+        assert_eq!(c.outcome, Outcome::Fail, "{}", c.evidence);
+        let tight = Table(vec![
+            spread("p", "LAT", vec![19.0, 20.0, 21.0]),
+            spread("p", "LA", vec![39.0, 40.0, 41.0]),
+        ]);
+        let c = clearly_below(&tight, "claim".into(), "p", ("LAT", "LA"));
+        assert_eq!(c.outcome, Outcome::Pass, "{}", c.evidence);
+        // Near the blind tour (7.92 on level 0, so at most 9.9): a mean of 9 with a seed at 12 fails.
+        let level_0 = Table(vec![
+            spread("level 0", "LA", vec![6.0, 9.0, 12.0]),
+            spread("level 0", "LAT", vec![6.0, 9.0, 12.0]),
+        ]);
+        assert_eq!(local_view_checks(&level_0)[1].outcome, Outcome::Fail);
     }
 
     #[test]

@@ -138,7 +138,7 @@ pub fn job_state(dir: &Path, job: &Job) -> JobState {
     if let Ok(why) = fs::read_to_string(dir.join("FAILED")) {
         return JobState::Failed(why);
     }
-    let done = read_progress(dir).map_or(0, |p| p.stages.len());
+    let done = verified_stages(dir, &mut |_| {}).map_or(0, |p| p.stages.len());
     if done == 0 {
         JobState::Pending
     } else {
@@ -295,7 +295,10 @@ pub fn adopt_twin(runs_dir: &Path, sweep: &Sweep, job: &Job) -> Result<Option<Pa
     let dir = job_dir(runs_dir, sweep, job);
     fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let _lock = lock(&dir)?;
-    if dir.join("config.json").exists() && (!config_matches(&dir, job)? || dir.join("DONE").exists()) {
+    // An unreadable config.json is left to `run_job`, which writes it again.
+    if dir.join("config.json").exists()
+        && (!config_matches(&dir, job).unwrap_or(false) || dir.join("DONE").exists())
+    {
         return Ok(None);
     }
     if !read_progress(&dir).is_ok_and(|p| p.stages.is_empty()) {
@@ -381,6 +384,10 @@ pub fn run_job(
                 return Ok(());
             }
             say("the files of a finished stage changed since they were written; redoing the job from its last intact stage".into());
+            // The intact stages first, so that a run killed during the redo never counts the
+            // damaged ones as finished.
+            let intact = verified_stages(&dir, &mut |_| {})?;
+            write_atomic(&dir.join("progress.json"), &serde_json::to_vec_pretty(&intact)?)?;
             fs::remove_file(dir.join("DONE"))?;
         }
     } else {
