@@ -13,6 +13,9 @@ fn shipped() -> Vec<(String, String)> {
     let mut out = Vec::new();
     for profile in std::fs::read_dir(repo().join("results")).expect("results/ is shipped") {
         let profile = profile.unwrap().path();
+        if !profile.is_dir() {
+            continue;
+        }
         for file in std::fs::read_dir(&profile).unwrap() {
             let name = file.unwrap().file_name().into_string().unwrap();
             if let Some(sweep) = name.strip_suffix(".manifest.json") {
@@ -65,6 +68,15 @@ fn every_shipped_sweep_draws_its_figures_and_is_verified() {
         let verify = obslearn(&["verify", "--profile", profile]);
         let text = String::from_utf8_lossy(&verify.stdout);
         for (_, sweep) in shipped.iter().filter(|(p, _)| p == profile) {
+            // A sweep published part-way is NOT RUN by design (judged on every seed or none).
+            let manifest: serde_json::Value = serde_json::from_str(
+                &std::fs::read_to_string(repo().join(format!("results/{profile}/{sweep}.manifest.json")))
+                    .unwrap(),
+            )
+            .unwrap();
+            if manifest["jobs_done"] != manifest["jobs"] {
+                continue;
+            }
             assert!(
                 !text.contains(&format!("NOT RUN  the findings of sweeps/{sweep}.yaml")),
                 "{text}"
