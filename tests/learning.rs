@@ -37,7 +37,8 @@ fn run(channels: Channels, steps: u64, seed: u64, learner: LearnerConfig) -> Tra
 fn goal_visible_learner_comes_near_the_oracle() {
     let _one_at_a_time = serial();
     let oracle = reference(Level::L1).oracle;
-    // 16 environments per update: 9.62 steps at 500k here (10.18 at 300k with one thread).
+    // With the old defaults (t_max 20, beta 0.01), 16 environments per update: 9.62 steps at
+    // 500k here (10.18 at 300k with one thread).
     // PyTorch A2C with 64 environments on this machine: 13.8 steps at 400k, 9.7 at 1M.
     let s = run(Channels::LAG, 500_000, 1, LearnerConfig::default());
     assert!(s.episodes > 5_000);
@@ -51,7 +52,7 @@ fn goal_visible_learner_comes_near_the_oracle() {
 #[test]
 fn teacher_helps_when_the_goal_is_hidden() {
     let _one_at_a_time = serial();
-    // Here: LA 82.2, LAT 15.3 steps to goal.
+    // With the old defaults (t_max 20, beta 0.01): LA 82.2, LAT 15.3 steps to goal.
     let alone = run(Channels::LA, 300_000, 2, LearnerConfig::default());
     let with_teacher = run(Channels::LAT, 300_000, 2, LearnerConfig::default());
     assert!(
