@@ -1,8 +1,8 @@
 //! The learner learns: steps to goal near the reference within a fixed budget, and the paper's
 //! central claim (a visible teacher helps when the goal is hidden).
 //!
-//! These need release builds (`cargo test --release`); together they took 242 s here with the
-//! defaults of the lone-learner study (two sweep jobs sharing the two cores).
+//! These need release builds (`cargo test --release`); together they took 239 s here with the
+//! defaults of the lone-learner study.
 
 use obslearn::commands::{TrainArgs, TrainSummary, train};
 use obslearn::learner::{Algorithm, Backend, LearnerConfig};
