@@ -6,6 +6,4 @@ seeds: [1, 2, 3]
 default_profile: quick
 profiles:
   quick: { steps_scale: 0.25 }
-  # 4 seeds, not 5 as the other sweeps: what fitted session 8 on 2 cores (80 min); the
-  # shipped results/paper/local_view.* are these. Seed 5 is the next run to add.
-  paper: { steps_scale: 1.0, seeds: [1, 2, 3, 4] }
+  paper: { steps_scale: 1.0, seeds: [1, 2, 3, 4, 5] }

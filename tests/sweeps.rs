@@ -63,12 +63,11 @@ fn expansion_counts_and_stable_ids() {
 
 #[test]
 fn every_shipped_sweep_expands() {
-    // (sweep, jobs in its default profile, jobs in the paper profile: 5 seeds instead of 3,
-    // local_view 4)
+    // (sweep, jobs in its default profile, jobs in the paper profile: 5 seeds instead of 3)
     for (name, quick, paper) in [
         ("global_view", 24, 40),
         ("curriculum", 36, 60),
-        ("local_view", 12, 16),
+        ("local_view", 12, 20),
         ("transfer_rooms9", 6, 10),
         ("teacher_masking", 3, 5),
         ("opposite_teacher", 12, 20),
