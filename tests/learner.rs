@@ -1,11 +1,12 @@
 //! Learner mechanics that need no long training: reproducibility and checkpoints.
 
 use burn::module::{Module, ModuleVisitor, Param};
-use burn::optim::GradientsParams;
+use burn::nn::LinearConfig;
+use burn::optim::{GradientsParams, ModuleOptimizer, RmsPropConfig};
 use burn::prelude::*;
 use obslearn::commands::{TrainArgs, train};
 use obslearn::learner::backend::device;
-use obslearn::learner::optimize::{clipped_gradients, rollout_loss};
+use obslearn::learner::optimize::{clipped_gradients, rmsprop, rollout_loss};
 use obslearn::learner::rollout::{Actor, Rollout};
 use obslearn::learner::{Agent, Backend, LearnerConfig, checkpoint};
 use obslearn::world::{BatchEnv, Channels, Level, Rng, View, WorldConfig};
@@ -121,6 +122,42 @@ fn the_numerics_version_pins_the_arithmetic() {
         (ff, lstm),
         "the training arithmetic changed: bump learner::NUMERICS_VERSION and pin the new hashes"
     );
+}
+
+/// The fused RMSProp takes burn's steps bit for bit, from the first step (no state yet) on,
+/// on a layer as large as the global view's fully connected one.
+#[test]
+fn fused_rmsprop_steps_as_burns_rmsprop() {
+    let config = LearnerConfig::default();
+    let train_device = Device::flex().autodiff();
+    train_device.seed(3);
+    let layer = LinearConfig::new(5600, 256).init(&train_device);
+    let (mut ours, mut burns) = (layer.clone(), layer);
+    let mut fused = rmsprop(&config);
+    let mut reference: ModuleOptimizer = RmsPropConfig::new()
+        .with_alpha(config.rmsprop_alpha)
+        .with_epsilon(config.rmsprop_epsilon)
+        .with_momentum(0.0)
+        .init();
+    for step in 0..3 {
+        let x = Tensor::<2>::random(
+            [80, 5600],
+            burn::tensor::Distribution::Normal(0.0, 1.0),
+            &train_device,
+        );
+        let grads = |layer: &burn::nn::Linear| {
+            GradientsParams::from_grads(layer.forward(x.clone()).powi_scalar(2).sum().backward(), layer)
+        };
+        let (g_ours, g_burns) = (grads(&ours), grads(&burns));
+        ours = fused.step(config.learning_rate, ours, g_ours);
+        burns = reference.step(config.learning_rate, burns, g_burns);
+        let bits = |layer: &burn::nn::Linear| {
+            let mut weights = Weights(Vec::new());
+            layer.visit(&mut weights);
+            weights.0.iter().map(|w| w.to_bits()).collect::<Vec<_>>()
+        };
+        assert!(bits(&ours) == bits(&burns), "step {step}: the weights differ");
+    }
 }
 
 /// Bit-identity holds per process with a fixed thread count, which is how jobs run. (Two

@@ -15,6 +15,7 @@ pub mod losses;
 pub mod model;
 pub mod optimize;
 pub mod resume;
+pub mod rmsprop;
 pub mod rollout;
 pub mod sparse_trunk;
 pub mod trainer;

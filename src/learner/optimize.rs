@@ -1,21 +1,18 @@
 //! The update: loss over an unroll, global gradient-norm clipping, RMSProp step.
 
 use burn::module::{Module, ModuleVisitor, Param};
-use burn::optim::{GradientsParams, ModuleOptimizer, RmsPropConfig};
+use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 
 use super::config::LearnerConfig;
 use super::losses::{actor_critic_terms, n_step_returns};
 use super::model::{ActorCritic, LstmState};
+use super::rmsprop::FusedRmsProp;
 use super::rollout::{Rollout, reset_finished};
 
-/// RMSProp as in A3C: smoothing `alpha`, no momentum.
+/// RMSProp as in A3C: smoothing `alpha`, no momentum (`rmsprop.rs`).
 pub fn rmsprop(config: &LearnerConfig) -> ModuleOptimizer {
-    RmsPropConfig::new()
-        .with_alpha(config.rmsprop_alpha)
-        .with_epsilon(config.rmsprop_epsilon)
-        .with_momentum(0.0)
-        .init()
+    ModuleOptimizer::from(FusedRmsProp::new(config.rmsprop_alpha, config.rmsprop_epsilon))
 }
 
 /// Scalars of one update, for logs.
