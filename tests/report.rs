@@ -94,7 +94,8 @@ fn every_figure_is_drawn_with_its_table() {
 
     let one = obslearn(&["report", "--figure", "1", "--output-dir", out.to_str().unwrap()]);
     assert!(one.status.success());
-    assert_eq!(png_size(&out.join("figure-1.png")), (1200, 270));
+    // Five levels of 240x270, and the key under them.
+    assert_eq!(png_size(&out.join("figure-1.png")), (1200, 270 + 36));
     check_svg(&out.join("figure-1.svg"), 1200);
     assert_eq!(table(&out, "1").len(), 5, "five levels");
 

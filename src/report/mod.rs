@@ -10,7 +10,6 @@ pub mod plot;
 pub mod verify;
 
 use std::collections::BTreeMap;
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
@@ -20,10 +19,14 @@ use polars::prelude::*;
 use crate::results::CURVE_BINS;
 use crate::sweep::collect::collect;
 use crate::sweep::load_sweep;
+use crate::sweep::spec::Sweep;
 use crate::world::reference::reference;
-use crate::world::render::draw_layout;
+use crate::world::render::{draw_key, draw_layout};
 use crate::world::{Channels, Layout, Level};
-use plot::{Bar, BarPanel, Content, Curve, PANEL_SIZE, Panel, save};
+use plot::{Bar, BarGroup, BarPanel, Content, Curve, PANEL_SIZE, Panel, save};
+
+/// Simulated episodes of the random policy behind a success-rate figure's chance line.
+const CHANCE_EPISODES: usize = 2000;
 
 /// Bins along the x axis of a curve.
 const BINS: usize = 40;
@@ -55,6 +58,12 @@ const GREEN: RGBColor = RGBColor(20, 150, 50);
 const BLUE: RGBColor = RGBColor(30, 80, 200);
 const LIGHT_BLUE: RGBColor = RGBColor(110, 170, 240);
 const PURPLE: RGBColor = RGBColor(140, 60, 170);
+
+/// `color` lightened, for the bar of a condition without the teacher (masked) beside its own.
+fn tint(color: RGBColor) -> RGBColor {
+    let light = |c: u8| c + ((255 - c) as f32 * 0.55) as u8;
+    RGBColor(light(color.0), light(color.1), light(color.2))
+}
 
 /// Red alone, green with the teacher; bold when the goal is visible.
 fn variant_style(channels: &str) -> (RGBColor, bool) {
@@ -254,22 +263,42 @@ impl Table {
         self.0.iter().find(|r| r.panel == panel && r.curve == curve)
     }
 
-    fn to_csv(&self) -> String {
-        let mut csv =
-            "panel,curve,seeds,final_mean,final_min,final_max,final_ci_low,final_ci_high,final_iqm\n"
-                .to_owned();
-        for r in &self.0 {
-            // Labels are free text; keep the CSV's columns intact.
-            let (panel, curve) = (r.panel.replace(',', ";"), r.curve.replace(',', ";"));
-            let v = &r.value;
-            let _ = writeln!(
-                csv,
-                "{panel},{curve},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3}",
-                v.seeds, v.mean, v.min, v.max, v.ci_low, v.ci_high, v.iqm
-            );
-        }
-        csv
+    fn to_frame(&self) -> Result<DataFrame> {
+        let rows = &self.0;
+        let text = |name: &str, value: fn(&CurveSummary) -> &str| {
+            Column::new(name.into(), rows.iter().map(value).collect::<Vec<_>>())
+        };
+        let number = |name: &str, value: fn(&FinalValue) -> f64| {
+            Column::new(
+                name.into(),
+                rows.iter().map(|r| value(&r.value)).collect::<Vec<_>>(),
+            )
+        };
+        let columns = vec![
+            text("panel", |r| &r.panel),
+            text("curve", |r| &r.curve),
+            Column::new(
+                "seeds".into(),
+                rows.iter().map(|r| r.value.seeds as u32).collect::<Vec<_>>(),
+            ),
+            number("final_mean", |v| v.mean),
+            number("final_min", |v| v.min),
+            number("final_max", |v| v.max),
+            number("final_ci_low", |v| v.ci_low),
+            number("final_ci_high", |v| v.ci_high),
+            number("final_iqm", |v| v.iqm),
+        ];
+        Ok(DataFrame::new(rows.len(), columns)?)
     }
+}
+
+/// `frame` as CSV text, floats to three decimals (labels with commas are quoted).
+fn csv_text(mut frame: DataFrame) -> Result<String> {
+    let mut out = Vec::new();
+    CsvWriter::new(&mut out)
+        .with_float_precision(Some(3))
+        .finish(&mut frame)?;
+    Ok(String::from_utf8(out)?)
 }
 
 fn references(level: Level) -> Vec<(String, f64)> {
@@ -312,6 +341,7 @@ fn panel(
         y_label: y_label.to_owned(),
         curves,
         references: refs,
+        marks: Vec::new(),
     }
 }
 
@@ -350,6 +380,8 @@ pub struct Loaded {
     /// Jobs of the sweep, and how many of them are done.
     pub jobs: usize,
     pub jobs_done: usize,
+    /// The sweep's resolved jobs (their stages and evaluation settings).
+    pub sweep: Sweep,
 }
 
 /// The tables of `sweep_file` under `profile`, from `source`.
@@ -368,6 +400,7 @@ pub fn load(sweep_file: &Path, source: &Source, profile: Option<&str>) -> Result
                 evaluations: collected.evaluations,
                 jobs: sweep.jobs.len(),
                 jobs_done: sweep.jobs.len() - collected.incomplete.len(),
+                sweep,
             }
         }
         Source::Shipped(dir) => {
@@ -377,6 +410,7 @@ pub fn load(sweep_file: &Path, source: &Source, profile: Option<&str>) -> Result
                 evaluations: shipped.evaluations,
                 jobs: sweep.jobs.len(),
                 jobs_done: shipped.jobs_done,
+                sweep,
             }
         }
     };
@@ -384,7 +418,7 @@ pub fn load(sweep_file: &Path, source: &Source, profile: Option<&str>) -> Result
         bail!(
             "{} (profile {}) has no results in {}; run:\n  obslearn sweep {}{profile_note}\nthen draw from your runs with --runs-dir runs",
             sweep_file.display(),
-            sweep.profile.as_deref().unwrap_or("none"),
+            loaded.sweep.profile.as_deref().unwrap_or("none"),
             source.describe(),
             sweep_file.display(),
         );
@@ -394,13 +428,16 @@ pub fn load(sweep_file: &Path, source: &Source, profile: Option<&str>) -> Result
             "note: {} of {} jobs of {} are not done; drawing what there is",
             loaded.jobs - loaded.jobs_done,
             loaded.jobs,
-            sweep.name
+            loaded.sweep.name
         );
     }
     Ok(loaded)
 }
 
 const FIGURE_1_LEVELS: [Level; 5] = [Level::L0, Level::L1, Level::L2, Level::L3, Level::Rooms9];
+
+/// The strip under figure 1's levels that holds the key to its colours.
+const KEY_HEIGHT: u32 = 36;
 
 fn draw_levels<DB: plotters::prelude::DrawingBackend>(
     root: plotters::prelude::DrawingArea<DB, plotters::coord::Shift>,
@@ -411,7 +448,10 @@ where
     use plotters::prelude::*;
     let e = |e| anyhow::anyhow!("drawing: {e:?}");
     root.fill(&WHITE).map_err(e)?;
-    for (area, level) in root.split_evenly((1, 5)).iter().zip(FIGURE_1_LEVELS) {
+    let height = root.dim_in_pixel().1;
+    let (levels, key) = root.split_vertically(height - KEY_HEIGHT);
+    draw_key(&key, (10, 10))?;
+    for (area, level) in levels.split_evenly((1, 5)).iter().zip(FIGURE_1_LEVELS) {
         let (title, body) = area.split_vertically(30);
         title
             .draw_text(
@@ -428,26 +468,38 @@ where
 fn figure_1(stem: &Path) -> Result<String> {
     use plotters::prelude::*;
     plot::use_bundled_font();
-    let size = (5 * 240, 270);
+    let size = (5 * 240, 270 + KEY_HEIGHT);
     draw_levels(BitMapBackend::new(&stem.with_extension("png"), size).into_drawing_area())?;
     draw_levels(SVGBackend::new(&stem.with_extension("svg"), size).into_drawing_area())?;
-    let levels = FIGURE_1_LEVELS;
-    let mut table = String::from("level,canvas,goal_sites,doors,oracle,blind_tour\n");
-    for level in levels {
-        let l = Layout::new(level);
-        let r = reference(level);
-        let _ = writeln!(
-            table,
-            "{level},{}x{},{},{},{:.3},{}",
-            l.height,
-            l.width,
-            l.goal_sites.len(),
-            l.doors.len(),
-            r.oracle,
-            r.blind_tour.map_or("".into(), |t| format!("{t:.3}"))
-        );
-    }
-    Ok(table)
+    let layouts = FIGURE_1_LEVELS.map(Layout::new);
+    let references = FIGURE_1_LEVELS.map(reference);
+    let count = |name: &str, value: fn(&Layout) -> usize| {
+        Column::new(
+            name.into(),
+            layouts.iter().map(|l| value(l) as u32).collect::<Vec<_>>(),
+        )
+    };
+    let columns = vec![
+        Column::new("level".into(), FIGURE_1_LEVELS.map(|l| l.to_string()).to_vec()),
+        Column::new(
+            "canvas".into(),
+            layouts
+                .iter()
+                .map(|l| format!("{}x{}", l.height, l.width))
+                .collect::<Vec<_>>(),
+        ),
+        count("goal_sites", |l| l.goal_sites.len()),
+        count("doors", |l| l.doors.len()),
+        Column::new(
+            "oracle".into(),
+            references.iter().map(|r| r.oracle).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "blind_tour".into(),
+            references.iter().map(|r| r.blind_tour).collect::<Vec<_>>(),
+        ),
+    ];
+    csv_text(DataFrame::new(FIGURE_1_LEVELS.len(), columns)?)
 }
 
 /// Episode curves from the curves table: `curve` names the curve of a row, `panel_of` its
@@ -523,26 +575,33 @@ fn behaviour_panels(v: &DataFrame, table: &mut Table) -> Result<Vec<BarPanel>> {
         // Variants in the paper's order, the teacher shown before masked.
         let mut keys: Vec<&(String, String)> = last.keys().collect();
         keys.sort_by_key(|(c, s)| (c.parse::<Channels>().map_or(9, |c| c as usize), s != "true"));
-        let bars = keys
-            .into_iter()
-            .map(|key| {
-                let value = FinalValue::of(last[key].values().map(|&(_, y)| y).collect());
-                let label = format!("{} {}", key.0, if key.1 == "true" { "shown" } else { "masked" });
-                table.row(title, &label, &value, Vec::new());
-                let (color, _) = variant_style(&key.0);
-                Bar {
-                    label,
-                    color: if key.1 == "true" { color } else { RED },
-                    mean: value.mean,
-                    low: value.ci_low,
-                    high: value.ci_high,
-                }
-            })
-            .collect();
+        let mut groups: Vec<BarGroup> = Vec::new();
+        for key in keys {
+            let value = FinalValue::of(last[key].values().map(|&(_, y)| y).collect());
+            let shown = key.1 == "true";
+            let label = format!("{} {}", key.0, if shown { "shown" } else { "masked" });
+            table.row(title, &label, &value, Vec::new());
+            let (color, _) = variant_style(&key.0);
+            let bar = Bar {
+                label: if shown { "shown" } else { "masked" }.into(),
+                color: if shown { color } else { tint(color) },
+                mean: value.mean,
+                low: value.ci_low,
+                high: value.ci_high,
+            };
+            match groups.last_mut() {
+                Some(group) if group.label == key.0 => group.bars.push(bar),
+                _ => groups.push(BarGroup {
+                    label: key.0.clone(),
+                    bars: vec![bar],
+                }),
+            }
+        }
         panels.push(BarPanel {
             title: title.to_owned(),
             y_label: "fraction".into(),
-            bars,
+            groups,
+            references: Vec::new(),
         });
     }
     Ok(panels)
@@ -567,7 +626,7 @@ pub fn draw_figure(
     let csv = if figure == "1" {
         figure_1(&stem)?
     } else {
-        figure_table(figure, sweep_file, source, profile, Some(&stem))?.to_csv()
+        csv_text(figure_table(figure, sweep_file, source, profile, Some(&stem))?.to_frame()?)?
     };
     std::fs::write(stem.with_extension("csv"), csv)?;
     Ok(["png", "svg", "csv"]
@@ -757,32 +816,55 @@ pub fn figure_table(
                     sweep_file.unwrap().display()
                 );
             }
-            let bars: Vec<Bar> = groups
-                .iter()
-                .map(|((c, s), per_seed)| {
-                    let value = FinalValue::of(per_seed.values().copied().collect());
-                    let (mean, low, high) = (value.mean, value.ci_low, value.ci_high);
-                    let label = format!("{c} teacher {}", if s == "true" { "shown" } else { "hidden" });
-                    table.row("rooms9", &label, &value, Vec::new());
-                    Bar {
-                        label,
-                        color: if s == "true" { GREEN } else { RED },
-                        mean,
-                        low,
-                        high,
-                    }
-                })
-                .collect();
-            let caption = "Zero-shot transfer to rooms9 (no learning): success rate over evaluation episodes; bar: mean over seeds, whisker: 95% bootstrap interval over seeds.";
+            // Variants in the paper's order, the teacher shown before hidden.
+            let mut bar_groups: Vec<BarGroup> = Vec::new();
+            let mut keys: Vec<&(String, String)> = groups.keys().collect();
+            keys.sort_by_key(|(c, s)| (c.parse::<Channels>().map_or(9, |c| c as usize), s != "true"));
+            for key in keys {
+                let value = FinalValue::of(groups[key].values().copied().collect());
+                let shown = key.1 == "true";
+                let condition = if shown { "shown" } else { "hidden" };
+                table.row(
+                    "rooms9",
+                    &format!("{} teacher {condition}", key.0),
+                    &value,
+                    Vec::new(),
+                );
+                let bar = Bar {
+                    label: format!("teacher {condition}"),
+                    color: if shown { GREEN } else { RED },
+                    mean: value.mean,
+                    low: value.ci_low,
+                    high: value.ci_high,
+                };
+                match bar_groups.last_mut() {
+                    Some(group) if group.label == key.0 => group.bars.push(bar),
+                    _ => bar_groups.push(BarGroup {
+                        label: key.0.clone(),
+                        bars: vec![bar],
+                    }),
+                }
+            }
+            let chance = crate::world::reference::random_policy_success(Level::Rooms9, CHANCE_EPISODES);
+            let seeds_per_bar = groups.values().map(BTreeMap::len).max().unwrap_or(0);
+            let episodes = data
+                .sweep
+                .jobs
+                .first()
+                .map_or(0, |job| job.config.evaluation.episodes);
+            let caption = format!(
+                "Zero-shot transfer to rooms9 (no learning): success rate; bar: mean over {seeds_per_bar} seeds of each seed's rate over {episodes} evaluation episodes, whisker: 95% bootstrap interval over seeds; dashed: the uniform random policy ({CHANCE_EPISODES} episodes)."
+            );
             if let Some(stem) = stem {
                 let panel = BarPanel {
                     title: "Transfer to rooms9".into(),
                     y_label: "success rate".into(),
-                    bars,
+                    groups: bar_groups,
+                    references: vec![("random policy".into(), chance)],
                 };
                 save(
                     stem,
-                    caption,
+                    &caption,
                     &Content::Bars(std::slice::from_ref(&panel)),
                     PANEL_SIZE,
                 )?;
@@ -849,12 +931,20 @@ pub fn figure_table(
                     table.row(MASKING_BEFORE, label, &FinalValue::of(per_seed), Vec::new());
                 }
             }
-            // x within the masking stage (from its first evaluation), so that the final value,
-            // the last 10% of x, is the stage's end and not the last half of the whole job.
-            let stage_start = (0..v.height())
-                .filter(|&i| stages[i] == last)
-                .map(|i| xs[i])
-                .fold(f64::INFINITY, f64::min);
+            // x: steps into the masking stage, which starts where each seed's stage before
+            // ended (its last evaluation), so that the final value, the last 10% of x, is the
+            // stage's end and the marks fall where the masking probability changes.
+            let mut stage_start: BTreeMap<&str, f64> = before_final
+                .iter()
+                .map(|((_, seed), &(x, _))| (*seed, x))
+                .collect();
+            for i in (0..v.height()).filter(|&i| stages[i] == last) {
+                // Without a stage before, from the stage's first evaluation.
+                let start = stage_start.entry(seeds[i].as_str()).or_insert(f64::INFINITY);
+                if before_final.is_empty() {
+                    *start = start.min(xs[i]);
+                }
+            }
             let mut samples = Samples::default();
             for i in 0..v.height() {
                 if stages[i] == last {
@@ -865,21 +955,39 @@ pub fn figure_table(
                             "teacher masked"
                         },
                         &seeds[i],
-                        (xs[i] - stage_start, success[i], 1.0),
+                        (xs[i] - stage_start[seeds[i].as_str()], success[i], 1.0),
                     );
                 }
             }
             let style = |label: &str| (if label.contains("shown") { GREEN } else { RED }, true);
-            let p = panel(
+            let before_references = ["teacher shown", "teacher masked"]
+                .into_iter()
+                .filter_map(|label| {
+                    let row = table.get(MASKING_BEFORE, label)?;
+                    Some((format!("before masking, {}", &label[8..]), row.value.mean))
+                })
+                .collect();
+            let mut p = panel(
                 MASKING_STAGE.into(),
-                "steps into the masking stage (from its first evaluation)",
+                "steps into the masking stage",
                 "success rate",
                 &samples,
-                vec![],
+                before_references,
                 &style,
                 &mut table,
             );
-            let caption = "Teacher-masking curriculum: evaluation success with the teacher shown and masked during the masking stage; line: mean over seeds; band: 95% bootstrap interval over seeds.";
+            if let Some(stage) = data
+                .sweep
+                .jobs
+                .first()
+                .and_then(|job| job.config.curriculum.last())
+            {
+                let quarter = stage.steps as f64 / stage.masking.len().max(1) as f64;
+                p.marks = (stage.masking.iter().enumerate())
+                    .map(|(i, probability)| (i as f64 * quarter, format!("p = {probability}")))
+                    .collect();
+            }
+            let caption = "Teacher-masking curriculum: evaluation success with the teacher shown and masked during the masking stage, whose masking probability p changes at each dotted line; dashed: the same two evaluations at the end of the stage before; line: mean over seeds; band: 95% bootstrap interval over seeds.";
             if let Some(stem) = stem {
                 save(
                     stem,

@@ -26,10 +26,14 @@ pub struct Panel {
     pub curves: Vec<Curve>,
     /// Labelled horizontal lines (oracle, blind tour).
     pub references: Vec<(String, f64)>,
+    /// Labelled vertical lines (x, label), e.g. where the masking probability changes; each
+    /// label is written at the top, right of its line.
+    pub marks: Vec<(f64, String)>,
 }
 
-/// A group of bars with error whiskers.
+/// One bar with its error whisker.
 pub struct Bar {
+    /// Written under the bar, above its group's label.
     pub label: String,
     pub color: RGBColor,
     pub mean: f64,
@@ -59,6 +63,21 @@ fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
 
 /// Width of the legend beside each curve panel, outside the plot area.
 const LEGEND_WIDTH: u32 = 150;
+
+/// The bottom of a panel's y axis: 0 for steps to goal; for rates (an axis up to about 1),
+/// just under the lowest band or reference line, so that rates near 1 are not flattened.
+fn y_bottom(panel: &Panel, y_max: f64) -> f64 {
+    if y_max > 2.0 {
+        return 0.0;
+    }
+    let lowest = panel
+        .curves
+        .iter()
+        .flat_map(|c| c.points.iter().map(|p| p.2))
+        .chain(panel.references.iter().map(|r| r.1))
+        .fold(1.0, f64::min);
+    ((lowest - 0.05) * 10.0).floor().max(0.0) / 10.0
+}
 
 /// The top of a panel's y axis: its highest band or reference line, with headroom.
 fn y_top(panel: &Panel) -> f64 {
@@ -92,8 +111,12 @@ pub fn panels_size(n: usize) -> (u32, u32) {
 }
 
 /// One curve panel: the plot, its reference lines labelled on the plot itself, and the legend
-/// to its right. `y_max` is shared by the panels of a figure, so they compare at a glance.
-fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &Panel, y_max: f64) -> Result<()> {
+/// to its right. The y range is shared by the panels of a figure, so they compare at a glance.
+fn draw_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    panel: &Panel,
+    (y_min, y_max): (f64, f64),
+) -> Result<()> {
     let (plot_area, legend_area) =
         area.split_horizontally(area.dim_in_pixel().0.saturating_sub(LEGEND_WIDTH));
     let xs = || panel.curves.iter().flat_map(|c| c.points.iter().map(|p| p.0));
@@ -110,7 +133,7 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &Panel, 
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(55)
-        .build_cartesian_2d(x_min..x_max, 0.0..y_max)
+        .build_cartesian_2d(x_min..x_max, y_min..y_max)
         .map_err(err)?;
     chart
         .configure_mesh()
@@ -127,12 +150,10 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &Panel, 
             x => format!("{x:.0}"),
         })
         // Steps to goal are whole steps; rates keep a decimal.
-        .y_label_formatter(&|y: &f64| {
-            if y_max > 2.0 {
-                format!("{y:.0}")
-            } else {
-                format!("{y:.1}")
-            }
+        .y_label_formatter(&|y: &f64| match y_max - y_min {
+            range if range > 2.0 => format!("{y:.0}"),
+            range if range > 0.5 => format!("{y:.1}"),
+            _ => format!("{y:.2}"),
         })
         .label_style(("sans-serif", 13))
         .draw()
@@ -150,30 +171,71 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &Panel, 
             ))
             .map_err(err)?;
     }
-    let grey = RGBColor(90, 90, 90);
+    draw_references(&mut chart, &panel.references, (x_min, x_max), y_max)?;
+    let mark_style = TextStyle::from(("sans-serif", 12).into_font())
+        .color(&GREY)
+        .pos(Pos::new(HPos::Left, VPos::Top));
+    for (x, label) in &panel.marks {
+        chart
+            .draw_series(DashedLineSeries::new(
+                vec![(*x, y_min), (*x, y_max)],
+                2,
+                4,
+                GREY.stroke_width(1),
+            ))
+            .map_err(err)?;
+        chart
+            .draw_series(std::iter::once(Text::new(
+                label.clone(),
+                (*x + 0.01 * (x_max - x_min), y_max - 0.015 * (y_max - y_min)),
+                mark_style.clone(),
+            )))
+            .map_err(err)?;
+    }
+    draw_legend(&legend_area, &panel.curves)
+}
+
+const GREY: RGBColor = RGBColor(90, 90, 90);
+
+/// Horizontal reference lines across `x`, each labelled at its right end with its value.
+/// Distinct dashes: short for the first (the oracle), long for the next (the blind tour).
+fn draw_references<DB: DrawingBackend>(
+    chart: &mut ChartContext<
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+    references: &[(String, f64)],
+    (x_min, x_max): (f64, f64),
+    y_max: f64,
+) -> Result<()> {
     let label_style = TextStyle::from(("sans-serif", 12).into_font())
-        .color(&grey)
+        .color(&GREY)
         .pos(Pos::new(HPos::Right, VPos::Bottom));
-    // Distinct dashes: short for the oracle, long for the blind tour.
-    for (i, (label, y)) in panel.references.iter().enumerate() {
+    for (i, (label, y)) in references.iter().enumerate() {
         let (dash, gap) = if i == 0 { (3, 3) } else { (10, 5) };
         chart
             .draw_series(DashedLineSeries::new(
                 vec![(x_min, *y), (x_max, *y)],
                 dash,
                 gap,
-                grey.stroke_width(1),
+                GREY.stroke_width(1),
             ))
             .map_err(err)?;
+        // Steps to goal to a decimal; rates (an axis up to about 1) to two.
+        let value = if y_max > 2.0 {
+            format!("{y:.1}")
+        } else {
+            format!("{y:.2}")
+        };
         chart
             .draw_series(std::iter::once(Text::new(
-                format!("{label} {y:.1}"),
+                format!("{label} {value}"),
                 (x_max - 0.01 * (x_max - x_min), *y),
                 label_style.clone(),
             )))
             .map_err(err)?;
     }
-    draw_legend(&legend_area, &panel.curves)
+    Ok(())
 }
 
 /// The curves' key, one line per curve, beside the plot.
@@ -188,60 +250,91 @@ fn draw_legend<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, curves: &[Curv
     Ok(())
 }
 
-fn draw_bars<DB: DrawingBackend>(
-    area: &DrawingArea<DB, Shift>,
-    title: &str,
-    y_label: &str,
-    bars: &[Bar],
-) -> Result<()> {
-    let n = bars.len().max(1);
+/// A bar chart of groups of bars, each group labelled under its bars' own labels, with
+/// labelled reference lines. Fractions: the y axis runs from 0 to 1.
+fn draw_bars<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &BarPanel) -> Result<()> {
+    let n = panel.groups.len().max(1);
+    let y_max = 1.05;
     let mut chart = ChartBuilder::on(area)
-        .caption(title, ("sans-serif", 20))
+        .caption(&panel.title, ("sans-serif", 20))
         .margin(12)
-        .x_label_area_size(70)
+        .x_label_area_size(46)
         .y_label_area_size(55)
-        .build_cartesian_2d(0.0..n as f64, 0.0..1.05)
+        .build_cartesian_2d(0.0..n as f64, 0.0..y_max)
         .map_err(err)?;
-    let labels: Vec<String> = bars.iter().map(|b| b.label.clone()).collect();
     chart
         .configure_mesh()
         .disable_x_mesh()
-        .x_labels(n * 2 + 1)
-        .x_label_formatter(&|x| {
-            let i = (x - 0.5).round();
-            if (x - 0.5 - i).abs() < 1e-6 && i >= 0.0 {
-                labels.get(i as usize).cloned().unwrap_or_default()
-            } else {
-                String::new()
-            }
-        })
-        .y_desc(y_label)
-        .label_style(("sans-serif", 12))
+        .disable_x_axis()
+        .light_line_style(TRANSPARENT)
+        .bold_line_style(BLACK.mix(0.1))
+        .y_desc(&panel.y_label)
+        .y_label_formatter(&|y: &f64| format!("{y:.1}"))
+        .label_style(("sans-serif", 13))
         .draw()
         .map_err(err)?;
-    for (i, bar) in bars.iter().enumerate() {
-        let x = i as f64;
-        chart
-            .draw_series(std::iter::once(Rectangle::new(
-                [(x + 0.15, 0.0), (x + 0.85, bar.mean)],
-                bar.color.filled(),
-            )))
+    let centred =
+        |size| TextStyle::from(("sans-serif", size).into_font()).pos(Pos::new(HPos::Center, VPos::Top));
+    let value_style = TextStyle::from(("sans-serif", 11).into_font())
+        .color(&GREY)
+        .pos(Pos::new(HPos::Center, VPos::Bottom));
+    let plot = chart.plotting_area().clone();
+    for (g, group) in panel.groups.iter().enumerate() {
+        let width = 0.8 / group.bars.len().max(1) as f64;
+        for (b, bar) in group.bars.iter().enumerate() {
+            let x = g as f64 + 0.1 + width * b as f64;
+            let centre = x + width / 2.0;
+            chart
+                .draw_series(std::iter::once(Rectangle::new(
+                    [(x + 0.06 * width, 0.0), (x + 0.94 * width, bar.mean)],
+                    bar.color.filled(),
+                )))
+                .map_err(err)?;
+            chart
+                .draw_series(std::iter::once(PathElement::new(
+                    vec![(centre, bar.low), (centre, bar.high)],
+                    BLACK.stroke_width(2),
+                )))
+                .map_err(err)?;
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    format!("{:.2}", bar.mean),
+                    (centre, bar.high.max(bar.mean) + 0.01),
+                    value_style.clone(),
+                )))
+                .map_err(err)?;
+            let (px, py) = plot.map_coordinate(&(centre, 0.0));
+            area.draw_text(
+                &bar.label,
+                &centred(12),
+                (px - area.get_base_pixel().0, py - area.get_base_pixel().1 + 4),
+            )
             .map_err(err)?;
-        chart
-            .draw_series(std::iter::once(PathElement::new(
-                vec![(x + 0.5, bar.low), (x + 0.5, bar.high)],
-                BLACK.stroke_width(2),
-            )))
-            .map_err(err)?;
+        }
+        let (px, py) = plot.map_coordinate(&(g as f64 + 0.5, 0.0));
+        area.draw_text(
+            &group.label,
+            &centred(15),
+            (px - area.get_base_pixel().0, py - area.get_base_pixel().1 + 22),
+        )
+        .map_err(err)?;
     }
-    Ok(())
+    draw_references(&mut chart, &panel.references, (0.0, n as f64), y_max)
 }
 
-/// One bar chart: bars of fractions (0 to 1) with whiskers.
+/// Bars side by side under one label (a variant).
+pub struct BarGroup {
+    pub label: String,
+    pub bars: Vec<Bar>,
+}
+
+/// One bar chart: groups of bars of fractions (0 to 1) with whiskers.
 pub struct BarPanel {
     pub title: String,
     pub y_label: String,
-    pub bars: Vec<Bar>,
+    pub groups: Vec<BarGroup>,
+    /// Labelled horizontal lines (a chance level).
+    pub references: Vec<(String, f64)>,
 }
 
 /// What a figure holds: curve panels side by side, or bar charts side by side.
@@ -270,9 +363,14 @@ fn draw_content<DB: DrawingBackend>(
     }
     match content {
         Content::Panels(panels) => {
-            let y_max = panels.iter().map(y_top).fold(1.0, f64::max);
+            let mut y_max = panels.iter().map(y_top).fold(1.0, f64::max);
+            let y_min = panels.iter().map(|p| y_bottom(p, y_max)).fold(y_max, f64::min);
+            if y_max <= 1.08 {
+                // Rates: up to 1, with room above for the marks' labels.
+                y_max = 1.0 + 0.12 * (1.0 - y_min);
+            }
             for (area, panel) in body.split_evenly(grid(panels.len())).iter().zip(panels.iter()) {
-                draw_panel(area, panel, y_max)?;
+                draw_panel(area, panel, (y_min, y_max))?;
             }
         }
         Content::Bars(panels) => {
@@ -281,7 +379,7 @@ fn draw_content<DB: DrawingBackend>(
                 .iter()
                 .zip(panels.iter())
             {
-                draw_bars(area, &panel.title, &panel.y_label, &panel.bars)?;
+                draw_bars(area, panel)?;
             }
         }
     }

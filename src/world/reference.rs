@@ -1,7 +1,11 @@
 //! Reference steps-to-goal for each level: the oracle that sees the goal, and the best blind
-//! tour with perfect memory. Exact for the spec's spawn and goal distributions.
+//! tour with perfect memory. Exact for the spec's spawn and goal distributions. Also the
+//! chance level of a success rate: the uniform random policy's, by simulation.
 
-use super::layout::{Layout, Level};
+use super::batch::BatchEnv;
+use super::config::{Channels, View, WorldConfig};
+use super::layout::{ACTIONS, Layout, Level};
+use super::rng::Rng;
 
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct Reference {
@@ -23,6 +27,25 @@ pub fn reference(level: Level) -> Reference {
         oracle: oracle(&layout),
         blind_tour: blind_tour(&layout),
     }
+}
+
+/// The success rate of the uniform random policy within `level`'s step limit, over `episodes`
+/// simulated episodes from a fixed seed: the chance level of a success-rate figure.
+pub fn random_policy_success(level: Level, episodes: usize) -> f64 {
+    const ENVS: usize = 64;
+    let mut batch = BatchEnv::new(WorldConfig::new(level, View::Local, Channels::LA), ENVS, 0);
+    let mut rng = Rng::derive(0, "random policy", 0);
+    let mut actions = [0; ENVS];
+    let (mut ended, mut successes) = (0, 0);
+    while ended < episodes {
+        actions.iter_mut().for_each(|a| *a = rng.below(ACTIONS));
+        batch.step(&actions);
+        for episode in batch.finished().iter().take(episodes - ended) {
+            ended += 1;
+            successes += usize::from(episode.success);
+        }
+    }
+    successes as f64 / episodes as f64
 }
 
 /// Sites the goal can be drawn from when the learner spawns on `spawn`.
