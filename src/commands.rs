@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use anyhow::Result;
+use anyhow::{Result, bail};
 
 use crate::world::observation::ObservationWriter;
 use crate::world::reference::reference;
@@ -86,11 +86,26 @@ pub struct TrainSummary {
     pub episodes: usize,
 }
 
+/// The bounds a sweep's experiment is held to, for `train`'s flags: a message names the flag
+/// (`learner.network.hidden` is `--hidden`).
+fn validate_train(args: &TrainArgs) -> Result<()> {
+    let max_steps = crate::sweep::experiment::MAX_STAGE_STEPS;
+    if !(1..=max_steps).contains(&args.steps) {
+        bail!("--steps: {} is outside 1..={max_steps}", args.steps);
+    }
+    args.learner.validate().map_err(|message| {
+        let (key, why) = message.split_once(':').unwrap_or(("", &message));
+        let flag = key.rsplit('.').next().unwrap_or(key).replace('_', "-");
+        anyhow::anyhow!("--{flag}:{why}")
+    })
+}
+
 /// Trains one learner on one level and reports progress; the library side of `obslearn train`.
 pub fn train(args: &TrainArgs, show_progress: bool) -> Result<TrainSummary> {
     use crate::learner::trainer::RecentEpisodes;
     use crate::learner::{Agent, StageSpec, backend, train_stage};
 
+    validate_train(args)?;
     backend::set_threads(args.threads)?;
     let device = backend::device(args.backend)?;
     let obs_shape = BatchEnv::new(args.world.clone(), 1, 0).obs_shape();

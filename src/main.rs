@@ -255,19 +255,19 @@ enum BenchCommand {
     /// Training steps per second, acting and learning included (FF and LSTM, global and local).
     Train {
         /// CPU threads of each job's backend.
-        #[arg(long, default_value_t = 2)]
+        #[arg(long, default_value_t = 2, value_parser = at_least_one)]
         threads: usize,
-        #[arg(long, default_value_t = 3)]
+        #[arg(long, default_value_t = 3, value_parser = at_least_one)]
         runs: usize,
         /// Environment steps per run.
-        #[arg(long, default_value_t = 25_600)]
+        #[arg(long, default_value_t = 25_600, value_parser = clap::value_parser!(u64).range(1..))]
         steps: u64,
         /// Environments stepped together (A2C's batch; one update per `t_max` steps of all of them).
-        #[arg(long, default_value_t = LearnerConfig::default().num_envs)]
+        #[arg(long, default_value_t = LearnerConfig::default().num_envs, value_parser = at_least_one)]
         num_envs: usize,
         /// Run this many benchmark processes at once and add up their figures: the throughput of
         /// a sweep running that many jobs (e.g. `--jobs 2 --threads 1` on a 2-core machine).
-        #[arg(long, default_value_t = 1)]
+        #[arg(long, default_value_t = 1, value_parser = at_least_one)]
         jobs: usize,
         /// Also run the PyTorch baseline (benches/pytorch_baseline.py, needs `pip install torch`)
         /// with the same shapes, jobs and threads, and print the ratio.
@@ -283,16 +283,25 @@ enum BenchCommand {
     /// The network's two convolutions (global level 1 shapes) as burn's `Conv2d` and as the
     /// model's gather-and-matmul `Conv3x3`, forward and forward+backward, one thread.
     Conv {
-        #[arg(long, default_value_t = 15)]
+        #[arg(long, default_value_t = 15, value_parser = at_least_one)]
         runs: usize,
     },
     /// Environment steps per second, observations included, one thread.
     World {
-        #[arg(long, default_value_t = 64)]
+        #[arg(long, default_value_t = 64, value_parser = at_least_one)]
         batch: usize,
-        #[arg(long, default_value_t = 7)]
+        #[arg(long, default_value_t = 7, value_parser = at_least_one)]
         runs: usize,
     },
+}
+
+/// A count for a flag that must be at least 1 (clap names the flag when this refuses).
+fn at_least_one(text: &str) -> Result<usize, String> {
+    match text.parse::<usize>() {
+        Ok(0) => Err("must be at least 1".into()),
+        Ok(n) => Ok(n),
+        Err(e) => Err(e.to_string()),
+    }
 }
 
 fn main() -> ExitCode {
@@ -477,7 +486,7 @@ fn main() -> ExitCode {
             runs,
             steps,
             num_envs,
-            jobs: jobs.max(1),
+            jobs,
             pytorch: vs_pytorch.then_some(python),
             json,
         }),

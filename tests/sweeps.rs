@@ -160,13 +160,59 @@ fn bad_input_names_file_line_and_key() {
         ("beta", "-5"),
         ("rmsprop_epsilon", "-1"),
         ("value_loss_coef", ".nan"),
+        ("learning_rate", ".inf"),
+        ("num_envs", "1000000000000"),
+        ("memory", "100000000000"),
+        ("t_max", "0"),
+        ("network.hidden", "0"),
+        ("network.conv1_channels", "0"),
+        ("network.conv2_stride", "0"),
+        ("network.hidden", "4000000000"),
     ] {
-        let experiment = format!("{GOOD_EXPERIMENT}learner: {{ {key}: {value} }}\n");
+        let setting = match key.split_once('.') {
+            Some((outer, inner)) => format!("{{ {outer}: {{ {inner}: {value} }} }}"),
+            None => format!("{{ {key}: {value} }}"),
+        };
+        let experiment = format!("{GOOD_EXPERIMENT}learner: {setting}\n");
         let e = load_error(&dir, &experiment, two_channels);
         assert!(
             e.contains(&format!("learner.{key}")) && e.contains("exp.yaml"),
             "{key}: {e}"
         );
+    }
+    for (setting, key) in [
+        ("local_radius: 100000000", "local_radius"),
+        ("recorded_episodes: 1000000000000", "recorded_episodes"),
+        ("threads: 0", "threads"),
+        ("evaluation: { every: 100, episodes: 0 }", "evaluation.episodes"),
+    ] {
+        let e = load_error(&dir, &format!("{GOOD_EXPERIMENT}{setting}\n"), two_channels);
+        assert!(e.contains(key) && e.contains("exp.yaml"), "{key}: {e}");
+    }
+    let huge = "view: global\nchannels: LAT\ncurriculum:\n  - { level: 1, steps: 18446744073709551615 }\n";
+    let e = load_error(&dir, huge, two_channels);
+    assert!(e.contains("curriculum[0].steps"), "{e}");
+    // `train` holds its flags to the same bounds, naming the flag, before anything runs.
+    for (flag, value) in [
+        ("--num-envs", "0"),
+        ("--hidden", "0"),
+        ("--conv2-stride", "0"),
+        ("--learning-rate", "0"),
+        ("--steps", "0"),
+    ] {
+        let out = obslearn(&["train", flag, value]);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            out.status.code() == Some(1) && stderr.contains(flag),
+            "{flag} {value}: {stderr}"
+        );
+    }
+    for args in [
+        ["bench", "world", "--batch", "0"],
+        ["bench", "conv", "--runs", "0"],
+    ] {
+        let out = obslearn(&args);
+        assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains(args[2]));
     }
     for scale in ["0", "-2"] {
         let sweep = format!("{two_channels}default_profile: p\nprofiles:\n  p: {{ steps_scale: {scale} }}\n");

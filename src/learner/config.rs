@@ -63,6 +63,88 @@ impl Default for LearnerConfig {
     }
 }
 
+/// Largest sizes accepted: far beyond any sensible run, small enough that a typo (`1e11`) is
+/// refused with its key instead of aborting every job on an allocation.
+const MAX_ENVS: usize = 4096;
+const MAX_WORKERS: usize = 256;
+const MAX_T_MAX: usize = 10_000;
+const MAX_WIDTH: usize = 65_536;
+const MAX_CHANNELS: usize = 1024;
+const MAX_STRIDE: usize = 4;
+
+impl LearnerConfig {
+    /// Checks every key against its bounds; the message names the key (`learner.` prefixed).
+    pub fn validate(&self) -> Result<(), String> {
+        let n = &self.network;
+        // (key, value, lowest, highest)
+        let sizes = [
+            ("num_envs", self.num_envs, 1, MAX_ENVS),
+            ("workers", self.workers, 1, MAX_WORKERS),
+            ("t_max", self.t_max, 1, MAX_T_MAX),
+            ("memory", self.memory, 0, MAX_WIDTH),
+            ("network.conv1_channels", n.conv1_channels, 1, MAX_CHANNELS),
+            ("network.conv2_channels", n.conv2_channels, 1, MAX_CHANNELS),
+            ("network.conv2_stride", n.conv2_stride, 1, MAX_STRIDE),
+            ("network.hidden", n.hidden, 1, MAX_WIDTH),
+        ];
+        if let Some((key, value, low, high)) = sizes.iter().find(|s| !(s.2..=s.3).contains(&s.1)) {
+            return Err(format!("learner.{key}: {value} is outside {low}..={high}"));
+        }
+        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
+            return Err(format!(
+                "learner.learning_rate: {} must be positive and finite",
+                self.learning_rate
+            ));
+        }
+        // Each bound keeps the update what it claims to be: a negative clip turns descent into
+        // ascent, gamma above 1 grows returns without bound, a negative beta rewards certainty.
+        let finite = |x: f32| x.is_finite();
+        let bounds: [(&str, f32, bool, &str); 6] = [
+            (
+                "max_grad_norm",
+                self.max_grad_norm,
+                self.max_grad_norm > 0.0 && finite(self.max_grad_norm),
+                "must be positive and finite",
+            ),
+            (
+                "gamma",
+                self.gamma,
+                self.gamma > 0.0 && self.gamma <= 1.0,
+                "must be in (0, 1]",
+            ),
+            (
+                "beta",
+                self.beta,
+                self.beta >= 0.0 && finite(self.beta),
+                "must be at least 0 and finite",
+            ),
+            (
+                "value_loss_coef",
+                self.value_loss_coef,
+                self.value_loss_coef > 0.0 && finite(self.value_loss_coef),
+                "must be positive and finite",
+            ),
+            (
+                "rmsprop_alpha",
+                self.rmsprop_alpha,
+                self.rmsprop_alpha > 0.0 && self.rmsprop_alpha < 1.0,
+                "must be in (0, 1)",
+            ),
+            (
+                "rmsprop_epsilon",
+                self.rmsprop_epsilon,
+                self.rmsprop_epsilon > 0.0 && finite(self.rmsprop_epsilon),
+                "must be positive and finite",
+            ),
+        ];
+        // A NaN fails every comparison, so it fails its bound too.
+        match bounds.iter().find(|b| !b.2) {
+            Some((key, value, _, why)) => Err(format!("learner.{key}: {value} {why}")),
+            None => Ok(()),
+        }
+    }
+}
+
 /// Layer sizes, the same for every observation variant so curves compare.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

@@ -97,6 +97,11 @@ fn yes() -> bool {
     true
 }
 
+/// A stage's steps at most: ten thousand times the paper's million, and a sum over any
+/// curriculum that cannot overflow.
+pub const MAX_STAGE_STEPS: u64 = 10_000_000_000;
+const MAX_STEP_LIMIT: u32 = 1_000_000;
+
 impl Experiment {
     pub fn world(&self, stage: &Stage) -> WorldConfig {
         let mut world = WorldConfig::new(stage.level, self.view, self.channels);
@@ -116,8 +121,22 @@ impl Experiment {
         if self.curriculum.is_empty() {
             return Err("curriculum: needs at least one stage".into());
         }
-        if self.threads == 0 {
-            return Err("threads: must be at least 1".into());
+        // (key, value, lowest, highest): far beyond any sensible run, so that a typo is refused
+        // with its key instead of aborting or never ending every job.
+        let sizes = [
+            ("threads", self.threads as u64, 1, 1024),
+            ("local_radius", self.local_radius as u64, 1, 50),
+            ("recorded_episodes", self.recorded_episodes as u64, 0, 10_000),
+            (
+                "evaluation.episodes",
+                self.evaluation.episodes as u64,
+                1,
+                1_000_000,
+            ),
+            ("evaluation.every", self.evaluation.every, 1, MAX_STAGE_STEPS),
+        ];
+        if let Some((key, value, low, high)) = sizes.iter().find(|s| !(s.2..=s.3).contains(&s.1)) {
+            return Err(format!("{key}: {value} is outside {low}..={high}"));
         }
         if !(0.0..=1.0).contains(&self.teacher.noise) {
             return Err(format!(
@@ -125,58 +144,7 @@ impl Experiment {
                 self.teacher.noise
             ));
         }
-        let l = &self.learner;
-        if l.num_envs == 0 || l.t_max == 0 || l.workers == 0 {
-            return Err("learner: num_envs, t_max and workers must be at least 1".into());
-        }
-        if l.learning_rate.is_nan() || l.learning_rate <= 0.0 {
-            return Err(format!(
-                "learner.learning_rate: {} must be positive",
-                l.learning_rate
-            ));
-        }
-        // Each bound keeps the update what it claims to be: a negative clip turns descent into
-        // ascent, gamma above 1 grows returns without bound, a negative beta rewards certainty.
-        let bounds: [(&str, f32, bool, &str); 6] = [
-            (
-                "max_grad_norm",
-                l.max_grad_norm,
-                l.max_grad_norm > 0.0,
-                "must be positive",
-            ),
-            (
-                "gamma",
-                l.gamma,
-                l.gamma > 0.0 && l.gamma <= 1.0,
-                "must be in (0, 1]",
-            ),
-            ("beta", l.beta, l.beta >= 0.0, "must be at least 0"),
-            (
-                "value_loss_coef",
-                l.value_loss_coef,
-                l.value_loss_coef > 0.0,
-                "must be positive",
-            ),
-            (
-                "rmsprop_alpha",
-                l.rmsprop_alpha,
-                l.rmsprop_alpha > 0.0 && l.rmsprop_alpha < 1.0,
-                "must be in (0, 1)",
-            ),
-            (
-                "rmsprop_epsilon",
-                l.rmsprop_epsilon,
-                l.rmsprop_epsilon > 0.0,
-                "must be positive",
-            ),
-        ];
-        // A NaN fails every comparison, so it fails its bound too.
-        if let Some((key, value, _, why)) = bounds.iter().find(|b| !b.2) {
-            return Err(format!("learner.{key}: {value} {why}"));
-        }
-        if self.evaluation.episodes == 0 || self.evaluation.every == 0 {
-            return Err("evaluation: every and episodes must be at least 1".into());
-        }
+        self.learner.validate()?;
         let mut shape = None;
         for (i, stage) in self.curriculum.iter().enumerate() {
             if stage.learn && stage.steps == 0 {
@@ -193,8 +161,16 @@ impl Experiment {
                         .into(),
                 );
             }
-            if stage.step_limit == Some(0) {
-                return Err(format!("curriculum[{i}].step_limit: must be at least 1"));
+            if stage.steps > MAX_STAGE_STEPS {
+                return Err(format!(
+                    "curriculum[{i}].steps: {} is more than {MAX_STAGE_STEPS}",
+                    stage.steps
+                ));
+            }
+            if let Some(limit) = stage.step_limit.filter(|l| !(1..=MAX_STEP_LIMIT).contains(l)) {
+                return Err(format!(
+                    "curriculum[{i}].step_limit: {limit} is outside 1..={MAX_STEP_LIMIT}"
+                ));
             }
             let world = self.world(stage);
             let this = crate::world::observation::shape(&world, &crate::world::Layout::new(stage.level));
