@@ -285,10 +285,10 @@ pub fn run_sweep(sweep: &crate::sweep::Sweep, runs_dir: &Path, parallel: usize) 
     }
     if !summary.failed.is_empty() {
         anyhow::bail!(
-            "{} of {} jobs failed; `obslearn status {}` shows them",
+            "{} of {} jobs failed; `{}` shows them",
             summary.failed.len(),
             sweep.jobs.len(),
-            sweep.path.display()
+            sweep.status_command(runs_dir)
         );
     }
     Ok(())

@@ -576,3 +576,78 @@ fn a_damaged_finished_job_is_found_and_redone() {
     );
     let _ = fs::remove_dir_all(runs);
 }
+
+/// The pid of a `run-job` process writing under `runs`, found in /proc.
+fn run_job_pid(runs: &Path) -> Option<i32> {
+    let runs = runs.to_str().unwrap();
+    std::fs::read_dir("/proc").ok()?.flatten().find_map(|entry| {
+        let pid: i32 = entry.file_name().to_str()?.parse().ok()?;
+        let cmdline = std::fs::read(entry.path().join("cmdline")).ok()?;
+        let words: Vec<&[u8]> = cmdline.split(|&b| b == 0).collect();
+        let has = |w: &str| words.iter().any(|x| *x == w.as_bytes());
+        (has("run-job") && has(runs)).then_some(pid)
+    })
+}
+
+/// A job killed by a signal is marked failed with the signal's name, and the sweep's hint
+/// names the runs folder it was given.
+#[test]
+#[cfg(target_os = "linux")]
+fn a_killed_job_is_named_by_its_signal() {
+    let runs = scratch("signal");
+    let launcher = start_smoke(Path::new(env!("CARGO_BIN_EXE_obslearn")), &runs);
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let pid = loop {
+        if let Some(pid) = run_job_pid(&runs) {
+            break pid;
+        }
+        assert!(Instant::now() < deadline, "no job started");
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    // SAFETY: sends a signal to a process this test's launcher started.
+    assert_eq!(unsafe { libc::kill(pid, libc::SIGKILL) }, 0);
+    let out = launcher.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(stdout.contains("killed by signal 9 (SIGKILL)"), "{stdout}");
+    assert!(
+        stderr.contains(&format!("--runs-dir {}", runs.display())),
+        "{stderr}"
+    );
+    let failed: Vec<String> = std::fs::read_dir(runs.join("smoke"))
+        .unwrap()
+        .flatten()
+        .filter_map(|job| std::fs::read_to_string(job.path().join("FAILED")).ok())
+        .collect();
+    assert!(failed.len() == 1 && failed[0].contains("SIGKILL"), "{failed:?}");
+}
+
+/// The Slurm script survives awkward paths: `bash -n` accepts it and the runs folder is one word.
+#[test]
+fn slurm_script_quotes_awkward_paths() {
+    let runs = scratch("slurm runs").join("it's here");
+    let out = obslearn(&[
+        "sweep",
+        "sweeps/smoke.yaml",
+        "--launcher",
+        "slurm",
+        "--dry-run",
+        "--runs-dir",
+        runs.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let script = runs.parent().unwrap().join("script.sh");
+    std::fs::write(&script, &out.stdout).unwrap();
+    let check = Command::new("bash").arg("-n").arg(&script).output().unwrap();
+    assert!(
+        check.status.success(),
+        "{}",
+        String::from_utf8_lossy(&check.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains(&format!("--output=\"{}/smoke/slurm/%A_%a.out\"", runs.display())),
+        "{text}"
+    );
+}

@@ -397,7 +397,19 @@ pub fn run_job(
         )?;
     }
     let _ = fs::remove_file(dir.join("FAILED"));
-    let result = run_stages(&dir, job, report, say);
+    // A panic is a failure of this job like any other: caught here, it writes FAILED also when
+    // `run-job` runs alone (a Slurm task), where no launcher watches the process.
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        run_stages(&dir, job, report, say)
+    }))
+    .unwrap_or_else(|panic| {
+        let message = panic
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| panic.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "no message".into());
+        Err(anyhow!("panicked: {message}"))
+    });
     if let Err(e) = &result {
         write_atomic(&dir.join("FAILED"), format!("{e:#}\n").as_bytes())?;
     }

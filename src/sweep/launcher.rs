@@ -170,17 +170,8 @@ pub fn run_sweep(sweep: &Sweep, runs_dir: &Path, parallel: usize) -> Result<Summ
                         summary.done += 1;
                         format!("{} steps in {wall:.0} s", job.config.total_steps())
                     } else {
-                        let log = std::fs::read_to_string(dir.join("stderr.log")).unwrap_or_default();
-                        let why = log
-                            .lines()
-                            .rev()
-                            .find(|l| !l.trim().is_empty())
-                            .unwrap_or("no message")
-                            .to_owned();
-                        mark_failed(
-                            &dir,
-                            &format!("{why}\n(exit status {status}; full log in stderr.log)\n"),
-                        )?;
+                        let why = failure_reason(&dir, status);
+                        mark_failed(&dir, &format!("{why}\n(full log in stderr.log)\n"))?;
                         summary.failed.push((index, why.clone()));
                         format!("FAILED: {why}")
                     };
@@ -198,4 +189,61 @@ pub fn run_sweep(sweep: &Sweep, runs_dir: &Path, parallel: usize) -> Result<Summ
     }
     overall.finish_and_clear();
     Ok(summary)
+}
+
+/// Why a job process failed, in one line: its own note in `FAILED` (written by `run_job`, a
+/// panic included), else the panic or last line of its log; then how it exited, naming the
+/// signal that killed it.
+fn failure_reason(dir: &Path, status: std::process::ExitStatus) -> String {
+    let own = std::fs::read_to_string(dir.join("FAILED")).unwrap_or_default();
+    let log = std::fs::read_to_string(dir.join("stderr.log")).unwrap_or_default();
+    let lines: Vec<&str> = log.lines().filter(|l| !l.trim().is_empty()).collect();
+    // A panic prints "thread '...' panicked at FILE:LINE:" and its message on the next line.
+    let panic = lines.iter().position(|l| l.contains("panicked at")).map(|i| {
+        let message = lines.get(i + 1).copied().unwrap_or("");
+        format!("{} {message}", lines[i].trim())
+    });
+    let last = lines
+        .iter()
+        .rev()
+        .find(|l| !l.starts_with("note: run with `RUST_BACKTRACE"))
+        .map(|l| l.to_string());
+    let message = own
+        .lines()
+        .next()
+        .filter(|l| !l.trim().is_empty())
+        .map(str::to_owned)
+        .or(panic)
+        .or(last);
+    let exit = describe_exit(status);
+    match message {
+        Some(message) => format!("{message} ({exit})"),
+        None => format!("no message ({exit})"),
+    }
+}
+
+/// "exit status 1", or "killed by signal 9 (SIGKILL)".
+fn describe_exit(status: std::process::ExitStatus) -> String {
+    #[cfg(unix)]
+    {
+        use std::os::unix::process::ExitStatusExt;
+        if let Some(signal) = status.signal() {
+            let name = match signal {
+                1 => "SIGHUP",
+                2 => "SIGINT",
+                3 => "SIGQUIT",
+                6 => "SIGABRT",
+                9 => "SIGKILL",
+                11 => "SIGSEGV",
+                15 => "SIGTERM",
+                24 => "SIGXCPU",
+                _ => "another signal",
+            };
+            return format!("killed by signal {signal} ({name})");
+        }
+    }
+    match status.code() {
+        Some(code) => format!("exit status {code}"),
+        None => "no exit status".into(),
+    }
 }

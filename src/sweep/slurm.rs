@@ -75,10 +75,11 @@ pub fn sbatch_script(sweep: &Sweep, runs_dir: &Path, options: &SlurmOptions) -> 
     if let Some(t) = &options.time {
         s.push_str(&format!("#SBATCH --time={t}\n"));
     }
+    let logs = logs.to_string_lossy();
     s.push_str(&format!(
-        "#SBATCH --output={}/%A_%a.out\n#SBATCH --error={}/%A_%a.err\n",
-        logs.display(),
-        logs.display()
+        "#SBATCH --output={}\n#SBATCH --error={}\n",
+        sbatch_quote(&format!("{logs}/%A_%a.out")),
+        sbatch_quote(&format!("{logs}/%A_%a.err")),
     ));
     for line in &sweep.sbatch {
         s.push_str(&format!(
@@ -86,22 +87,35 @@ pub fn sbatch_script(sweep: &Sweep, runs_dir: &Path, options: &SlurmOptions) -> 
             line.trim_start_matches("#SBATCH").trim()
         ));
     }
-    s.push_str(
-        "# A preempted or timed-out task resumes from its job's last finished stage when resubmitted.\n",
-    );
-    s.push_str(&format!(
-        "exec {} {}\n",
-        exe.display(),
-        args.iter()
-            .map(|a| if a.starts_with('$') {
-                format!("\"{a}\"")
+    s.push_str("# A preempted or timed-out task, resubmitted, resumes from its job's last resume point.\n");
+    let exe = exe.to_string_lossy();
+    let words = std::iter::once(shell_quote(&exe))
+        .chain(args.iter().map(|a| {
+            if a.starts_with('$') {
+                Ok(format!("\"{a}\""))
             } else {
-                format!("'{a}'")
-            })
-            .collect::<Vec<_>>()
-            .join(" ")
-    ));
+                shell_quote(a)
+            }
+        }))
+        .collect::<Result<Vec<_>>>()?;
+    s.push_str(&format!("exec {}\n", words.join(" ")));
     Ok(Some(s))
+}
+
+/// `word` as one word of a POSIX shell command line.
+fn shell_quote(word: &str) -> Result<String> {
+    Ok(shlex::try_quote(word)
+        .with_context(|| format!("{word:?} cannot be written in a shell script (it holds a NUL)"))?
+        .into_owned())
+}
+
+/// An `#SBATCH` option's value: sbatch splits those lines at blanks and takes double quotes.
+fn sbatch_quote(value: &str) -> String {
+    if value.contains([' ', '\t', '"', '\'']) {
+        format!("\"{}\"", value.replace('"', "\\\""))
+    } else {
+        value.to_owned()
+    }
 }
 
 /// Writes the script under `runs/<sweep>/slurm/`, submits it with sbatch, records the job id.
@@ -149,9 +163,9 @@ pub fn submit(
     previous.push_str(&format!("{id} {}\n", path.display()));
     fs::write(&record, previous)?;
     println!(
-        "submitted Slurm array job {id} ({}); `obslearn status {}` follows it",
+        "submitted Slurm array job {id} ({}); `{}` follows it",
         path.display(),
-        sweep.path.display()
+        sweep.status_command(runs_dir)
     );
     Ok(Some(id))
 }

@@ -79,6 +79,23 @@ pub struct Sweep {
     pub sbatch: Vec<String>,
 }
 
+impl Sweep {
+    /// The command line that shows this sweep's jobs under `runs_dir` (for hints).
+    pub fn status_command(&self, runs_dir: &Path) -> String {
+        let mut words = vec!["obslearn", "status"];
+        let path = self.path.to_string_lossy();
+        words.push(&path);
+        if let Some(profile) = &self.profile {
+            words.extend(["--profile", profile]);
+        }
+        let runs = runs_dir.to_string_lossy();
+        if runs_dir != Path::new("runs") {
+            words.extend(["--runs-dir", &runs]);
+        }
+        shlex::try_join(words.iter().copied()).unwrap_or_else(|_| words.join(" "))
+    }
+}
+
 /// Line (1-based) of the first `key:` in `text`, for error messages.
 fn line_of(text: &str, key: &str) -> Option<usize> {
     text.lines()
