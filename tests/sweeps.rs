@@ -584,7 +584,7 @@ fn run_job_pid(runs: &Path) -> Option<i32> {
         let pid: i32 = entry.file_name().to_str()?.parse().ok()?;
         let cmdline = std::fs::read(entry.path().join("cmdline")).ok()?;
         let words: Vec<&[u8]> = cmdline.split(|&b| b == 0).collect();
-        let has = |w: &str| words.iter().any(|x| *x == w.as_bytes());
+        let has = |w: &str| words.contains(&w.as_bytes());
         (has("run-job") && has(runs)).then_some(pid)
     })
 }
