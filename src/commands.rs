@@ -169,6 +169,24 @@ pub fn train(args: &TrainArgs, show_progress: bool) -> Result<TrainSummary> {
 }
 
 /// `obslearn sweep --dry-run`: the job table.
+/// `--print-config`: the resolved config of every job (or of job `index`) as YAML, each under
+/// a comment with its index, id and labels.
+pub fn print_configs(sweep: &crate::sweep::Sweep, index: Option<usize>) -> Result<()> {
+    if let Some(i) = index.filter(|&i| i >= sweep.jobs.len()) {
+        bail!(
+            "{}: no job {i} (the sweep has {})",
+            sweep.path.display(),
+            sweep.jobs.len()
+        );
+    }
+    for job in sweep.jobs.iter().filter(|j| index.is_none_or(|i| i == j.index)) {
+        let labels: Vec<String> = job.labels.iter().map(|(k, v)| format!("{k}={v}")).collect();
+        println!("# job {} ({}): {}", job.index, job.id, labels.join(" "));
+        print!("{}", serde_norway::to_string(&job.config)?);
+    }
+    Ok(())
+}
+
 pub fn print_job_table(sweep: &crate::sweep::Sweep, runs_dir: &Path) {
     use crate::sweep::job::{JobState, is_running, job_dir, job_state, resume_point};
     println!(

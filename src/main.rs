@@ -14,6 +14,32 @@ struct Cli {
     command: Command,
 }
 
+/// Which sweep, in which profile and with which overrides, and where its runs live: the same
+/// for every command that works on a sweep's jobs.
+#[derive(clap::Args)]
+struct SweepSelection {
+    /// A sweep file, e.g. sweeps/global_view.yaml.
+    file: PathBuf,
+    /// Named profile of the sweep (e.g. quick, paper); the sweep's default_profile if absent.
+    #[arg(long)]
+    profile: Option<String>,
+    /// Override one key of every job, after the profile and the axes: a dotted key and a YAML
+    /// value, e.g. `--set learner.beta=0.01 --set curriculum.0.steps=2e5`. Repeatable. The
+    /// overrides are part of each job's config, so they change job ids: give the same `--set`
+    /// to `status` and `collect`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    overrides: Vec<String>,
+    /// Results folder (on a cluster: a folder every node sees).
+    #[arg(long, default_value = "runs")]
+    runs_dir: PathBuf,
+}
+
+impl SweepSelection {
+    fn load(&self) -> anyhow::Result<obslearn::sweep::Sweep> {
+        obslearn::sweep::load_sweep_with(&self.file, self.profile.as_deref(), &self.overrides)
+    }
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Look at the gridworld: layouts and observations.
@@ -69,20 +95,17 @@ enum Command {
     },
     /// Expand a sweep file into jobs and run those not done (`--dry-run`: print the job table).
     Sweep {
-        /// A sweep file, e.g. sweeps/global_view.yaml.
-        file: PathBuf,
-        /// Named profile of the sweep (e.g. quick, paper); the sweep's default_profile if absent.
-        #[arg(long)]
-        profile: Option<String>,
+        #[command(flatten)]
+        selection: SweepSelection,
         /// Jobs run at once on this machine (one core each by default).
         #[arg(long, default_value_t = 2)]
         jobs: usize,
         /// Print the job table and exit.
         #[arg(long)]
         dry_run: bool,
-        /// Results folder (on a cluster: a folder every node sees).
-        #[arg(long, default_value = "runs")]
-        runs_dir: PathBuf,
+        /// Print every job's resolved config (YAML) and exit.
+        #[arg(long)]
+        print_config: bool,
         /// Where the jobs run: this machine, or a Slurm job array (one task per job not done).
         #[arg(long, value_enum, default_value_t = Launcher::Local)]
         launcher: Launcher,
@@ -101,33 +124,27 @@ enum Command {
     },
     /// Show the state of every job of a sweep.
     Status {
-        file: PathBuf,
-        #[arg(long)]
-        profile: Option<String>,
-        #[arg(long, default_value = "runs")]
-        runs_dir: PathBuf,
+        #[command(flatten)]
+        selection: SweepSelection,
     },
     /// Run one job of a sweep alone (what a scheduler's array task runs).
     RunJob {
-        file: PathBuf,
+        #[command(flatten)]
+        selection: SweepSelection,
         /// Job index, as in the job table.
         #[arg(long)]
         index: usize,
+        /// Print the job's resolved config (YAML) and exit.
         #[arg(long)]
-        profile: Option<String>,
-        #[arg(long, default_value = "runs")]
-        runs_dir: PathBuf,
+        print_config: bool,
         /// Report progress as JSON lines on stdout (for the launcher).
         #[arg(long, hide = true)]
         progress_json: bool,
     },
     /// Gather every job of a sweep into parquet tables (the input of the reports).
     Collect {
-        file: PathBuf,
-        #[arg(long)]
-        profile: Option<String>,
-        #[arg(long, default_value = "runs")]
-        runs_dir: PathBuf,
+        #[command(flatten)]
+        selection: SweepSelection,
         /// Also write the binned curves, the evaluations and a manifest (build, machine, wall
         /// time) into the shipped results, `--results-dir`/<profile>/<sweep>.*, for commit.
         #[arg(long)]
@@ -378,54 +395,59 @@ fn main() -> ExitCode {
             })
         }
         Command::Sweep {
-            file,
-            profile,
+            selection,
             jobs,
             dry_run,
-            runs_dir,
+            print_config,
             launcher,
             partition,
             time,
             cpus_per_task,
             max_parallel,
-        } => obslearn::sweep::load_sweep(&file, profile.as_deref()).and_then(|sweep| {
-            if let Launcher::Slurm = launcher {
+        } => selection.load().and_then(|sweep| {
+            let runs_dir = &selection.runs_dir;
+            if print_config {
+                obslearn::commands::print_configs(&sweep, None)
+            } else if let Launcher::Slurm = launcher {
                 let options = obslearn::sweep::slurm::SlurmOptions {
                     partition,
                     time,
                     cpus_per_task,
                     max_parallel,
                 };
-                obslearn::sweep::slurm::submit(&sweep, &runs_dir, &options, dry_run).map(|_| ())
+                obslearn::sweep::slurm::submit(&sweep, runs_dir, &options, dry_run).map(|_| ())
             } else if dry_run {
-                obslearn::commands::print_job_table(&sweep, &runs_dir);
+                obslearn::commands::print_job_table(&sweep, runs_dir);
                 Ok(())
             } else {
-                obslearn::commands::run_sweep(&sweep, &runs_dir, jobs)
+                obslearn::commands::run_sweep(&sweep, runs_dir, jobs)
             }
         }),
-        Command::Status {
-            file,
-            profile,
-            runs_dir,
-        } => obslearn::sweep::load_sweep(&file, profile.as_deref())
-            .map(|sweep| obslearn::commands::print_status(&sweep, &runs_dir)),
+        Command::Status { selection } => selection
+            .load()
+            .map(|sweep| obslearn::commands::print_status(&sweep, &selection.runs_dir)),
         Command::RunJob {
-            file,
+            selection,
             index,
-            profile,
-            runs_dir,
+            print_config,
             progress_json,
-        } => obslearn::sweep::load_sweep(&file, profile.as_deref())
-            .and_then(|sweep| obslearn::commands::run_job(&sweep, index, &runs_dir, progress_json)),
+        } => selection.load().and_then(|sweep| {
+            if print_config {
+                obslearn::commands::print_configs(&sweep, Some(index))
+            } else {
+                obslearn::commands::run_job(&sweep, index, &selection.runs_dir, progress_json)
+            }
+        }),
         Command::Collect {
-            file,
-            profile,
-            runs_dir,
+            selection,
             publish,
             results_dir,
-        } => obslearn::sweep::load_sweep(&file, profile.as_deref()).and_then(|sweep| {
-            obslearn::commands::collect(&sweep, &runs_dir, publish.then_some(results_dir.as_path()))
+        } => selection.load().and_then(|sweep| {
+            obslearn::commands::collect(
+                &sweep,
+                &selection.runs_dir,
+                publish.then_some(results_dir.as_path()),
+            )
         }),
         Command::Record {
             source,

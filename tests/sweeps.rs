@@ -651,3 +651,52 @@ fn slurm_script_quotes_awkward_paths() {
         "{text}"
     );
 }
+
+/// `--set` overrides every job after its profile and axes, changes the ids, reaches the jobs a
+/// launcher starts, and is refused with the nearest key when the key is wrong.
+#[test]
+fn overrides_on_the_command_line() {
+    let runs = scratch("overrides");
+    let runs_dir = runs.to_str().unwrap();
+    let set = ["--set", "curriculum.0.steps=1e3", "--set", "learner.beta=0.05"];
+    let plain = load_sweep(&repo().join("sweeps/smoke.yaml"), None).unwrap();
+    let sets = vec![
+        "curriculum.0.steps=1e3".to_owned(),
+        "learner.beta=0.05".to_owned(),
+    ];
+    let changed = obslearn::sweep::load_sweep_with(&repo().join("sweeps/smoke.yaml"), None, &sets).unwrap();
+    for (a, b) in plain.jobs.iter().zip(&changed.jobs) {
+        assert_ne!(a.id, b.id);
+        assert_eq!(b.config.curriculum[0].steps, 1000);
+        assert_eq!(b.config.learner.beta, 0.05);
+    }
+    let run = obslearn(&[&["sweep", "sweeps/smoke.yaml", "--runs-dir", runs_dir][..], &set].concat());
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    // The jobs ran with the overrides: their own configs hold them, and only `status` with the
+    // same `--set` finds them done.
+    let with = obslearn(&[&["status", "sweeps/smoke.yaml", "--runs-dir", runs_dir][..], &set].concat());
+    let without = obslearn(&["status", "sweeps/smoke.yaml", "--runs-dir", runs_dir]);
+    assert!(String::from_utf8_lossy(&with.stdout).contains("4 done"));
+    assert!(String::from_utf8_lossy(&without.stdout).contains("4 pending"));
+    let printed = obslearn(
+        &[
+            &["run-job", "sweeps/smoke.yaml", "--index", "0", "--print-config"][..],
+            &set,
+        ]
+        .concat(),
+    );
+    let text = String::from_utf8_lossy(&printed.stdout);
+    assert!(
+        text.contains("steps: 1000") && text.contains("beta: 0.05"),
+        "{text}"
+    );
+    let typo = obslearn(&[
+        "sweep",
+        "sweeps/smoke.yaml",
+        "--dry-run",
+        "--set",
+        "learner.bta=1",
+    ]);
+    let e = String::from_utf8_lossy(&typo.stderr);
+    assert!(!typo.status.success() && e.contains("did you mean `beta`"), "{e}");
+}

@@ -32,9 +32,7 @@ pub fn run_job_args(sweep: &Sweep, index: usize, runs_dir: &Path) -> Vec<String>
         index.to_string(),
     ];
     args.extend(["--runs-dir".to_owned(), runs_dir.display().to_string()]);
-    if let Some(p) = &sweep.profile {
-        args.extend(["--profile".to_owned(), p.clone()]);
-    }
+    args.extend(sweep.selection_args());
     args
 }
 

@@ -9,4 +9,4 @@ pub mod slurm;
 pub mod spec;
 
 pub use experiment::Experiment;
-pub use spec::{Job, Sweep, load_experiment, load_sweep};
+pub use spec::{Job, Sweep, load_experiment, load_sweep, load_sweep_with};

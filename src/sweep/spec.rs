@@ -77,17 +77,31 @@ pub struct Sweep {
     pub axes: Vec<String>,
     pub jobs: Vec<Job>,
     pub sbatch: Vec<String>,
+    /// `--set KEY=VALUE` overrides from the command line, applied last to every job; passed
+    /// on to the jobs a launcher starts.
+    pub overrides: Vec<String>,
 }
 
 impl Sweep {
+    /// The arguments that select this sweep again: `--profile`, then each `--set`.
+    pub fn selection_args(&self) -> Vec<String> {
+        let mut args = Vec::new();
+        if let Some(profile) = &self.profile {
+            args.extend(["--profile".to_owned(), profile.clone()]);
+        }
+        for set in &self.overrides {
+            args.extend(["--set".to_owned(), set.clone()]);
+        }
+        args
+    }
+
     /// The command line that shows this sweep's jobs under `runs_dir` (for hints).
     pub fn status_command(&self, runs_dir: &Path) -> String {
         let mut words = vec!["obslearn", "status"];
         let path = self.path.to_string_lossy();
         words.push(&path);
-        if let Some(profile) = &self.profile {
-            words.extend(["--profile", profile]);
-        }
+        let selection = self.selection_args();
+        words.extend(selection.iter().map(String::as_str));
         let runs = runs_dir.to_string_lossy();
         if runs_dir != Path::new("runs") {
             words.extend(["--runs-dir", &runs]);
@@ -171,7 +185,12 @@ fn set_path(config: &mut Json, path: &str, value: Json) -> Result<()> {
             Json::Object(map) => {
                 if !map.contains_key(*part) {
                     let known: Vec<&String> = map.keys().collect();
-                    bail!("unknown key `{part}` (known here: {known:?})");
+                    let nearest = known
+                        .iter()
+                        .min_by_key(|k| strsim::levenshtein(k, part))
+                        .map(|k| format!("did you mean `{k}`? "))
+                        .unwrap_or_default();
+                    bail!("unknown key `{part}` ({nearest}known here: {known:?})");
                 }
                 if last {
                     map.insert((*part).to_owned(), value);
@@ -280,7 +299,39 @@ fn scale_steps(steps: u64, scale: f64) -> u64 {
 }
 
 /// Reads a sweep file and expands it under `profile` (or its default profile).
+/// One `--set KEY=VALUE`: a dotted key and a YAML value. A float with no fraction (`2e5`)
+/// becomes an integer, so that it can set a count such as a stage's steps.
+fn parse_override(text: &str) -> Result<(String, Json)> {
+    let (key, value) = text
+        .split_once('=')
+        .ok_or_else(|| anyhow!("--set {text}: expected KEY=VALUE, e.g. --set learner.beta=0.01"))?;
+    let yaml: Yaml =
+        serde_norway::from_str(value).map_err(|e| anyhow!("--set {text}: the value is not YAML: {e}"))?;
+    let number = match &yaml {
+        Yaml::String(s) => s.parse::<f64>().ok(),
+        Yaml::Number(n) => n.as_f64().filter(|_| n.is_f64()),
+        _ => None,
+    };
+    let json = match number {
+        Some(x) if x.fract() == 0.0 && x.abs() < 9e15 => Json::from(x as i64),
+        Some(x) => Json::from(x),
+        None => yaml_to_json(&yaml)?,
+    };
+    Ok((key.trim().to_owned(), json))
+}
+
 pub fn load_sweep(path: &Path, profile: Option<&str>) -> Result<Sweep> {
+    load_sweep_with(path, profile, &[])
+}
+
+/// `load_sweep`, then `overrides` (`KEY=VALUE`, the command line's `--set`) applied to every
+/// job after its profile and axes, as the last word; they are part of the config, so they
+/// change job ids, and the result is validated like the file itself.
+pub fn load_sweep_with(path: &Path, profile: Option<&str>, overrides: &[String]) -> Result<Sweep> {
+    let parsed = overrides
+        .iter()
+        .map(|o| parse_override(o))
+        .collect::<Result<Vec<_>>>()?;
     let text =
         fs::read_to_string(path).with_context(|| format!("cannot read sweep file {}", path.display()))?;
     let de = serde_norway::Deserializer::from_str(&text);
@@ -391,9 +442,24 @@ pub fn load_sweep(path: &Path, profile: Option<&str>) -> Result<Sweep> {
             }
             experiment.evaluation.every = scale_steps(experiment.evaluation.every, p.steps_scale);
         }
-        experiment
-            .validate()
-            .map_err(|e| anyhow!("{}: job {labels:?}: {e}", describe("axes")))?;
+        if !parsed.is_empty() {
+            let mut json = serde_json::to_value(&experiment)?;
+            for ((key, value), text) in parsed.iter().zip(overrides) {
+                set_path(&mut json, key, value.clone()).map_err(|e| anyhow!("--set {text}: {e}"))?;
+            }
+            experiment = serde_path_to_error::deserialize(json).map_err(|e| {
+                let key = e.path().to_string();
+                anyhow!("--set {}: `{key}`: {}", overrides.join(" --set "), e.into_inner())
+            })?;
+        }
+        experiment.validate().map_err(|e| {
+            let after = if overrides.is_empty() {
+                String::new()
+            } else {
+                format!(" (after --set {})", overrides.join(" --set "))
+            };
+            anyhow!("{}: job {labels:?}: {e}{after}", describe("axes"))
+        })?;
         let id = job_id(&experiment, crate::learner::NUMERICS_VERSION);
         if let Some(twin) = jobs.iter().find(|j| j.id == id) {
             bail!(
@@ -416,5 +482,6 @@ pub fn load_sweep(path: &Path, profile: Option<&str>) -> Result<Sweep> {
         axes,
         jobs,
         sbatch: file.sbatch,
+        overrides: overrides.to_vec(),
     })
 }
