@@ -377,7 +377,15 @@ pub fn print_status(sweep: &crate::sweep::Sweep, runs_dir: &Path) {
 
 /// `obslearn collect`: the sweep's tables, with a note on what is missing.
 /// With `publish`, the shipped results folder to write the sweep's results into as well.
-pub fn collect(sweep: &crate::sweep::Sweep, runs_dir: &Path, publish: Option<&Path>) -> Result<()> {
+/// `obslearn collect`: the runs tables, and with `publish` the shipped results. Jobs not done
+/// make it fail after writing the runs tables (their finished stages are in them), and keep it
+/// from publishing, unless `allow_incomplete`.
+pub fn collect(
+    sweep: &crate::sweep::Sweep,
+    runs_dir: &Path,
+    publish: Option<&Path>,
+    allow_incomplete: bool,
+) -> Result<()> {
     let c = crate::sweep::collect::collect(sweep, runs_dir)?;
     println!(
         "{} episode rows -> {}",
@@ -403,6 +411,26 @@ pub fn collect(sweep: &crate::sweep::Sweep, runs_dir: &Path, publish: Option<&Pa
         );
         for (index, state) in &c.incomplete {
             println!("  job {index}: {state}");
+        }
+        if !allow_incomplete {
+            let mut command = vec!["obslearn".to_owned(), "sweep".to_owned()];
+            command.push(sweep.path.to_string_lossy().into_owned());
+            command.extend(sweep.selection_args());
+            if runs_dir != Path::new("runs") {
+                command.extend(["--runs-dir".to_owned(), runs_dir.to_string_lossy().into_owned()]);
+            }
+            bail!(
+                "{} of {} jobs of {} are not done{}; `{}` finishes them (or collect with --allow-incomplete)",
+                c.incomplete.len(),
+                sweep.jobs.len(),
+                sweep.name,
+                if publish.is_some() {
+                    ", so nothing was published"
+                } else {
+                    ""
+                },
+                shlex::try_join(command.iter().map(String::as_str)).unwrap_or_else(|_| command.join(" "))
+            );
         }
     }
     if let Some(results_dir) = publish {

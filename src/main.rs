@@ -151,6 +151,9 @@ enum Command {
         publish: bool,
         #[arg(long, default_value = "results")]
         results_dir: PathBuf,
+        /// Collect (and publish) although some jobs are not done; otherwise that is an error.
+        #[arg(long)]
+        allow_incomplete: bool,
     },
     /// Write a rerun recording of evaluation episodes of a trained learner.
     Record {
@@ -442,11 +445,13 @@ fn main() -> ExitCode {
             selection,
             publish,
             results_dir,
+            allow_incomplete,
         } => selection.load().and_then(|sweep| {
             obslearn::commands::collect(
                 &sweep,
                 &selection.runs_dir,
                 publish.then_some(results_dir.as_path()),
+                allow_incomplete,
             )
         }),
         Command::Record {

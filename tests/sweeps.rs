@@ -700,3 +700,53 @@ fn overrides_on_the_command_line() {
     let e = String::from_utf8_lossy(&typo.stderr);
     assert!(!typo.status.success() && e.contains("did you mean `beta`"), "{e}");
 }
+
+/// `collect` on a sweep with jobs not done fails after writing the runs tables, and publishes
+/// nothing, unless told `--allow-incomplete`.
+#[test]
+fn collect_refuses_an_incomplete_sweep() {
+    let runs = scratch("incomplete");
+    let (runs_dir, results) = (runs.to_str().unwrap(), runs.join("results"));
+    let one = obslearn(&[
+        "run-job",
+        "sweeps/smoke.yaml",
+        "--index",
+        "0",
+        "--runs-dir",
+        runs_dir,
+    ]);
+    assert!(one.status.success(), "{}", String::from_utf8_lossy(&one.stderr));
+    let publish = ["--publish", "--results-dir", results.to_str().unwrap()];
+    let refused = obslearn(
+        &[
+            &["collect", "sweeps/smoke.yaml", "--runs-dir", runs_dir][..],
+            &publish,
+        ]
+        .concat(),
+    );
+    let e = String::from_utf8_lossy(&refused.stderr);
+    assert!(
+        !refused.status.success() && e.contains("3 of 4 jobs") && e.contains("nothing was published"),
+        "{e}"
+    );
+    assert!(runs.join("smoke/default.curves.parquet").exists() && !results.exists());
+    let allowed = obslearn(
+        &[
+            &[
+                "collect",
+                "sweeps/smoke.yaml",
+                "--runs-dir",
+                runs_dir,
+                "--allow-incomplete",
+            ][..],
+            &publish,
+        ]
+        .concat(),
+    );
+    assert!(
+        allowed.status.success(),
+        "{}",
+        String::from_utf8_lossy(&allowed.stderr)
+    );
+    assert!(results.exists());
+}
