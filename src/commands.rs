@@ -320,6 +320,7 @@ pub fn run_job(
     progress_json: bool,
 ) -> Result<()> {
     use std::io::Write;
+    crate::sweep::job::stop_at_signals();
     let job = sweep.jobs.get(index).ok_or_else(|| {
         anyhow::anyhow!(
             "{} has jobs 0..{}; there is no job {index}",

@@ -750,3 +750,100 @@ fn collect_refuses_an_incomplete_sweep() {
     );
     assert!(results.exists());
 }
+
+/// SIGTERM (or SIGUSR1, as Slurm sends before a time limit) stops a job at its next update with
+/// a resume point there, between evaluations; run again, it finishes with the tables of a run
+/// never stopped.
+#[test]
+#[cfg(unix)]
+fn a_signalled_job_saves_where_it_is_and_resumes_there() {
+    let set = [
+        "--set",
+        "curriculum.0.steps=60000",
+        "--set",
+        "evaluation.every=30000",
+    ];
+    let sweep = obslearn::sweep::load_sweep_with(
+        &repo().join("sweeps/smoke.yaml"),
+        None,
+        &set.iter()
+            .skip(1)
+            .step_by(2)
+            .map(|s| s.to_string())
+            .collect::<Vec<_>>(),
+    )
+    .unwrap();
+    let job = |runs: &Path| {
+        let mut args = vec!["run-job", "sweeps/smoke.yaml", "--index", "0", "--runs-dir"];
+        args.push(runs.to_str().unwrap());
+        args.extend(set);
+        args.iter().map(|s| s.to_string()).collect::<Vec<_>>()
+    };
+    let reference = scratch("signal-reference");
+    assert!(
+        obslearn(&job(&reference).iter().map(String::as_str).collect::<Vec<_>>())
+            .status
+            .success()
+    );
+
+    let runs = scratch("signalled");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_obslearn"))
+        .args(job(&runs))
+        .arg("--progress-json")
+        .current_dir(repo())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Signal once the job is well into its first stage, past its first evaluation.
+    // The reader stays open until the job ends: a closed pipe would stop the job by itself.
+    let mut progress = std::io::BufRead::lines(std::io::BufReader::new(child.stdout.take().unwrap()));
+    for line in progress.by_ref().map_while(Result::ok) {
+        let p: serde_json::Value = serde_json::from_str(&line).unwrap();
+        if p["step"].as_u64().unwrap() > 40000 {
+            break;
+        }
+    }
+    // SAFETY: a signal to the child this test started.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && stderr.contains("saved a resume point at step"),
+        "{stderr}"
+    );
+    let dir = job_dir(&runs, &sweep, &sweep.jobs[0]);
+    let point: serde_json::Value =
+        serde_json::from_slice(&fs::read(dir.join("resume/stage.json")).unwrap()).unwrap();
+    let step = point["stage_step"].as_u64().unwrap();
+    assert!(
+        step > 40000 && !step.is_multiple_of(30000),
+        "a resume point between evaluations: {point}"
+    );
+
+    assert!(
+        obslearn(&job(&runs).iter().map(String::as_str).collect::<Vec<_>>())
+            .status
+            .success()
+    );
+    let tables = |runs: &Path| {
+        let mut frames = Vec::new();
+        for name in ["episodes", "evaluations"] {
+            for stage in 0..2 {
+                frames.push(
+                    read_parquet(
+                        &job_dir(runs, &sweep, &sweep.jobs[0]).join(format!("stage-{stage}/{name}.parquet")),
+                    )
+                    .unwrap(),
+                );
+            }
+        }
+        frames
+    };
+    assert!(
+        tables(&runs)
+            .iter()
+            .zip(tables(&reference))
+            .all(|(a, b)| a.equals(&b))
+    );
+}

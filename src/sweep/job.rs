@@ -416,6 +416,34 @@ pub fn run_job(
     result
 }
 
+/// Set by SIGTERM or SIGUSR1 (what Slurm sends before a time limit or a preemption, e.g.
+/// `#SBATCH --signal=B:USR1@120`): the running stage writes its resume point at its next update
+/// and the job stops, so that a requeued or resubmitted run continues mid-stage.
+static PREEMPTED: std::sync::atomic::AtomicI32 = std::sync::atomic::AtomicI32::new(0);
+
+extern "C" fn on_preemption(signal: libc::c_int) {
+    // Only an atomic store: all that is safe inside a signal handler.
+    PREEMPTED.store(signal, std::sync::atomic::Ordering::SeqCst);
+}
+
+/// Makes SIGTERM and SIGUSR1 stop the job at its next update with a resume point saved.
+pub fn stop_at_signals() {
+    #[cfg(unix)]
+    for signal in [libc::SIGTERM, libc::SIGUSR1] {
+        // SAFETY: the handler only stores into an atomic.
+        unsafe {
+            libc::signal(signal, on_preemption as *const () as libc::sighandler_t);
+        }
+    }
+}
+
+fn preempted_by() -> Option<i32> {
+    match PREEMPTED.load(std::sync::atomic::Ordering::SeqCst) {
+        0 => None,
+        signal => Some(signal),
+    }
+}
+
 fn run_stages(
     dir: &Path,
     job: &Job,
@@ -570,6 +598,21 @@ fn run_stages(
                     });
                     episode_count += 1;
                 }
+                if let Some(signal) = preempted_by() {
+                    if let Some(save) = p.save_resume {
+                        let saved = stage_frames(&episodes, &evaluations).and_then(|frames| {
+                            save_mid_stage(dir, (k, p.stage_step), next_eval, save, frames)
+                        });
+                        match saved {
+                            Ok(()) => say(format!(
+                                "signal {signal}: saved a resume point at step {} of stage {k}; stopping",
+                                p.stage_step
+                            )),
+                            Err(e) => say(format!("signal {signal}: could not save a resume point: {e:#}")),
+                        }
+                    }
+                    return false;
+                }
                 if p.stage_step >= next_eval && p.stage_step < stage.steps {
                     evaluate_now(
                         p.model,
@@ -602,6 +645,11 @@ fn run_stages(
                 }
                 true
             })?;
+            if let Some(signal) = preempted_by() {
+                bail!(
+                    "stopped by signal {signal} during stage {k}; running the job again resumes it from its resume point"
+                );
+            }
             steps_before += stage.steps;
         }
         evaluate_now(&agent.model, agent.global_step, u64::MAX >> 32, &mut evaluations);
