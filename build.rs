@@ -10,6 +10,34 @@ fn git(args: &[&str]) -> Option<String> {
         .then(|| String::from_utf8_lossy(&out.stdout).trim().to_owned())
 }
 
+/// git's hash of `git diff HEAD` over the compiled sources.
+fn diff_hash() -> Option<String> {
+    use std::io::Write;
+    let diff = Command::new("git")
+        .args([
+            "diff",
+            "HEAD",
+            "--",
+            "src",
+            "Cargo.toml",
+            "Cargo.lock",
+            "build.rs",
+        ])
+        .output()
+        .ok()?;
+    let mut hasher = Command::new("git")
+        .args(["hash-object", "--stdin"])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .ok()?;
+    hasher.stdin.take()?.write_all(&diff.stdout).ok()?;
+    let out = hasher.wait_with_output().ok()?;
+    out.status
+        .success()
+        .then(|| String::from_utf8_lossy(&out.stdout).trim().to_owned())
+}
+
 fn main() {
     for path in [
         "src",
@@ -35,4 +63,10 @@ fn main() {
     .map_or("unknown".to_owned(), |s| (!s.is_empty()).to_string());
     println!("cargo:rustc-env=OBSLEARN_COMMIT={commit}");
     println!("cargo:rustc-env=OBSLEARN_DIRTY={dirty}");
+    // git's hash of the dependency lock, and of the compiled sources' diff against the commit
+    // when the tree was dirty: enough to tell two builds of one commit apart.
+    let lock = git(&["hash-object", "Cargo.lock"]).unwrap_or_else(|| "unknown".into());
+    println!("cargo:rustc-env=OBSLEARN_LOCK_HASH={lock}");
+    let diff = if dirty == "true" { diff_hash() } else { None };
+    println!("cargo:rustc-env=OBSLEARN_DIFF_HASH={}", diff.unwrap_or_default());
 }

@@ -272,7 +272,11 @@ fn status_warnings(sweep: &crate::sweep::Sweep, runs_dir: &Path) -> Vec<String> 
             .ok()
             .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
         {
-            builds.insert(format!("commit {} (dirty {})", m["commit"], m["dirty"]));
+            // Older manifests have no diff hash: null, the same for all of them.
+            builds.insert(format!(
+                "commit {} (dirty {}, diff {}, numerics {})",
+                m["commit"], m["dirty"], m["diff_hash"], m["numerics_version"]
+            ));
         }
     }
     if builds.len() > 1 {

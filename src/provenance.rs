@@ -11,6 +11,11 @@ pub const COMMIT: &str = env!("OBSLEARN_COMMIT");
 /// Whether the compiled sources differed from that commit: `true`, `false` or `unknown`.
 pub const DIRTY: &str = env!("OBSLEARN_DIRTY");
 
+/// git's hash of the Cargo.lock this binary was built with.
+pub const LOCK_HASH: &str = env!("OBSLEARN_LOCK_HASH");
+/// git's hash of the compiled sources' diff against `COMMIT` when `DIRTY`; empty otherwise.
+pub const DIFF_HASH: &str = env!("OBSLEARN_DIFF_HASH");
+
 /// Cargo features of this build that change what runs.
 pub fn features() -> Vec<&'static str> {
     let mut out = Vec::new();
@@ -66,6 +71,8 @@ pub fn describe() -> Value {
         "obslearn": env!("CARGO_PKG_VERSION"),
         "commit": COMMIT,
         "dirty": DIRTY,
+        "diff_hash": DIFF_HASH,
+        "cargo_lock": LOCK_HASH,
         "numerics_version": crate::learner::NUMERICS_VERSION,
         "features": features(),
         "burn": "0.22.1",
@@ -74,5 +81,6 @@ pub fn describe() -> Value {
         "cpu": cpu_model(),
         "gemm_kernels": gemm_kernels(),
         "host": hostname(),
+        "command_line": std::env::args().collect::<Vec<_>>().join(" "),
     })
 }

@@ -192,6 +192,8 @@ pub fn publish(
         "curve_bins_per_stage": CURVE_BINS,
         "commit": distinct("commit"),
         "dirty": distinct("dirty"),
+        "diff_hash": distinct("diff_hash"),
+        "cargo_lock": distinct("cargo_lock"),
         "numerics_version": distinct("numerics_version"),
         "features": distinct("features"),
         "cpu": distinct("cpu"),

@@ -716,6 +716,30 @@ fn collect_refuses_an_incomplete_sweep() {
         runs_dir,
     ]);
     assert!(one.status.success(), "{}", String::from_utf8_lossy(&one.stderr));
+    // What produced it: the build, the lock, the machine and the command line.
+    let sweep = load_sweep(&repo().join("sweeps/smoke.yaml"), None).unwrap();
+    let manifest: serde_json::Value = serde_json::from_slice(
+        &fs::read(job_dir(&runs, &sweep, &sweep.jobs[0]).join("manifest.json")).unwrap(),
+    )
+    .unwrap();
+    for key in [
+        "commit",
+        "dirty",
+        "diff_hash",
+        "cargo_lock",
+        "numerics_version",
+        "gemm_kernels",
+        "cpu",
+        "threads",
+    ] {
+        assert!(!manifest[key].is_null(), "{key}: {manifest}");
+    }
+    assert!(
+        manifest["command_line"]
+            .as_str()
+            .unwrap()
+            .contains("run-job sweeps/smoke.yaml --index 0")
+    );
     let publish = ["--publish", "--results-dir", results.to_str().unwrap()];
     let refused = obslearn(
         &[
