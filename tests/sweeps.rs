@@ -810,46 +810,6 @@ fn a_signalled_job_saves_where_it_is_and_resumes_there() {
             .success()
     );
 
-    let runs = scratch("signalled");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_obslearn"))
-        .args(job(&runs))
-        .arg("--progress-json")
-        .current_dir(repo())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    // Signal once the job is well into its first stage, past its first evaluation.
-    // The reader stays open until the job ends: a closed pipe would stop the job by itself.
-    let mut progress = std::io::BufRead::lines(std::io::BufReader::new(child.stdout.take().unwrap()));
-    for line in progress.by_ref().map_while(Result::ok) {
-        let p: serde_json::Value = serde_json::from_str(&line).unwrap();
-        if p["step"].as_u64().unwrap() > 40000 {
-            break;
-        }
-    }
-    // SAFETY: a signal to the child this test started.
-    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
-    let out = child.wait_with_output().unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        !out.status.success() && stderr.contains("saved a resume point at step"),
-        "{stderr}"
-    );
-    let dir = job_dir(&runs, &sweep, &sweep.jobs[0]);
-    let point: serde_json::Value =
-        serde_json::from_slice(&fs::read(dir.join("resume/stage.json")).unwrap()).unwrap();
-    let step = point["stage_step"].as_u64().unwrap();
-    assert!(
-        step > 40000 && !step.is_multiple_of(30000),
-        "a resume point between evaluations: {point}"
-    );
-
-    assert!(
-        obslearn(&job(&runs).iter().map(String::as_str).collect::<Vec<_>>())
-            .status
-            .success()
-    );
     let tables = |runs: &Path| {
         let mut frames = Vec::new();
         for name in ["episodes", "evaluations"] {
@@ -864,10 +824,64 @@ fn a_signalled_job_saves_where_it_is_and_resumes_there() {
         }
         frames
     };
-    assert!(
-        tables(&runs)
-            .iter()
-            .zip(tables(&reference))
-            .all(|(a, b)| a.equals(&b))
-    );
+    for tamper in [false, true] {
+        let runs = scratch(&format!("signalled-{tamper}"));
+        let mut child = Command::new(env!("CARGO_BIN_EXE_obslearn"))
+            .args(job(&runs))
+            .arg("--progress-json")
+            .current_dir(repo())
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        // Signal once the job is well into its first stage, past its first evaluation.
+        // The reader stays open until the job ends: a closed pipe would stop the job by itself.
+        let mut progress = std::io::BufRead::lines(std::io::BufReader::new(child.stdout.take().unwrap()));
+        for line in progress.by_ref().map_while(Result::ok) {
+            let p: serde_json::Value = serde_json::from_str(&line).unwrap();
+            if p["step"].as_u64().unwrap() > 40000 {
+                break;
+            }
+        }
+        // SAFETY: a signal to the child this test started.
+        assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
+        let out = child.wait_with_output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success() && stderr.contains("saved a resume point at step"),
+            "{stderr}"
+        );
+        let dir = job_dir(&runs, &sweep, &sweep.jobs[0]);
+        let point: serde_json::Value =
+            serde_json::from_slice(&fs::read(dir.join("resume/stage.json")).unwrap()).unwrap();
+        let step = point["stage_step"].as_u64().unwrap();
+        assert!(
+            step > 40000 && !step.is_multiple_of(30000),
+            "a resume point between evaluations: {point}"
+        );
+
+        if tamper {
+            // One byte changed in the resume point's episodes: the point is refused, naming the
+            // file, and the stage restarts (the same results, only later).
+            let file = dir.join("resume/episodes.parquet");
+            let mut bytes = fs::read(&file).unwrap();
+            let middle = bytes.len() / 2;
+            bytes[middle] ^= 1;
+            fs::write(&file, bytes).unwrap();
+        }
+        let rerun = obslearn(&job(&runs).iter().map(String::as_str).collect::<Vec<_>>());
+        assert!(rerun.status.success());
+        let said = String::from_utf8_lossy(&rerun.stderr);
+        assert_eq!(
+            said.contains("episodes.parquet changed since it was written"),
+            tamper,
+            "{said}"
+        );
+        assert!(
+            tables(&runs)
+                .iter()
+                .zip(tables(&reference))
+                .all(|(a, b)| a.equals(&b))
+        );
+    }
 }

@@ -6,6 +6,7 @@
 //! SHA-256 of each of their files), `resume/` (the stage in progress at its last evaluation,
 //! A2C only), `manifest.json`, and `DONE`, written last.
 
+use std::collections::BTreeMap;
 use std::fs::{self, File};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -716,6 +717,18 @@ struct MidStageFile {
     stage: usize,
     stage_step: u64,
     next_eval: u64,
+    /// SHA-256 of every other file of the resume point, by path relative to it: checked
+    /// before the point is used, as a finished stage's files are.
+    files: BTreeMap<String, String>,
+}
+
+/// The SHA-256 of every file under `dir` but `stage.json`.
+fn resume_hashes(dir: &Path) -> Result<BTreeMap<String, String>> {
+    files_under(dir)?
+        .into_iter()
+        .filter(|f| f != Path::new("stage.json"))
+        .map(|f| Ok((f.to_string_lossy().into_owned(), sha256_file(&dir.join(&f))?)))
+        .collect()
 }
 
 /// The stage and step a job's next run resumes at, if it stopped part-way through a stage.
@@ -747,6 +760,7 @@ fn save_mid_stage(
             stage,
             stage_step,
             next_eval,
+            files: resume_hashes(&tmp)?,
         })?,
     )?;
     let target = dir.join(MID_STAGE);
@@ -774,6 +788,10 @@ fn mid_stage(
         let file: MidStageFile = serde_json::from_slice(&fs::read(path.join("stage.json"))?)?;
         if file.stage != stage {
             return Ok(None);
+        }
+        let found = resume_hashes(&path)?;
+        if let Some(changed) = file.files.iter().find(|(f, hash)| found.get(*f) != Some(hash)) {
+            bail!("{} changed since it was written", path.join(changed.0).display());
         }
         let (agent, resume) = resume::load(
             &path.join("state"),
