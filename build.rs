@@ -10,28 +10,29 @@ fn git(args: &[&str]) -> Option<String> {
         .then(|| String::from_utf8_lossy(&out.stdout).trim().to_owned())
 }
 
-/// git's hash of `git diff HEAD` over the compiled sources.
+/// git's hash of `git diff HEAD` over the compiled sources, followed by the path and contents
+/// of every untracked source file (which the dirty flag counts and the diff leaves out).
 fn diff_hash() -> Option<String> {
     use std::io::Write;
-    let diff = Command::new("git")
-        .args([
-            "diff",
-            "HEAD",
-            "--",
-            "src",
-            "Cargo.toml",
-            "Cargo.lock",
-            "build.rs",
-        ])
+    const SOURCES: [&str; 4] = ["src", "Cargo.toml", "Cargo.lock", "build.rs"];
+    let mut diff = Command::new("git")
+        .args(["diff", "HEAD", "--"])
+        .args(SOURCES)
         .output()
-        .ok()?;
+        .ok()?
+        .stdout;
+    let untracked = git(&["ls-files", "--others", "--exclude-standard", "--", "src"]).unwrap_or_default();
+    for path in untracked.lines() {
+        diff.extend_from_slice(path.as_bytes());
+        diff.extend(std::fs::read(path).unwrap_or_default());
+    }
     let mut hasher = Command::new("git")
         .args(["hash-object", "--stdin"])
         .stdin(std::process::Stdio::piped())
         .stdout(std::process::Stdio::piped())
         .spawn()
         .ok()?;
-    hasher.stdin.take()?.write_all(&diff.stdout).ok()?;
+    hasher.stdin.take()?.write_all(&diff).ok()?;
     let out = hasher.wait_with_output().ok()?;
     out.status
         .success()

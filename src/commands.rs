@@ -168,7 +168,6 @@ pub fn train(args: &TrainArgs, show_progress: bool) -> Result<TrainSummary> {
     })
 }
 
-/// `obslearn sweep --dry-run`: the job table.
 /// `--print-config`: the resolved config of every job (or of job `index`) as YAML, each under
 /// a comment with its index, id and labels.
 pub fn print_configs(sweep: &crate::sweep::Sweep, index: Option<usize>) -> Result<()> {
@@ -187,6 +186,7 @@ pub fn print_configs(sweep: &crate::sweep::Sweep, index: Option<usize>) -> Resul
     Ok(())
 }
 
+/// `obslearn sweep --dry-run`: the job table.
 pub fn print_job_table(sweep: &crate::sweep::Sweep, runs_dir: &Path) {
     use crate::sweep::job::{JobState, is_running, job_dir, job_state, resume_point};
     println!(
@@ -380,8 +380,6 @@ pub fn print_status(sweep: &crate::sweep::Sweep, runs_dir: &Path) {
     }
 }
 
-/// `obslearn collect`: the sweep's tables, with a note on what is missing.
-/// With `publish`, the shipped results folder to write the sweep's results into as well.
 /// `obslearn collect`: the runs tables, and with `publish` the shipped results. Jobs not done
 /// make it fail after writing the runs tables (their finished stages are in them), and keep it
 /// from publishing, unless `allow_incomplete`.
@@ -439,6 +437,12 @@ pub fn collect(
         }
     }
     if let Some(results_dir) = publish {
+        if !sweep.overrides.is_empty() {
+            bail!(
+                "the shipped results are the sweep files' own: not publishing jobs run with --set {}",
+                sweep.overrides.join(" --set ")
+            );
+        }
         for path in crate::shipped::publish(sweep, &c, runs_dir, results_dir)? {
             println!("published -> {}", path.display());
         }

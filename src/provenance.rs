@@ -65,6 +65,14 @@ pub fn hostname() -> String {
         .unwrap_or_else(|_| "unknown".into())
 }
 
+/// This process's command line, each word quoted for a shell where it needs it.
+fn command_line() -> String {
+    let words: Vec<String> = std::env::args_os()
+        .map(|w| w.to_string_lossy().into_owned())
+        .collect();
+    shlex::try_join(words.iter().map(String::as_str)).unwrap_or_else(|_| words.join(" "))
+}
+
 /// The build and the machine, as JSON fields of a manifest.
 pub fn describe() -> Value {
     json!({
@@ -81,6 +89,6 @@ pub fn describe() -> Value {
         "cpu": cpu_model(),
         "gemm_kernels": gemm_kernels(),
         "host": hostname(),
-        "command_line": std::env::args().collect::<Vec<_>>().join(" "),
+        "command_line": command_line(),
     })
 }

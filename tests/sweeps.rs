@@ -650,6 +650,7 @@ fn slurm_script_quotes_awkward_paths() {
         text.contains(&format!("--output=\"{}/smoke/slurm/%A_%a.out\"", runs.display())),
         "{text}"
     );
+    assert!(text.contains("#SBATCH --signal=B:USR1@120"), "{text}");
 }
 
 /// `--set` overrides every job after its profile and axes, changes the ids, reaches the jobs a
@@ -699,6 +700,34 @@ fn overrides_on_the_command_line() {
     ]);
     let e = String::from_utf8_lossy(&typo.stderr);
     assert!(!typo.status.success() && e.contains("did you mean `beta`"), "{e}");
+    let infinite = obslearn(&[
+        "sweep",
+        "sweeps/smoke.yaml",
+        "--dry-run",
+        "--set",
+        "curriculum.0.step_limit=.inf",
+    ]);
+    let e = String::from_utf8_lossy(&infinite.stderr);
+    assert!(
+        !infinite.status.success() && e.contains("not a finite number"),
+        "{e}"
+    );
+    // Jobs run with overrides are not the sweep file's: they are not published as its results.
+    let publish = obslearn(
+        &[
+            &[
+                "collect",
+                "sweeps/smoke.yaml",
+                "--runs-dir",
+                runs_dir,
+                "--publish",
+            ][..],
+            &set,
+        ]
+        .concat(),
+    );
+    let e = String::from_utf8_lossy(&publish.stderr);
+    assert!(!publish.status.success() && e.contains("not publishing"), "{e}");
 }
 
 /// `collect` on a sweep with jobs not done fails after writing the runs tables, and publishes
@@ -875,6 +904,12 @@ fn a_signalled_job_saves_where_it_is_and_resumes_there() {
         assert_eq!(
             said.contains("episodes.parquet changed since it was written"),
             tamper,
+            "{said}"
+        );
+        // Untouched, the point is used: the job resumes where it stopped, not from the start.
+        assert_eq!(
+            said.contains(&format!("resuming stage 0 at step {step}")),
+            !tamper,
             "{said}"
         );
         assert!(

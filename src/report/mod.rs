@@ -938,12 +938,14 @@ pub fn figure_table(
                 .iter()
                 .map(|((_, seed), &(x, _))| (*seed, x))
                 .collect();
+            // A seed without a stage before: from its first evaluation in the stage.
+            let mut first_seen: BTreeMap<&str, f64> = BTreeMap::new();
             for i in (0..v.height()).filter(|&i| stages[i] == last) {
-                // Without a stage before, from the stage's first evaluation.
-                let start = stage_start.entry(seeds[i].as_str()).or_insert(f64::INFINITY);
-                if before_final.is_empty() {
-                    *start = start.min(xs[i]);
-                }
+                let first = first_seen.entry(seeds[i].as_str()).or_insert(f64::INFINITY);
+                *first = first.min(xs[i]);
+            }
+            for (seed, first) in first_seen {
+                stage_start.entry(seed).or_insert(first);
             }
             let mut samples = Samples::default();
             for i in 0..v.height() {

@@ -37,9 +37,17 @@ impl TablePaths {
         }
     }
 
-    /// Under `runs_dir/<sweep>/`, named by the profile.
-    pub fn in_runs(runs_dir: &Path, sweep_name: &str, profile: Option<&str>) -> Self {
-        Self::new(&runs_dir.join(sweep_name), profile.unwrap_or("default"))
+    /// Under `runs_dir/<sweep>/`, named by the profile, and by a hash of the `--set`
+    /// overrides if any (their jobs are others than the sweep file's own).
+    pub fn in_runs(runs_dir: &Path, sweep: &Sweep) -> Self {
+        let mut stem = sweep.profile.clone().unwrap_or_else(|| "default".into());
+        if !sweep.overrides.is_empty() {
+            use sha2::{Digest, Sha256};
+            let hash = Sha256::digest(sweep.overrides.join("\n").as_bytes());
+            stem.push_str("-set-");
+            stem.extend(hash.iter().take(4).map(|b| format!("{b:02x}")));
+        }
+        Self::new(&runs_dir.join(&sweep.name), &stem)
     }
 }
 
@@ -67,7 +75,7 @@ pub fn collect(sweep: &Sweep, runs_dir: &Path) -> Result<Collected> {
             evaluations.push(read_parquet(&stage_dir(&dir, k).join(EVALUATIONS_FILE))?);
         }
     }
-    let paths = TablePaths::in_runs(runs_dir, &sweep.name, sweep.profile.as_deref());
+    let paths = TablePaths::in_runs(runs_dir, sweep);
     let mut episodes = concat(episodes)?;
     let mut curves = concat(curves)?;
     let mut evaluations = concat(evaluations)?;

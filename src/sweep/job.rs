@@ -398,6 +398,7 @@ pub fn run_job(
         )?;
     }
     let _ = fs::remove_file(dir.join("FAILED"));
+    remember_panic_places();
     // A panic is a failure of this job like any other: caught here, it writes FAILED also when
     // `run-job` runs alone (a Slurm task), where no launcher watches the process.
     let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
@@ -409,12 +410,33 @@ pub fn run_job(
             .map(|s| s.to_string())
             .or_else(|| panic.downcast_ref::<String>().cloned())
             .unwrap_or_else(|| "no message".into());
-        Err(anyhow!("panicked: {message}"))
+        let place = PANICKED_AT.lock().map(|at| at.clone()).unwrap_or_default();
+        Err(anyhow!(
+            "panicked at {}: {message}",
+            place.as_deref().unwrap_or("an unknown place")
+        ))
     });
     if let Err(e) = &result {
         write_atomic(&dir.join("FAILED"), format!("{e:#}\n").as_bytes())?;
     }
     result
+}
+
+/// Where the last panic happened (`file:line`), for the FAILED note: a caught panic's payload
+/// holds only its message.
+static PANICKED_AT: std::sync::Mutex<Option<String>> = std::sync::Mutex::new(None);
+
+fn remember_panic_places() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let previous = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            if let (Some(place), Ok(mut at)) = (info.location(), PANICKED_AT.lock()) {
+                *at = Some(format!("{}:{}", place.file(), place.line()));
+            }
+            previous(info);
+        }));
+    });
 }
 
 /// Set by SIGTERM or SIGUSR1 (what Slurm sends before a time limit or a preemption, e.g.
@@ -423,11 +445,16 @@ pub fn run_job(
 static PREEMPTED: std::sync::atomic::AtomicI32 = std::sync::atomic::AtomicI32::new(0);
 
 extern "C" fn on_preemption(signal: libc::c_int) {
-    // Only an atomic store: all that is safe inside a signal handler.
-    PREEMPTED.store(signal, std::sync::atomic::Ordering::SeqCst);
+    // Only an atomic swap and _exit: what is safe inside a signal handler. A second signal
+    // ends the job at once, as without the handler.
+    if PREEMPTED.swap(signal, std::sync::atomic::Ordering::SeqCst) != 0 {
+        // SAFETY: _exit is async-signal-safe.
+        unsafe { libc::_exit(128 + signal) };
+    }
 }
 
-/// Makes SIGTERM and SIGUSR1 stop the job at its next update with a resume point saved.
+/// Makes SIGTERM and SIGUSR1 stop the job at its next update with a resume point saved (or,
+/// outside training, after the stage in progress); a second signal ends it at once.
 pub fn stop_at_signals() {
     #[cfg(unix)]
     for signal in [libc::SIGTERM, libc::SIGUSR1] {
@@ -599,21 +626,6 @@ fn run_stages(
                     });
                     episode_count += 1;
                 }
-                if let Some(signal) = preempted_by() {
-                    if let Some(save) = p.save_resume {
-                        let saved = stage_frames(&episodes, &evaluations).and_then(|frames| {
-                            save_mid_stage(dir, (k, p.stage_step), next_eval, save, frames)
-                        });
-                        match saved {
-                            Ok(()) => say(format!(
-                                "signal {signal}: saved a resume point at step {} of stage {k}; stopping",
-                                p.stage_step
-                            )),
-                            Err(e) => say(format!("signal {signal}: could not save a resume point: {e:#}")),
-                        }
-                    }
-                    return false;
-                }
                 if p.stage_step >= next_eval && p.stage_step < stage.steps {
                     evaluate_now(
                         p.model,
@@ -633,6 +645,24 @@ fn run_stages(
                         }
                     }
                 }
+                // After the evaluation due at this update, so that a resumed run evaluates
+                // where an uninterrupted one does.
+                if let Some(signal) = preempted_by() {
+                    let saved = match p.save_resume {
+                        Some(save) => stage_frames(&episodes, &evaluations).and_then(|frames| {
+                            save_mid_stage(dir, (k, p.stage_step), next_eval, save, frames)
+                        }),
+                        None => Err(anyhow!("this learner resumes from finished stages only")),
+                    };
+                    match saved {
+                        Ok(()) => say(format!(
+                            "signal {signal}: saved a resume point at step {} of stage {k}; stopping",
+                            p.stage_step
+                        )),
+                        Err(e) => say(format!("signal {signal}: no resume point ({e:#}); stopping")),
+                    }
+                    return false;
+                }
                 if last_report.elapsed() > Duration::from_millis(250) {
                     last_report = Instant::now();
                     report(&JobProgress {
@@ -647,9 +677,7 @@ fn run_stages(
                 true
             })?;
             if let Some(signal) = preempted_by() {
-                bail!(
-                    "stopped by signal {signal} during stage {k}; running the job again resumes it from its resume point"
-                );
+                bail!("stopped by signal {signal} during stage {k}; running the job again resumes it");
             }
             steps_before += stage.steps;
         }
@@ -678,6 +706,16 @@ fn run_stages(
         progress.stages.push(files);
         write_atomic(&dir.join("progress.json"), &serde_json::to_vec_pretty(&progress)?)?;
         let _ = fs::remove_dir_all(dir.join(MID_STAGE));
+        // A signal outside training (an evaluation-only stage, the recording) stops the job
+        // once the stage is written.
+        if let Some(signal) = preempted_by()
+            && k + 1 < config.curriculum.len()
+        {
+            bail!(
+                "stopped by signal {signal} after finishing stage {k}; running the job again goes on from stage {}",
+                k + 1
+            );
+        }
     }
     let wall = started.elapsed().as_secs_f64();
     let mut manifest = crate::provenance::describe();

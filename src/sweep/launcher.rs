@@ -44,6 +44,8 @@ fn spawn(sweep: &Sweep, index: usize, runs_dir: &Path, log: &Path) -> Result<Chi
     } else {
         std::env::current_exe().context("finding the obslearn executable")?
     };
+    // A FAILED note left by an earlier run would be read as this run's reason.
+    let _ = std::fs::remove_file(log.with_file_name("FAILED"));
     let stderr = std::fs::File::create(log).with_context(|| format!("creating {}", log.display()))?;
     let mut command = Command::new(&exe);
     command

@@ -75,7 +75,8 @@ pub fn sbatch_script(sweep: &Sweep, runs_dir: &Path, options: &SlurmOptions) -> 
     if let Some(t) = &options.time {
         s.push_str(&format!("#SBATCH --time={t}\n"));
     }
-    let logs = logs.to_string_lossy();
+    // `%` starts one of sbatch's file-name patterns; `%%` is a plain one.
+    let logs = logs.to_string_lossy().replace('%', "%%");
     s.push_str(&format!(
         "#SBATCH --output={}\n#SBATCH --error={}\n",
         sbatch_quote(&format!("{logs}/%A_%a.out")),
@@ -87,6 +88,9 @@ pub fn sbatch_script(sweep: &Sweep, runs_dir: &Path, options: &SlurmOptions) -> 
             line.trim_start_matches("#SBATCH").trim()
         ));
     }
+    // USR1 two minutes before the time limit (or at a preemption) makes the job write its
+    // resume point and stop; resubmitted or requeued, the task resumes from it.
+    s.push_str("#SBATCH --signal=B:USR1@120\n");
     s.push_str("# A preempted or timed-out task, resubmitted, resumes from its job's last resume point.\n");
     let exe = exe.to_string_lossy();
     let words = std::iter::once(shell_quote(&exe))

@@ -313,6 +313,7 @@ fn parse_override(text: &str) -> Result<(String, Json)> {
         _ => None,
     };
     let json = match number {
+        Some(x) if !x.is_finite() => bail!("--set {text}: {x} is not a finite number"),
         Some(x) if x.fract() == 0.0 && x.abs() < 9e15 => Json::from(x as i64),
         Some(x) => Json::from(x),
         None => yaml_to_json(&yaml)?,
