@@ -920,3 +920,39 @@ fn a_signalled_job_saves_where_it_is_and_resumes_there() {
         );
     }
 }
+
+/// Two `collect` of one sweep at once both succeed: each writes through a temporary file of its
+/// own, renamed over the table.
+#[test]
+fn two_collects_at_once_both_succeed() {
+    let runs = scratch("two-collects");
+    run_smoke(&runs);
+    let exe = env!("CARGO_BIN_EXE_obslearn");
+    for _ in 0..10 {
+        let start = || {
+            Command::new(exe)
+                .args([
+                    "collect",
+                    "sweeps/smoke.yaml",
+                    "--runs-dir",
+                    runs.to_str().unwrap(),
+                ])
+                .current_dir(repo())
+                .output()
+        };
+        let (a, b) = std::thread::scope(|s| {
+            let a = s.spawn(start);
+            let b = s.spawn(start);
+            (a.join().unwrap().unwrap(), b.join().unwrap().unwrap())
+        });
+        for out in [a, b] {
+            assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        }
+    }
+    let leftovers: Vec<_> = fs::read_dir(runs.join("smoke"))
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+}

@@ -160,11 +160,7 @@ fn read_progress(dir: &Path) -> Result<ProgressFile> {
 }
 
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension("tmp");
-    fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
-    File::open(&tmp)?.sync_all()?;
-    fs::rename(&tmp, path).with_context(|| format!("renaming {} into place", tmp.display()))?;
-    Ok(())
+    crate::results::replace_file(path, |file| Ok(std::io::Write::write_all(file, bytes)?))
 }
 
 fn sha256_file(path: &Path) -> Result<String> {
@@ -776,8 +772,8 @@ pub fn resume_point(dir: &Path) -> Option<(usize, u64)> {
     Some((file.stage, file.stage_step))
 }
 
-/// Writes the resume point of stage `stage` as a whole: a temporary folder, then a rename. A kill
-/// between removing the old point and the rename loses only the point (the stage restarts).
+/// Writes the resume point of stage `stage` as a whole: a temporary folder, then moved into
+/// place (`results::replace_dir`).
 fn save_mid_stage(
     dir: &Path,
     (stage, stage_step): (usize, u64),
@@ -801,11 +797,7 @@ fn save_mid_stage(
             files: resume_hashes(&tmp)?,
         })?,
     )?;
-    let target = dir.join(MID_STAGE);
-    if target.exists() {
-        fs::remove_dir_all(&target)?;
-    }
-    fs::rename(&tmp, &target).with_context(|| format!("moving the resume point into {}", target.display()))
+    crate::results::replace_dir(&tmp, &dir.join(MID_STAGE))
 }
 
 /// The resume point of stage `stage`, if there is a good one; a stale or damaged one is removed
