@@ -248,7 +248,13 @@ pub fn print_job_table(sweep: &crate::sweep::Sweep, runs_dir: &Path) {
 /// numerics version, or a changed config), and finished jobs made by different builds.
 fn status_warnings(sweep: &crate::sweep::Sweep, runs_dir: &Path) -> Vec<String> {
     let mut warnings = Vec::new();
-    let ids: std::collections::BTreeSet<&str> = sweep.jobs.iter().map(|j| j.id.as_str()).collect();
+    // The jobs of the sweep's other profiles share its runs folder and are not stale.
+    let mut ids: std::collections::BTreeSet<String> = sweep.jobs.iter().map(|j| j.id.clone()).collect();
+    for profile in sweep.profiles.iter().filter(|p| Some(*p) != sweep.profile.as_ref()) {
+        if let Ok(other) = crate::sweep::load_sweep_with(&sweep.path, Some(profile), &sweep.overrides) {
+            ids.extend(other.jobs.into_iter().map(|j| j.id));
+        }
+    }
     let stale = std::fs::read_dir(runs_dir.join(&sweep.name))
         .map(|entries| {
             entries
@@ -260,7 +266,7 @@ fn status_warnings(sweep: &crate::sweep::Sweep, runs_dir: &Path) -> Vec<String> 
         .unwrap_or(0);
     if stale > 0 {
         warnings.push(format!(
-            "{stale} job folders under {} are not jobs of this sweep as it expands now (made under another numerics version than {}, or another config); they are ignored",
+            "{stale} job folders under {} are not jobs of this sweep as it expands now nor of its other profiles (made under another numerics version than {}, with --set, or with another config); they are ignored",
             runs_dir.join(&sweep.name).display(),
             crate::learner::NUMERICS_VERSION
         ));

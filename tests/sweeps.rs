@@ -679,6 +679,9 @@ fn overrides_on_the_command_line() {
     let without = obslearn(&["status", "sweeps/smoke.yaml", "--runs-dir", runs_dir]);
     assert!(String::from_utf8_lossy(&with.stdout).contains("4 done"));
     assert!(String::from_utf8_lossy(&without.stdout).contains("4 pending"));
+    // ... and warns of their folders, which the sweep without them does not expand to.
+    assert!(String::from_utf8_lossy(&without.stdout).contains("4 job folders"));
+    assert!(!String::from_utf8_lossy(&with.stdout).contains("job folders"));
     let printed = obslearn(
         &[
             &["run-job", "sweeps/smoke.yaml", "--index", "0", "--print-config"][..],

@@ -80,6 +80,8 @@ pub struct Sweep {
     /// `--set KEY=VALUE` overrides from the command line, applied last to every job; passed
     /// on to the jobs a launcher starts.
     pub overrides: Vec<String>,
+    /// The profiles the sweep file names (their jobs may share a runs folder).
+    pub profiles: Vec<String>,
 }
 
 impl Sweep {
@@ -484,5 +486,6 @@ pub fn load_sweep_with(path: &Path, profile: Option<&str>, overrides: &[String])
         jobs,
         sbatch: file.sbatch,
         overrides: overrides.to_vec(),
+        profiles: file.profiles.keys().cloned().collect(),
     })
 }
