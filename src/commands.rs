@@ -250,7 +250,11 @@ fn status_warnings(sweep: &crate::sweep::Sweep, runs_dir: &Path) -> Vec<String> 
     let mut warnings = Vec::new();
     // The jobs of the sweep's other profiles share its runs folder and are not stale.
     let mut ids: std::collections::BTreeSet<String> = sweep.jobs.iter().map(|j| j.id.clone()).collect();
-    for profile in sweep.profiles.iter().filter(|p| Some(*p) != sweep.profile.as_ref()) {
+    for profile in sweep
+        .profiles
+        .iter()
+        .filter(|p| Some(*p) != sweep.profile.as_ref())
+    {
         if let Ok(other) = crate::sweep::load_sweep_with(&sweep.path, Some(profile), &sweep.overrides) {
             ids.extend(other.jobs.into_iter().map(|j| j.id));
         }

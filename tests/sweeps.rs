@@ -189,6 +189,28 @@ fn bad_input_names_file_line_and_key() {
         let e = load_error(&dir, &format!("{GOOD_EXPERIMENT}{setting}\n"), two_channels);
         assert!(e.contains(key) && e.contains("exp.yaml"), "{key}: {e}");
     }
+    // Keys that serde reports without a place get their line: a repeated key, and keys the
+    // sweep's own `set` gives in a flow mapping.
+    for (experiment, sweep, names) in [
+        (
+            "view: global\nview: local\nchannels: LAT\ncurriculum:\n  - { level: 1, steps: 1000 }\n",
+            two_channels.to_owned(),
+            ["exp.yaml", "line 2", "view"],
+        ),
+        (
+            GOOD_EXPERIMENT,
+            format!("{two_channels}set: {{ learner.num_envs: lots }}\n"),
+            ["sweep.yaml", "line 4", "learner.num_envs"],
+        ),
+        (
+            GOOD_EXPERIMENT,
+            format!("{two_channels}set: {{ learner.foo: 1 }}\n"),
+            ["sweep.yaml", "line 4", "foo"],
+        ),
+    ] {
+        let e = load_error(&dir, experiment, &sweep);
+        assert!(names.iter().all(|n| e.contains(n)), "{e} should name {names:?}");
+    }
     let huge = "view: global\nchannels: LAT\ncurriculum:\n  - { level: 1, steps: 18446744073709551615 }\n";
     let e = load_error(&dir, huge, two_channels);
     assert!(e.contains("curriculum[0].steps"), "{e}");

@@ -112,10 +112,17 @@ impl Sweep {
     }
 }
 
-/// Line (1-based) of the first `key:` in `text`, for error messages.
+/// Line (1-based) of the first `key:` in `text`, for error messages: a line that starts with
+/// it, else one that holds it inside a flow mapping (`set: { learner.beta: 1 }`).
 fn line_of(text: &str, key: &str) -> Option<usize> {
+    let pattern = format!("{key}:");
+    let inside = |l: &str| {
+        l.match_indices(&pattern)
+            .any(|(i, _)| i == 0 || matches!(l.as_bytes()[i - 1], b' ' | b'{' | b','))
+    };
     text.lines()
-        .position(|l| l.trim_start().starts_with(&format!("{key}:")))
+        .position(|l| l.trim_start().starts_with(&pattern))
+        .or_else(|| text.lines().position(inside))
         .map(|i| i + 1)
 }
 
@@ -130,6 +137,20 @@ fn at_line(file: &Path, text: &str, key: &str) -> String {
 fn yaml_error(file: &Path, e: serde_path_to_error::Error<serde_norway::Error>) -> anyhow::Error {
     let key = e.path().to_string();
     let inner = e.into_inner().to_string();
+    // serde names a repeated key but not where: the line of its second occurrence.
+    if let Some(field) = inner
+        .strip_prefix("duplicate field `")
+        .and_then(|rest| rest.split('`').next())
+        && let Ok(text) = fs::read_to_string(file)
+        && let Some(line) = text
+            .lines()
+            .enumerate()
+            .filter(|(_, l)| l.trim_start().starts_with(&format!("{field}:")))
+            .nth(1)
+            .map(|(i, _)| i + 1)
+    {
+        return anyhow!("{}: line {line}: `{field}` is given twice", file.display());
+    }
     if key == "." || inner.starts_with(&key) {
         anyhow!("{}: {inner}", file.display())
     } else {
@@ -429,11 +450,15 @@ pub fn load_sweep_with(path: &Path, profile: Option<&str>, overrides: &[String])
             let axis = axes
                 .iter()
                 .find(|a| key.starts_with(a.as_str()) || (a.as_str() == "memory" && key == "learner.memory"));
-            anyhow!(
-                "{}: job {labels:?}: `{key}`: {}",
-                describe(axis.map_or("axes", |a| a.as_str())),
-                e.into_inner()
-            )
+            // A key the sweep's `set` (or a profile's) gives is blamed on that line.
+            let set_here = |set: &Mapping| set.keys().any(|k| k.as_str() == Some(key.as_str()));
+            let place = match axis {
+                Some(axis) => describe(axis),
+                None if set_here(&file.set) => describe(&key),
+                None if chosen.as_ref().is_some_and(|p| set_here(&p.set)) => describe(&key),
+                None => describe("axes"),
+            };
+            anyhow!("{place}: job {labels:?}: `{key}`: {}", e.into_inner())
         })?;
         if let Some(p) = &chosen {
             for stage in &mut experiment.curriculum {
