@@ -981,3 +981,27 @@ fn two_collects_at_once_both_succeed() {
         .collect();
     assert!(leftovers.is_empty(), "{leftovers:?}");
 }
+
+/// A job that cannot start (here its folder is a file) fails alone, named with its path; the
+/// launcher goes on with the others.
+#[test]
+fn one_job_that_cannot_start_does_not_stop_the_others() {
+    let runs = scratch("cannot-start");
+    let sweep = load_sweep(&repo().join("sweeps/smoke.yaml"), None).unwrap();
+    let blocked = job_dir(&runs, &sweep, &sweep.jobs[1]);
+    fs::create_dir_all(blocked.parent().unwrap()).unwrap();
+    fs::write(&blocked, "not a folder").unwrap();
+    let out = obslearn(&smoke_args(&runs));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(!out.status.success());
+    assert!(
+        stdout.contains("3 done") && stdout.contains(&blocked.display().to_string()),
+        "{stdout}"
+    );
+    for job in [0, 2, 3] {
+        assert_eq!(
+            job_state(&job_dir(&runs, &sweep, &sweep.jobs[job]), &sweep.jobs[job]),
+            JobState::Done
+        );
+    }
+}

@@ -131,9 +131,25 @@ pub fn run_sweep(sweep: &Sweep, runs_dir: &Path, parallel: usize) -> Result<Summ
         while running.len() < parallel.max(1) && !queue.is_empty() {
             let job = queue.pop_front().expect("non-empty");
             let dir = job_dir(runs_dir, sweep, job);
-            std::fs::create_dir_all(&dir)?;
             let log = dir.join("stderr.log");
-            let mut child = spawn(sweep, job.index, runs_dir, &log)?;
+            // A job that cannot start (its folder not writable) fails alone; the others go on.
+            let started = std::fs::create_dir_all(&dir)
+                .with_context(|| format!("creating {}", dir.display()))
+                .and_then(|()| spawn(sweep, job.index, runs_dir, &log));
+            let mut child = match started {
+                Ok(child) => child,
+                Err(e) => {
+                    pending -= 1;
+                    let why = format!("{e:#}");
+                    say(format!(
+                        "job {} ({}): FAILED to start: {why}",
+                        job.index,
+                        labels_line(job)
+                    ));
+                    summary.failed.push((job.index, why));
+                    continue;
+                }
+            };
             let stdout = child.stdout.take().expect("piped stdout");
             let bar = multi.add(ProgressBar::new(job.config.total_steps().max(1)));
             bar.set_style(bar_style("  job {prefix} [{bar:25}] {pos}/{len} {msg}"));
@@ -171,7 +187,9 @@ pub fn run_sweep(sweep: &Sweep, runs_dir: &Path, parallel: usize) -> Result<Summ
                         format!("{} steps in {wall:.0} s", job.config.total_steps())
                     } else {
                         let why = failure_reason(&dir, status);
-                        mark_failed(&dir, &format!("{why}\n(full log in stderr.log)\n"))?;
+                        if let Err(e) = mark_failed(&dir, &format!("{why}\n(full log in stderr.log)\n")) {
+                            say(format!("could not write FAILED for job {index}: {e:#}"));
+                        }
                         summary.failed.push((index, why.clone()));
                         format!("FAILED: {why}")
                     };
