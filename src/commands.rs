@@ -304,11 +304,12 @@ pub fn run_sweep(sweep: &crate::sweep::Sweep, runs_dir: &Path, parallel: usize) 
     let started = std::time::Instant::now();
     let summary = crate::sweep::launcher::run_sweep(sweep, runs_dir, parallel)?;
     println!(
-        "sweep {}: {} done, {} skipped (already done), {} copied (done in another sweep), {} failed, in {:.1} s",
+        "sweep {}: {} done, {} skipped (already done), {} copied (done in another sweep), {} running elsewhere, {} failed, in {:.1} s",
         sweep.name,
         summary.done,
         summary.skipped,
         summary.copied,
+        summary.elsewhere,
         summary.failed.len(),
         started.elapsed().as_secs_f64()
     );

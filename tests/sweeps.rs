@@ -1005,3 +1005,33 @@ fn one_job_that_cannot_start_does_not_stop_the_others() {
         );
     }
 }
+
+/// Two launchers on one sweep share its jobs: each leaves to the other the jobs it finds being
+/// run, nothing is marked failed, and both end well.
+#[test]
+fn two_launchers_on_one_sweep_share_the_jobs() {
+    let runs = scratch("two-launchers");
+    let sweep = load_sweep(&repo().join("sweeps/smoke.yaml"), None).unwrap();
+    let exe = Path::new(env!("CARGO_BIN_EXE_obslearn"));
+    let first = start_smoke(exe, &runs);
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let running = |job: usize| obslearn::sweep::job::is_running(&job_dir(&runs, &sweep, &sweep.jobs[job]));
+    while !(running(0) && running(1)) {
+        assert!(
+            Instant::now() < deadline,
+            "the first launcher's jobs did not start"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let second = start_smoke(exe, &runs).wait_with_output().unwrap();
+    let first = first.wait_with_output().unwrap();
+    for out in [&first, &second] {
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    }
+    assert!(String::from_utf8_lossy(&second.stderr).contains("being run by another process"));
+    for job in &sweep.jobs {
+        let dir = job_dir(&runs, &sweep, job);
+        assert_eq!(job_state(&dir, job), JobState::Done);
+        assert!(!dir.join("FAILED").exists());
+    }
+}

@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
-use super::job::{JobProgress, JobState, adopt_twin, job_dir, job_state, mark_failed};
+use super::job::{JobProgress, JobState, adopt_twin, is_running, job_dir, job_state, mark_failed};
 use super::spec::{Job, Sweep};
 
 #[derive(Debug, Default, Clone, PartialEq)]
@@ -20,6 +20,8 @@ pub struct Summary {
     pub skipped: usize,
     /// Finished in another sweep of the runs folder with the same config, copied from there.
     pub copied: usize,
+    /// Being run by another process (another launcher on the same runs folder): left to it.
+    pub elsewhere: usize,
     pub failed: Vec<(usize, String)>,
 }
 
@@ -132,6 +134,16 @@ pub fn run_sweep(sweep: &Sweep, runs_dir: &Path, parallel: usize) -> Result<Summ
             let job = queue.pop_front().expect("non-empty");
             let dir = job_dir(runs_dir, sweep, job);
             let log = dir.join("stderr.log");
+            if is_running(&dir) {
+                pending -= 1;
+                summary.elsewhere += 1;
+                say(format!(
+                    "job {} ({}): being run by another process; left to it",
+                    job.index,
+                    labels_line(job)
+                ));
+                continue;
+            }
             // A job that cannot start (its folder not writable) fails alone; the others go on.
             let started = std::fs::create_dir_all(&dir)
                 .with_context(|| format!("creating {}", dir.display()))
@@ -185,6 +197,10 @@ pub fn run_sweep(sweep: &Sweep, runs_dir: &Path, parallel: usize) -> Result<Summ
                     let outcome = if status.success() {
                         summary.done += 1;
                         format!("{} steps in {wall:.0} s", job.config.total_steps())
+                    } else if is_running(&dir) {
+                        // Another launcher took the job between our check and our start.
+                        summary.elsewhere += 1;
+                        "being run by another process; left to it".to_owned()
                     } else {
                         let why = failure_reason(&dir, status);
                         if let Err(e) = mark_failed(&dir, &format!("{why}\n(full log in stderr.log)\n")) {
