@@ -36,6 +36,9 @@ struct SweepSelection {
 
 impl SweepSelection {
     fn load(&self) -> anyhow::Result<obslearn::sweep::Sweep> {
+        if self.runs_dir.exists() && !self.runs_dir.is_dir() {
+            anyhow::bail!("--runs-dir {}: not a folder", self.runs_dir.display());
+        }
         obslearn::sweep::load_sweep_with(&self.file, self.profile.as_deref(), &self.overrides)
     }
 }

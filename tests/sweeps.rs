@@ -214,6 +214,17 @@ fn bad_input_names_file_line_and_key() {
     let huge = "view: global\nchannels: LAT\ncurriculum:\n  - { level: 1, steps: 18446744073709551615 }\n";
     let e = load_error(&dir, huge, two_channels);
     assert!(e.contains("curriculum[0].steps"), "{e}");
+    // A runs folder that is a file is refused by every command on a sweep, naming it.
+    let file = dir.join("not-a-folder");
+    fs::write(&file, "").unwrap();
+    for command in ["status", "sweep", "collect"] {
+        let out = obslearn(&[command, "sweeps/smoke.yaml", "--runs-dir", file.to_str().unwrap()]);
+        let e = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success() && e.contains("not a folder") && e.contains("not-a-folder"),
+            "{command}: {e}"
+        );
+    }
     // `train` holds its flags to the same bounds, naming the flag, before anything runs.
     for (flag, value) in [
         ("--num-envs", "0"),
@@ -295,6 +306,15 @@ fn kill_smoke_when(runs: &Path, now: impl Fn() -> bool) {
     }
     child.kill().unwrap();
     child.wait().unwrap();
+    // Its jobs notice the launcher is gone at their next progress line (a quarter of a second)
+    // and stop; wait for that, so that what the caller checks next no longer moves.
+    #[cfg(target_os = "linux")]
+    {
+        let deadline = Instant::now() + Duration::from_secs(30);
+        while run_job_pid(runs).is_some() && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
 }
 
 #[test]

@@ -17,7 +17,7 @@ use plotters::style::RGBColor;
 use polars::prelude::*;
 
 use crate::results::CURVE_BINS;
-use crate::sweep::collect::collect;
+use crate::sweep::collect::gather;
 use crate::sweep::load_sweep;
 use crate::sweep::spec::Sweep;
 use crate::world::reference::reference;
@@ -394,7 +394,7 @@ pub fn load(sweep_file: &Path, source: &Source, profile: Option<&str>) -> Result
         .unwrap_or_default();
     let loaded = match source {
         Source::Runs(runs_dir) => {
-            let collected = collect(&sweep, runs_dir)?;
+            let collected = gather(&sweep, runs_dir)?;
             Loaded {
                 curves: collected.curves,
                 evaluations: collected.evaluations,

@@ -51,7 +51,19 @@ impl TablePaths {
     }
 }
 
+/// `gather`, then the tables written under the runs folder (`Collected::paths`).
 pub fn collect(sweep: &Sweep, runs_dir: &Path) -> Result<Collected> {
+    let mut c = gather(sweep, runs_dir)?;
+    std::fs::create_dir_all(runs_dir.join(&sweep.name))?;
+    write_parquet(&mut c.episodes, &c.paths.episodes)?;
+    write_parquet(&mut c.curves, &c.paths.curves)?;
+    write_parquet(&mut c.evaluations, &c.paths.evaluations)?;
+    Ok(c)
+}
+
+/// Every finished stage of the sweep's jobs, read into tables, writing nothing (so reports
+/// can read a runs folder they may not write).
+pub fn gather(sweep: &Sweep, runs_dir: &Path) -> Result<Collected> {
     let (mut episodes, mut curves, mut evaluations) = (Vec::new(), Vec::new(), Vec::new());
     let mut incomplete = Vec::new();
     for job in &sweep.jobs {
@@ -75,19 +87,11 @@ pub fn collect(sweep: &Sweep, runs_dir: &Path) -> Result<Collected> {
             evaluations.push(read_parquet(&stage_dir(&dir, k).join(EVALUATIONS_FILE))?);
         }
     }
-    let paths = TablePaths::in_runs(runs_dir, sweep);
-    let mut episodes = concat(episodes)?;
-    let mut curves = concat(curves)?;
-    let mut evaluations = concat(evaluations)?;
-    std::fs::create_dir_all(runs_dir.join(&sweep.name))?;
-    write_parquet(&mut episodes, &paths.episodes)?;
-    write_parquet(&mut curves, &paths.curves)?;
-    write_parquet(&mut evaluations, &paths.evaluations)?;
     Ok(Collected {
-        episodes,
-        curves,
-        evaluations,
-        paths,
+        episodes: concat(episodes)?,
+        curves: concat(curves)?,
+        evaluations: concat(evaluations)?,
+        paths: TablePaths::in_runs(runs_dir, sweep),
         incomplete,
     })
 }
