@@ -546,6 +546,25 @@ fn episode_panels(
         .collect())
 }
 
+/// (variant, teacher shown) keys in the paper's order of variants, the teacher shown first.
+fn in_paper_order<V>(map: &BTreeMap<(String, String), V>) -> Vec<&(String, String)> {
+    let mut keys: Vec<&(String, String)> = map.keys().collect();
+    keys.sort_by_key(|(c, s)| (c.parse::<Channels>().map_or(9, |c| c as usize), s != "true"));
+    keys
+}
+
+/// Adds `bar` to the last group if it is `group`'s, else starts that group (keys arrive
+/// grouped, `in_paper_order`).
+fn push_grouped(groups: &mut Vec<BarGroup>, group: &str, bar: Bar) {
+    match groups.last_mut() {
+        Some(last) if last.label == group => last.bars.push(bar),
+        _ => groups.push(BarGroup {
+            label: group.to_owned(),
+            bars: vec![bar],
+        }),
+    }
+}
+
 /// The behaviour figure: per variant and teacher shown / masked, the fractions of
 /// `BEHAVIOUR_FRACTIONS` at the last evaluation of the last stage of each job.
 fn behaviour_panels(v: &DataFrame, table: &mut Table) -> Result<Vec<BarPanel>> {
@@ -573,8 +592,7 @@ fn behaviour_panels(v: &DataFrame, table: &mut Table) -> Result<Vec<BarPanel>> {
             }
         }
         // Variants in the paper's order, the teacher shown before masked.
-        let mut keys: Vec<&(String, String)> = last.keys().collect();
-        keys.sort_by_key(|(c, s)| (c.parse::<Channels>().map_or(9, |c| c as usize), s != "true"));
+        let keys = in_paper_order(&last);
         let mut groups: Vec<BarGroup> = Vec::new();
         for key in keys {
             let value = FinalValue::of(last[key].values().map(|&(_, y)| y).collect());
@@ -589,13 +607,7 @@ fn behaviour_panels(v: &DataFrame, table: &mut Table) -> Result<Vec<BarPanel>> {
                 low: value.ci_low,
                 high: value.ci_high,
             };
-            match groups.last_mut() {
-                Some(group) if group.label == key.0 => group.bars.push(bar),
-                _ => groups.push(BarGroup {
-                    label: key.0.clone(),
-                    bars: vec![bar],
-                }),
-            }
+            push_grouped(&mut groups, &key.0, bar);
         }
         panels.push(BarPanel {
             title: title.to_owned(),
@@ -818,8 +830,7 @@ pub fn figure_table(
             }
             // Variants in the paper's order, the teacher shown before hidden.
             let mut bar_groups: Vec<BarGroup> = Vec::new();
-            let mut keys: Vec<&(String, String)> = groups.keys().collect();
-            keys.sort_by_key(|(c, s)| (c.parse::<Channels>().map_or(9, |c| c as usize), s != "true"));
+            let keys = in_paper_order(&groups);
             for key in keys {
                 let value = FinalValue::of(groups[key].values().copied().collect());
                 let shown = key.1 == "true";
@@ -837,13 +848,7 @@ pub fn figure_table(
                     low: value.ci_low,
                     high: value.ci_high,
                 };
-                match bar_groups.last_mut() {
-                    Some(group) if group.label == key.0 => group.bars.push(bar),
-                    _ => bar_groups.push(BarGroup {
-                        label: key.0.clone(),
-                        bars: vec![bar],
-                    }),
-                }
+                push_grouped(&mut bar_groups, &key.0, bar);
             }
             let chance = crate::world::reference::random_policy_success(Level::Rooms9, CHANCE_EPISODES);
             let seeds_per_bar = groups.values().map(BTreeMap::len).max().unwrap_or(0);
