@@ -377,6 +377,62 @@ pub fn run_job(
     Ok(())
 }
 
+/// `obslearn train FILE`: the experiment file as one job in `runs_dir` (a sweep of one,
+/// `sweep::load_experiment_job`), resumed if it was stopped and not rerun if it is done, then
+/// each stage's final evaluation.
+pub fn train_experiment(sweep: &crate::sweep::Sweep, runs_dir: &Path) -> Result<()> {
+    use crate::sweep::job::{EVALUATIONS_FILE, JobState, job_dir, job_state, stage_dir};
+    let job = &sweep.jobs[0];
+    let dir = job_dir(runs_dir, sweep, job);
+    if job_state(&dir, job) == JobState::Done {
+        println!(
+            "already done in {} (the same config and seed); remove the folder to train again",
+            dir.display()
+        );
+    } else {
+        run_job(sweep, 0, runs_dir, false)?;
+    }
+    println!(
+        "final evaluations ({} episodes each):",
+        job.config.evaluation.episodes
+    );
+    for (k, stage) in job.config.curriculum.iter().enumerate() {
+        let table = crate::results::read_parquet(&stage_dir(&dir, k).join(EVALUATIONS_FILE))?;
+        let column = |name: &str| -> Result<Vec<f64>> {
+            let s = table
+                .column(name)?
+                .as_materialized_series()
+                .cast(&polars::prelude::DataType::Float64)?;
+            let values = s.f64()?;
+            Ok((0..values.len())
+                .map(|i| values.get(i).unwrap_or(f64::NAN))
+                .collect())
+        };
+        let (step, steps, success) = (
+            column("global_step")?,
+            column("mean_steps")?,
+            column("success_rate")?,
+        );
+        let shown = table.column("teacher_shown")?.bool()?;
+        let last = step.iter().copied().fold(f64::MIN, f64::max);
+        for i in (0..table.height()).filter(|&i| step[i] == last) {
+            let teacher = match shown.get(i) {
+                Some(true) if job.config.channels.shows_teacher() => ", teacher shown",
+                Some(false) => ", teacher hidden",
+                _ => "",
+            };
+            println!(
+                "  stage {k} (level {}{teacher}): {:.2} steps to goal, {:.0}% success",
+                stage.level,
+                steps[i],
+                100.0 * success[i]
+            );
+        }
+    }
+    println!("job folder: {}", dir.display());
+    Ok(())
+}
+
 /// `obslearn status`: each job's state.
 pub fn print_status(sweep: &crate::sweep::Sweep, runs_dir: &Path) {
     print_job_table(sweep, runs_dir);

@@ -56,46 +56,10 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Train one learner on one level and print its progress (a quick look; sweeps run experiments).
-    Train {
-        #[arg(long, default_value = "1")]
-        level: Level,
-        #[arg(long, value_enum, default_value_t = View::Global)]
-        view: View,
-        #[arg(long, default_value = "LAG")]
-        channels: Channels,
-        /// LSTM size; 0 = feed-forward.
-        #[arg(long, default_value_t = 0)]
-        memory: usize,
-        /// Environment steps.
-        #[arg(long, default_value_t = 200_000)]
-        steps: u64,
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
-        #[arg(long, value_enum, default_value_t = Algorithm::A2c)]
-        algorithm: Algorithm,
-        /// CPU threads of the backend. One is enough for this small network: two threads give
-        /// about the steps/s of one (`obslearn train --threads N`); run several jobs instead.
-        #[arg(long, default_value_t = 1)]
-        threads: usize,
-        #[arg(long, value_enum, default_value_t = Backend::Flex)]
-        backend: Backend,
-        /// Learning rate (RMSProp).
-        #[arg(long)]
-        learning_rate: Option<f64>,
-        /// Environments per batch (A2C) or per worker (A3C).
-        #[arg(long)]
-        num_envs: Option<usize>,
-        /// Width of the fully connected layer.
-        #[arg(long)]
-        hidden: Option<usize>,
-        /// Stride of the second conv layer.
-        #[arg(long)]
-        conv2_stride: Option<usize>,
-        /// Save a checkpoint (network and optimiser) into this folder at the end.
-        #[arg(long)]
-        save: Option<PathBuf>,
-    },
+    /// Train one learner. With an experiment file, run it as one job (evaluations, checkpoints,
+    /// resume, tables: a sweep's job of one); without one, a quick look at one level from the
+    /// flags, printing progress and writing nothing.
+    Train(TrainFlags),
     /// Expand a sweep file into jobs and run those not done (`--dry-run`: print the job table).
     Sweep {
         #[command(flatten)]
@@ -241,6 +205,142 @@ enum Command {
     },
 }
 
+/// `obslearn train`'s arguments. With an experiment file the flags are shorthands for its keys
+/// (`--channels LA` is `--set channels=LA`); without one they describe the whole run, with the
+/// defaults given in brackets.
+#[derive(clap::Args)]
+struct TrainFlags {
+    /// An experiment file (e.g. experiments/local_view.yaml), run as one job in
+    /// `--runs-dir`/train-<file name>/<id>. Run again, it resumes, or says it is done.
+    experiment: Option<PathBuf>,
+    /// Level of every stage [1].
+    #[arg(long)]
+    level: Option<Level>,
+    /// [global]
+    #[arg(long, value_enum)]
+    view: Option<View>,
+    /// LA, LAG, LAT or LAGT [LAG].
+    #[arg(long)]
+    channels: Option<Channels>,
+    /// LSTM size; 0 = feed-forward [0].
+    #[arg(long)]
+    memory: Option<usize>,
+    /// Environment steps of every learning stage, e.g. 2e5 [200000].
+    #[arg(long, value_parser = step_count)]
+    steps: Option<u64>,
+    /// [1]
+    #[arg(long)]
+    seed: Option<u64>,
+    /// [a2c]
+    #[arg(long, value_enum)]
+    algorithm: Option<Algorithm>,
+    /// CPU threads of the backend [1]. One is enough for this small network: two threads give
+    /// about the steps/s of one; run several jobs instead.
+    #[arg(long)]
+    threads: Option<usize>,
+    /// [flex]
+    #[arg(long, value_enum)]
+    backend: Option<Backend>,
+    /// Learning rate (RMSProp).
+    #[arg(long)]
+    learning_rate: Option<f64>,
+    /// Environments per batch (A2C) or per worker (A3C).
+    #[arg(long)]
+    num_envs: Option<usize>,
+    /// Width of the fully connected layer.
+    #[arg(long)]
+    hidden: Option<usize>,
+    /// Stride of the second conv layer.
+    #[arg(long)]
+    conv2_stride: Option<usize>,
+    /// Without an experiment file: save a checkpoint (network and optimiser) into this folder at
+    /// the end. (An experiment's job folder holds one per stage.)
+    #[arg(long)]
+    save: Option<PathBuf>,
+    /// With an experiment file: override one of its keys, as `sweep --set` does (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    overrides: Vec<String>,
+    /// With an experiment file: print the resolved config (YAML) and exit.
+    #[arg(long)]
+    print_config: bool,
+    /// With an experiment file: the results folder [runs].
+    #[arg(long)]
+    runs_dir: Option<PathBuf>,
+}
+
+impl TrainFlags {
+    /// The flags given, as `KEY=VALUE` overrides of an experiment file, before its `--set`s.
+    fn as_overrides(&self) -> Vec<String> {
+        fn yaml<T: serde::Serialize>(value: &T) -> String {
+            serde_json::to_string(value).expect("a plain value")
+        }
+        let given = [
+            ("level", self.level.as_ref().map(yaml)),
+            ("view", self.view.as_ref().map(yaml)),
+            ("channels", self.channels.as_ref().map(yaml)),
+            ("memory", self.memory.as_ref().map(yaml)),
+            ("steps", self.steps.as_ref().map(yaml)),
+            ("seed", self.seed.as_ref().map(yaml)),
+            ("learner.algorithm", self.algorithm.as_ref().map(yaml)),
+            ("threads", self.threads.as_ref().map(yaml)),
+            ("backend", self.backend.as_ref().map(yaml)),
+            ("learner.learning_rate", self.learning_rate.as_ref().map(yaml)),
+            ("learner.num_envs", self.num_envs.as_ref().map(yaml)),
+            ("learner.network.hidden", self.hidden.as_ref().map(yaml)),
+            (
+                "learner.network.conv2_stride",
+                self.conv2_stride.as_ref().map(yaml),
+            ),
+        ];
+        given
+            .into_iter()
+            .filter_map(|(key, value)| Some(format!("{key}={}", value?)))
+            .chain(self.overrides.iter().cloned())
+            .collect()
+    }
+
+    /// The quick look's arguments (no experiment file).
+    fn quick_look(self) -> anyhow::Result<obslearn::commands::TrainArgs> {
+        let only_with_a_file = [
+            ("--set", !self.overrides.is_empty()),
+            ("--print-config", self.print_config),
+            ("--runs-dir", self.runs_dir.is_some()),
+        ];
+        if let Some((flag, _)) = only_with_a_file.iter().find(|(_, given)| *given) {
+            anyhow::bail!(
+                "{flag} works on an experiment file: `obslearn train experiments/global_view.yaml {flag} ...`"
+            );
+        }
+        let defaults = LearnerConfig::default();
+        let network = obslearn::learner::NetworkConfig {
+            hidden: self.hidden.unwrap_or(defaults.network.hidden),
+            conv2_stride: self.conv2_stride.unwrap_or(defaults.network.conv2_stride),
+            ..defaults.network.clone()
+        };
+        let learner = LearnerConfig {
+            algorithm: self.algorithm.unwrap_or(Algorithm::A2c),
+            memory: self.memory.unwrap_or(0),
+            learning_rate: self.learning_rate.unwrap_or(defaults.learning_rate),
+            num_envs: self.num_envs.unwrap_or(defaults.num_envs),
+            network,
+            ..defaults
+        };
+        Ok(obslearn::commands::TrainArgs {
+            world: WorldConfig::new(
+                self.level.unwrap_or(Level::L1),
+                self.view.unwrap_or(View::Global),
+                self.channels.unwrap_or(Channels::LAG),
+            ),
+            learner,
+            steps: self.steps.unwrap_or(200_000),
+            seed: self.seed.unwrap_or(1),
+            threads: self.threads.unwrap_or(1),
+            backend: self.backend.unwrap_or(Backend::Flex),
+            save: self.save,
+        })
+    }
+}
+
 #[derive(Clone, Copy, clap::ValueEnum)]
 enum Launcher {
     Local,
@@ -318,6 +418,19 @@ enum BenchCommand {
     },
 }
 
+/// A number of steps, whole or in exponent form (`200000`, `2e5`).
+fn step_count(text: &str) -> Result<u64, String> {
+    let steps = match text.parse::<u64>() {
+        Ok(n) => n,
+        Err(_) => match text.parse::<f64>() {
+            Ok(x) if x.fract() == 0.0 && (0.0..1.8e19).contains(&x) => x as u64,
+            _ => return Err(format!("`{text}` is not a whole number of steps")),
+        },
+    };
+    // Zero is refused with the run's other bounds (`--steps: 0 is outside ...`).
+    Ok(steps)
+}
+
 /// A count for a flag that must be at least 1 (clap names the flag when this refuses).
 fn at_least_one(text: &str) -> Result<usize, String> {
     match text.parse::<usize>() {
@@ -351,55 +464,36 @@ fn main() -> ExitCode {
         Command::World {
             command: WorldCommand::Render { level, output },
         } => obslearn::commands::world_render(level, &output),
-        Command::Train {
-            level,
-            view,
-            channels,
-            memory,
-            steps,
-            seed,
-            algorithm,
-            threads,
-            backend,
-            learning_rate,
-            num_envs,
-            hidden,
-            conv2_stride,
-            save,
-        } => {
-            let defaults = LearnerConfig::default();
-            let network = obslearn::learner::NetworkConfig {
-                hidden: hidden.unwrap_or(defaults.network.hidden),
-                conv2_stride: conv2_stride.unwrap_or(defaults.network.conv2_stride),
-                ..defaults.network.clone()
-            };
-            let learner = LearnerConfig {
-                algorithm,
-                memory,
-                learning_rate: learning_rate.unwrap_or(defaults.learning_rate),
-                num_envs: num_envs.unwrap_or(defaults.num_envs),
-                network,
-                ..defaults
-            };
-            let args = obslearn::commands::TrainArgs {
-                world: WorldConfig::new(level, view, channels),
-                learner,
-                steps,
-                seed,
-                threads,
-                backend,
-                save,
-            };
-            obslearn::commands::train(&args, true).map(|s| {
-                println!(
-                    "{} episodes; last 500: {:.2} steps to goal, {:.1}% success; {:.0} env-steps/s",
-                    s.episodes,
-                    s.mean_steps,
-                    100.0 * s.success_rate,
-                    s.steps_per_second
-                );
-            })
-        }
+        Command::Train(flags) => match flags.experiment.clone() {
+            Some(file) => {
+                let runs_dir = flags.runs_dir.clone().unwrap_or_else(|| PathBuf::from("runs"));
+                let loaded = if flags.save.is_some() {
+                    Err(anyhow::anyhow!(
+                        "--save: an experiment's job folder holds a checkpoint per stage; use `obslearn train` without a file to save elsewhere"
+                    ))
+                } else {
+                    obslearn::sweep::load_experiment_job(&file, &flags.as_overrides(), None)
+                };
+                loaded.and_then(|sweep| {
+                    if flags.print_config {
+                        obslearn::commands::print_configs(&sweep, None)
+                    } else {
+                        obslearn::commands::train_experiment(&sweep, &runs_dir)
+                    }
+                })
+            }
+            None => flags.quick_look().and_then(|args| {
+                obslearn::commands::train(&args, true).map(|s| {
+                    println!(
+                        "{} episodes; last 500: {:.2} steps to goal, {:.1}% success; {:.0} env-steps/s",
+                        s.episodes,
+                        s.mean_steps,
+                        100.0 * s.success_rate,
+                        s.steps_per_second
+                    );
+                })
+            }),
+        },
         Command::Sweep {
             selection,
             jobs,

@@ -1055,3 +1055,90 @@ fn two_launchers_on_one_sweep_share_the_jobs() {
         assert!(!dir.join("FAILED").exists());
     }
 }
+
+/// `obslearn train FILE` runs an experiment file as one job, the flags and `--set` overriding
+/// its keys; run again, it is done; the quick look's flags refuse what needs a file.
+#[test]
+fn train_runs_an_experiment_file_as_one_job() {
+    let runs = scratch("train-file");
+    let runs_dir = runs.to_str().unwrap();
+    let args = [
+        "train",
+        "experiments/global_view.yaml",
+        "--channels",
+        "LAT",
+        "--steps",
+        "2e3",
+        "--set",
+        "evaluation.every=1e3",
+        "--set",
+        "evaluation.episodes=5",
+        "--set",
+        "recorded_episodes=0",
+        "--set",
+        "seed=3",
+        "--runs-dir",
+        runs_dir,
+    ];
+    let printed = obslearn(&[&args[..], &["--print-config"]].concat());
+    let text = String::from_utf8_lossy(&printed.stdout);
+    assert!(
+        printed.status.success()
+            && text.contains("channels: LAT")
+            && text.contains("steps: 2000")
+            && text.contains("seed: 3"),
+        "{text}{}",
+        String::from_utf8_lossy(&printed.stderr)
+    );
+    assert!(
+        !runs.join("train-global_view").exists(),
+        "--print-config trains nothing"
+    );
+    let run = obslearn(&args);
+    let out = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        run.status.success(),
+        "{out}{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    assert!(
+        out.contains("teacher shown") && out.contains("teacher hidden"),
+        "{out}"
+    );
+    let sweep = obslearn::sweep::load_experiment_job(
+        &repo().join("experiments/global_view.yaml"),
+        &[
+            "channels=LAT".to_owned(),
+            "steps=2000".to_owned(),
+            "evaluation.every=1000".to_owned(),
+            "evaluation.episodes=5".to_owned(),
+            "recorded_episodes=0".to_owned(),
+        ],
+        Some(3),
+    )
+    .unwrap();
+    let job = &sweep.jobs[0];
+    let dir = job_dir(&runs, &sweep, job);
+    assert_eq!(job_state(&dir, job), JobState::Done, "{}", dir.display());
+    let evaluations = read_parquet(&dir.join("stage-0/evaluations.parquet")).unwrap();
+    assert_eq!(
+        evaluations.height(),
+        2 * 2,
+        "at 1000 steps and at the end, shown and hidden"
+    );
+    let again = obslearn(&args);
+    assert!(String::from_utf8_lossy(&again.stdout).contains("already done"));
+
+    let no_file = obslearn(&["train", "--set", "learner.beta=0.1"]);
+    let e = String::from_utf8_lossy(&no_file.stderr);
+    assert!(
+        !no_file.status.success() && e.contains("--set works on an experiment file"),
+        "{e}"
+    );
+    let save = obslearn(&["train", "experiments/global_view.yaml", "--save", runs_dir]);
+    let e = String::from_utf8_lossy(&save.stderr);
+    assert!(!save.status.success() && e.contains("--save"), "{e}");
+    let typo = obslearn(&["train", "experiments/global_view.yaml", "--set", "learner.bta=1"]);
+    let e = String::from_utf8_lossy(&typo.stderr);
+    assert!(!typo.status.success() && e.contains("did you mean `beta`"), "{e}");
+}

@@ -9,4 +9,4 @@ pub mod slurm;
 pub mod spec;
 
 pub use experiment::Experiment;
-pub use spec::{Job, Sweep, load_experiment, load_sweep, load_sweep_with};
+pub use spec::{Job, Sweep, load_experiment, load_experiment_job, load_sweep, load_sweep_with};

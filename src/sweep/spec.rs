@@ -184,7 +184,8 @@ fn yaml_to_json(value: &Yaml) -> Result<Json> {
     serde_json::to_value(value).map_err(|e| anyhow!("{e}"))
 }
 
-/// Sets `path` (dotted; `memory` and `level` are shorthands) in the serialised experiment.
+/// Sets `path` (dotted; `memory`, and `level` and `steps` of every stage, are shorthands) in
+/// the serialised experiment.
 fn set_path(config: &mut Json, path: &str, value: Json) -> Result<()> {
     match path {
         "memory" => return set_path(config, "learner.memory", value),
@@ -194,6 +195,15 @@ fn set_path(config: &mut Json, path: &str, value: Json) -> Result<()> {
                 .ok_or_else(|| anyhow!("the experiment has no curriculum"))?;
             for stage in stages {
                 stage["level"] = value.clone();
+            }
+            return Ok(());
+        }
+        "steps" => {
+            let stages = config["curriculum"]
+                .as_array_mut()
+                .ok_or_else(|| anyhow!("the experiment has no curriculum"))?;
+            for stage in stages.iter_mut().filter(|s| s["learn"] != Json::Bool(false)) {
+                stage["steps"] = value.clone();
             }
             return Ok(());
         }
@@ -344,6 +354,86 @@ fn parse_override(text: &str) -> Result<(String, Json)> {
     Ok((key.trim().to_owned(), json))
 }
 
+/// `experiment` with the command line's `--set` overrides (`parsed`, from `texts`) applied,
+/// then validated; a message names the overrides it was given.
+fn with_overrides(experiment: Experiment, parsed: &[(String, Json)], texts: &[String]) -> Result<Experiment> {
+    let mut experiment = experiment;
+    if !parsed.is_empty() {
+        let mut json = serde_json::to_value(&experiment)?;
+        for ((key, value), text) in parsed.iter().zip(texts) {
+            set_path(&mut json, key, value.clone()).map_err(|e| anyhow!("--set {text}: {e}"))?;
+        }
+        experiment = serde_path_to_error::deserialize(json).map_err(|e| {
+            let key = e.path().to_string();
+            anyhow!("--set {}: `{key}`: {}", texts.join(" --set "), e.into_inner())
+        })?;
+    }
+    experiment.validate().map_err(|e| {
+        let after = if texts.is_empty() {
+            String::new()
+        } else {
+            format!(" (after --set {})", texts.join(" --set "))
+        };
+        anyhow!("{e}{after}")
+    })?;
+    Ok(experiment)
+}
+
+/// The name of the one-job sweep that `obslearn train FILE` runs an experiment file as: its
+/// jobs live in `runs/train-<file stem>/<id>`, apart from every sweep's.
+pub const TRAIN_PREFIX: &str = "train-";
+
+/// An experiment file run alone (`obslearn train FILE`), as a sweep of one job: `overrides`
+/// (`KEY=VALUE`, as `--set`) applied to the file, then `seed` (the file's own if `None`). The
+/// job is a sweep's job like any other: the same id for the same config, folder, resume and
+/// tables.
+pub fn load_experiment_job(path: &Path, overrides: &[String], seed: Option<u64>) -> Result<Sweep> {
+    let mut parsed = Vec::new();
+    let mut texts = Vec::new();
+    let mut seed = seed;
+    for text in overrides {
+        match parse_override(text)? {
+            // A single run's seed is one of its keys (a sweep's come from its `seeds` list).
+            (key, value) if key == "seed" => {
+                seed = Some(
+                    value
+                        .as_u64()
+                        .ok_or_else(|| anyhow!("--set {text}: a seed is a whole number of at least 0"))?,
+                );
+            }
+            set => {
+                parsed.push(set);
+                texts.push(text.clone());
+            }
+        }
+    }
+    let mut experiment = with_overrides(load_experiment(path)?, &parsed, &texts)
+        .map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    if let Some(seed) = seed {
+        experiment.seed = seed;
+    }
+    let stem = path
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .ok_or_else(|| anyhow!("{}: no file name", path.display()))?;
+    let job = Job {
+        index: 0,
+        id: job_id(&experiment, crate::learner::NUMERICS_VERSION),
+        labels: vec![("seed".to_owned(), experiment.seed.to_string())],
+        config: experiment,
+    };
+    Ok(Sweep {
+        name: format!("{TRAIN_PREFIX}{stem}"),
+        path: path.to_owned(),
+        profile: None,
+        axes: Vec::new(),
+        jobs: vec![job],
+        sbatch: Vec::new(),
+        overrides: overrides.to_vec(),
+        profiles: Vec::new(),
+    })
+}
+
 pub fn load_sweep(path: &Path, profile: Option<&str>) -> Result<Sweep> {
     load_sweep_with(path, profile, &[])
 }
@@ -470,24 +560,8 @@ pub fn load_sweep_with(path: &Path, profile: Option<&str>, overrides: &[String])
             }
             experiment.evaluation.every = scale_steps(experiment.evaluation.every, p.steps_scale);
         }
-        if !parsed.is_empty() {
-            let mut json = serde_json::to_value(&experiment)?;
-            for ((key, value), text) in parsed.iter().zip(overrides) {
-                set_path(&mut json, key, value.clone()).map_err(|e| anyhow!("--set {text}: {e}"))?;
-            }
-            experiment = serde_path_to_error::deserialize(json).map_err(|e| {
-                let key = e.path().to_string();
-                anyhow!("--set {}: `{key}`: {}", overrides.join(" --set "), e.into_inner())
-            })?;
-        }
-        experiment.validate().map_err(|e| {
-            let after = if overrides.is_empty() {
-                String::new()
-            } else {
-                format!(" (after --set {})", overrides.join(" --set "))
-            };
-            anyhow!("{}: job {labels:?}: {e}{after}", describe("axes"))
-        })?;
+        let experiment = with_overrides(experiment, &parsed, overrides)
+            .map_err(|e| anyhow!("{}: job {labels:?}: {e}", describe("axes")))?;
         let id = job_id(&experiment, crate::learner::NUMERICS_VERSION);
         if let Some(twin) = jobs.iter().find(|j| j.id == id) {
             bail!(
