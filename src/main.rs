@@ -198,6 +198,10 @@ enum Command {
         #[arg(long, default_value = "sweeps")]
         sweeps_dir: PathBuf,
     },
+    /// What differs between two job folders (runs/<sweep>/<id>) or two sweeps' runs folders
+    /// (runs/<sweep>): only the config keys that differ, then the final evaluations side by
+    /// side (for two sweeps, each variant's mean over its seeds).
+    Diff { a: PathBuf, b: PathBuf },
     /// Print throughput figures.
     Bench {
         #[command(subcommand)]
@@ -494,6 +498,7 @@ fn main() -> ExitCode {
                 })
             }),
         },
+        Command::Diff { a, b } => obslearn::report::diff::diff(&a, &b).map(|text| print!("{text}")),
         Command::Sweep {
             selection,
             jobs,

@@ -1057,7 +1057,8 @@ fn two_launchers_on_one_sweep_share_the_jobs() {
 }
 
 /// `obslearn train FILE` runs an experiment file as one job, the flags and `--set` overriding
-/// its keys; run again, it is done; the quick look's flags refuse what needs a file.
+/// its keys; run again, it is done; the quick look's flags refuse what needs a file; `diff`
+/// names what differs between two such jobs.
 #[test]
 fn train_runs_an_experiment_file_as_one_job() {
     let runs = scratch("train-file");
@@ -1128,6 +1129,35 @@ fn train_runs_an_experiment_file_as_one_job() {
     );
     let again = obslearn(&args);
     assert!(String::from_utf8_lossy(&again.stdout).contains("already done"));
+
+    // `diff` of this job and one with another channel set names that key alone.
+    let other = [&args[..2], &["--channels", "LA"], &args[4..]].concat();
+    assert!(obslearn(&other).status.success());
+    let folders: Vec<String> = fs::read_dir(runs.join("train-global_view"))
+        .unwrap()
+        .map(|e| e.unwrap().path().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(folders.len(), 2);
+    let diff = obslearn(&["diff", &folders[0], &folders[1]]);
+    let text = String::from_utf8_lossy(&diff.stdout);
+    let keys: Vec<&str> = text
+        .lines()
+        .skip_while(|l| !l.starts_with("config keys that differ"))
+        .skip(2)
+        .take_while(|l| !l.is_empty())
+        .collect();
+    assert!(
+        diff.status.success() && keys.len() == 1 && keys[0].trim_start().starts_with("channels"),
+        "{text}"
+    );
+    assert!(
+        text.contains("teacher shown") && text.contains("steps,"),
+        "{text}"
+    );
+    let same = obslearn(&["diff", &folders[0], &folders[0]]);
+    assert!(String::from_utf8_lossy(&same.stdout).contains("the configs are the same"));
+    let missing = obslearn(&["diff", &folders[0], "no/such/folder"]);
+    assert!(!missing.status.success());
 
     let no_file = obslearn(&["train", "--set", "learner.beta=0.1"]);
     let e = String::from_utf8_lossy(&no_file.stderr);

@@ -6,6 +6,7 @@
 //! last 10% of training, then over seeds: mean, min, max, bootstrap interval, IQM).
 
 pub mod compare;
+pub mod diff;
 pub mod plot;
 pub mod verify;
 
