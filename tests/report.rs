@@ -94,14 +94,24 @@ fn every_figure_is_drawn_with_its_table() {
 
     let one = obslearn(&["report", "--figure", "1", "--output-dir", out.to_str().unwrap()]);
     assert!(one.status.success());
-    // Five levels of 240x270, and the key under them.
-    assert_eq!(png_size(&out.join("figure-1.png")), (1200, 270 + 36));
+    // Five levels of 240x270, and the key under them; the PNG at twice the SVG's size.
+    assert_eq!(png_size(&out.join("figure-1.png")), (2 * 1200, 2 * (270 + 36)));
+    // The titles above the levels are text alone: rasterised with the bundled font, they
+    // leave dark pixels (a missing font would leave the strip white).
+    let png = resvg::tiny_skia::Pixmap::load_png(out.join("figure-1.png")).unwrap();
+    let dark = png
+        .pixels()
+        .iter()
+        .take(png.width() as usize * 2 * 30)
+        .filter(|p| p.red() < 100 && p.green() < 100 && p.blue() < 100)
+        .count();
+    assert!(dark > 500, "{dark} dark pixels in the title strip");
     check_svg(&out.join("figure-1.svg"), 1200);
     assert_eq!(table(&out, "1").len(), 5, "five levels");
 
     draw("2", "tests/fixtures/global_view.yaml", &runs, &out);
     // Panels of 640x480, then the caption: two lines of 16 px plus 14.
-    assert_eq!(png_size(&out.join("figure-2.png")), (1280, 480 + 46));
+    assert_eq!(png_size(&out.join("figure-2.png")), (2 * 1280, 2 * (480 + 46)));
     check_svg(&out.join("figure-2.svg"), 1280);
     let rows = table(&out, "2");
     assert_eq!(rows.len(), 8, "2 panels x 4 variants: {rows:?}");
@@ -121,7 +131,7 @@ fn every_figure_is_drawn_with_its_table() {
     // Four levels as a 2x2 grid of 640x480 panels, then the caption.
     let (width, height) = png_size(&out.join("figure-4.png"));
     assert!(
-        width == 2 * 640 && height > 2 * 480 && height < 2 * 480 + 100,
+        width == 2 * 2 * 640 && height > 2 * 2 * 480 && height < 2 * (2 * 480 + 100),
         "{width}x{height}"
     );
     assert_eq!(table(&out, "4").len(), 16, "4 levels x 4 variants");
@@ -141,7 +151,7 @@ fn every_figure_is_drawn_with_its_table() {
             "LAGT masked"
         ]
     );
-    assert_eq!(png_size(&out.join("figure-behaviour.png")).0, 2 * 640);
+    assert_eq!(png_size(&out.join("figure-behaviour.png")).0, 2 * 2 * 640);
 
     draw("transfer", "tests/fixtures/transfer_rooms9.yaml", &runs, &out);
     let rows = table(&out, "transfer");

@@ -470,8 +470,8 @@ fn figure_1(stem: &Path) -> Result<String> {
     use plotters::prelude::*;
     plot::use_bundled_font();
     let size = (5 * 240, 270 + KEY_HEIGHT);
-    draw_levels(BitMapBackend::new(&stem.with_extension("png"), size).into_drawing_area())?;
     draw_levels(SVGBackend::new(&stem.with_extension("svg"), size).into_drawing_area())?;
+    plot::png_from_svg(stem)?;
     let layouts = FIGURE_1_LEVELS.map(Layout::new);
     let references = FIGURE_1_LEVELS.map(reference);
     let count = |name: &str, value: fn(&Layout) -> usize| {

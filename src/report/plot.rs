@@ -416,7 +416,44 @@ fn footer_height(lines: usize) -> u32 {
     14 + CAPTION_LINE as u32 * lines as u32
 }
 
-/// Writes `stem.png` and `stem.svg`: `size` for the content, plus the caption's lines below.
+/// Pixels of the PNG per pixel of the SVG: sharp on high-density screens.
+pub const PNG_SCALE: u32 = 2;
+
+/// Writes `stem.png` from `stem.svg`, rasterised at `PNG_SCALE` with the bundled font: the
+/// same drawing as the SVG, text and all.
+pub fn png_from_svg(stem: &Path) -> Result<()> {
+    use resvg::{tiny_skia, usvg};
+    let svg_path = stem.with_extension("svg");
+    let svg = std::fs::read_to_string(&svg_path)
+        .map_err(|e| anyhow::anyhow!("reading {}: {e}", svg_path.display()))?;
+    let mut fonts = usvg::fontdb::Database::new();
+    fonts.load_font_data(include_bytes!("../../assets/DejaVuSans.ttf").to_vec());
+    fonts.set_sans_serif_family("DejaVu Sans");
+    let options = usvg::Options {
+        font_family: "DejaVu Sans".into(),
+        fontdb: std::sync::Arc::new(fonts),
+        ..Default::default()
+    };
+    let tree =
+        usvg::Tree::from_str(&svg, &options).map_err(|e| anyhow::anyhow!("{}: {e}", svg_path.display()))?;
+    let size = tree.size().to_int_size();
+    let mut pixmap = tiny_skia::Pixmap::new(size.width() * PNG_SCALE, size.height() * PNG_SCALE)
+        .ok_or_else(|| anyhow::anyhow!("{}: an empty drawing", svg_path.display()))?;
+    pixmap.fill(tiny_skia::Color::WHITE);
+    let scale = PNG_SCALE as f32;
+    resvg::render(
+        &tree,
+        tiny_skia::Transform::from_scale(scale, scale),
+        &mut pixmap.as_mut(),
+    );
+    let png = stem.with_extension("png");
+    pixmap
+        .save_png(&png)
+        .map_err(|e| anyhow::anyhow!("writing {}: {e}", png.display()))
+}
+
+/// Writes `stem.svg` and `stem.png` (`png_from_svg`): `size` for the content, plus the
+/// caption's lines below.
 pub fn save(stem: &Path, caption: &str, content: &Content, size: (u32, u32)) -> Result<()> {
     register_font();
     let size = (
@@ -424,14 +461,9 @@ pub fn save(stem: &Path, caption: &str, content: &Content, size: (u32, u32)) -> 
         size.1 + footer_height(caption_lines(caption, size.0).len()),
     );
     draw_content(
-        BitMapBackend::new(&stem.with_extension("png"), size).into_drawing_area(),
-        caption,
-        content,
-    )?;
-    draw_content(
         SVGBackend::new(&stem.with_extension("svg"), size).into_drawing_area(),
         caption,
         content,
     )?;
-    Ok(())
+    png_from_svg(stem)
 }
