@@ -43,6 +43,15 @@ impl SweepSelection {
     }
 }
 
+/// Where the training curves go besides each job's `training/*.rrd`.
+#[derive(clap::Args)]
+struct Viewer {
+    /// Stream every job's training curves, as they are made, to a running rerun viewer (start
+    /// one with `rerun`); the address defaults to the viewer's own on this machine.
+    #[arg(long, value_name = "URL", num_args = 0..=1, default_missing_value = obslearn::recording::DEFAULT_VIEWER)]
+    connect: Option<String>,
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Look at the gridworld: layouts and observations.
@@ -73,6 +82,8 @@ enum Command {
         /// Print every job's resolved config (YAML) and exit.
         #[arg(long)]
         print_config: bool,
+        #[command(flatten)]
+        viewer: Viewer,
         /// Where the jobs run: this machine, or a Slurm job array (one task per job not done).
         #[arg(long, value_enum, default_value_t = Launcher::Local)]
         launcher: Launcher,
@@ -107,6 +118,8 @@ enum Command {
         /// Report progress as JSON lines on stdout (for the launcher).
         #[arg(long, hide = true)]
         progress_json: bool,
+        #[command(flatten)]
+        viewer: Viewer,
     },
     /// Gather every job of a sweep into parquet tables (the input of the reports).
     Collect {
@@ -270,6 +283,8 @@ struct TrainFlags {
     /// With an experiment file: the results folder [runs].
     #[arg(long)]
     runs_dir: Option<PathBuf>,
+    #[command(flatten)]
+    viewer: Viewer,
 }
 
 impl TrainFlags {
@@ -309,6 +324,7 @@ impl TrainFlags {
             ("--set", !self.overrides.is_empty()),
             ("--print-config", self.print_config),
             ("--runs-dir", self.runs_dir.is_some()),
+            ("--connect", self.viewer.connect.is_some()),
         ];
         if let Some((flag, _)) = only_with_a_file.iter().find(|(_, given)| *given) {
             anyhow::bail!(
@@ -452,6 +468,16 @@ fn main() -> ExitCode {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
     let cli = Cli::parse();
+    let viewer = match &cli.command {
+        Command::Sweep { viewer, .. } | Command::RunJob { viewer, .. } => viewer.connect.as_deref(),
+        Command::Train(flags) if flags.experiment.is_some() => flags.viewer.connect.as_deref(),
+        _ => None,
+    };
+    if let Some(url) = viewer {
+        // SAFETY: no other thread runs yet. The jobs read it, and those a launcher starts
+        // inherit it.
+        unsafe { std::env::set_var(obslearn::sweep::job::VIEWER_VARIABLE, url) };
+    }
     let result = match cli.command {
         Command::World {
             command:
@@ -504,6 +530,7 @@ fn main() -> ExitCode {
             jobs,
             dry_run,
             print_config,
+            viewer: _,
             launcher,
             partition,
             time,
@@ -536,6 +563,7 @@ fn main() -> ExitCode {
             index,
             print_config,
             progress_json,
+            viewer: _,
         } => selection.load().and_then(|sweep| {
             if print_config {
                 obslearn::commands::print_configs(&sweep, Some(index))

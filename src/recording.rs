@@ -220,3 +220,123 @@ pub fn read_recording(path: &Path) -> Result<std::collections::BTreeMap<String, 
     }
     Ok(rows)
 }
+
+/// A job's training curves as rerun time series, written while it trains (and streamed to a
+/// running viewer with `--connect`).
+///
+/// Entities `training/<metric>/<job>` and `evaluation/<metric>/<job>`, where `<job>` is the
+/// job's labels (`channels=LAT memory=0 seed=1`), on the `step` timeline (the job's global
+/// environment steps). Every job of a sweep logs into the recording id of the sweep, so the
+/// files of all its jobs (`rerun runs/<sweep>/*/training/*.rrd`) open as one recording, the
+/// jobs side by side in each metric's plot. A run resumed after a stop writes a new file
+/// beside the first; the viewer joins them.
+pub struct TrainingCurves {
+    rec: RecordingStream,
+    job: String,
+    /// Log a point every this many environment steps.
+    every: u64,
+    next: std::cell::Cell<u64>,
+}
+
+/// A point of the training curves: the last episodes and the update that ended there.
+pub struct TrainingPoint {
+    pub global_step: u64,
+    pub recent_steps: f64,
+    pub recent_success: f64,
+    pub steps_per_second: f64,
+    pub stats: crate::learner::optimize::UpdateStats,
+}
+
+/// What `--connect` gives when it names no address: the viewer's default on this machine.
+pub const DEFAULT_VIEWER: &str = "rerun+http://127.0.0.1:9876/proxy";
+
+impl TrainingCurves {
+    /// A recording into `path` (and to the viewer at `connect`, if given) under `recording_id`.
+    pub fn create(
+        path: &Path,
+        recording_id: &str,
+        job: &str,
+        every: u64,
+        connect: Option<&str>,
+    ) -> Result<Self> {
+        use rerun::external::re_uri;
+        use rerun::sink::{FileSink, GrpcSink, LogSink};
+        if let Some(parent) = path.parent() {
+            std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
+        }
+        let file = FileSink::new(path).with_context(|| format!("creating {}", path.display()))?;
+        let mut sinks: Vec<Box<dyn LogSink>> = vec![Box::new(file)];
+        if let Some(url) = connect {
+            let Ok(re_uri::RedapUri::Proxy(uri)) = url.parse::<re_uri::RedapUri>() else {
+                anyhow::bail!("--connect {url}: not a viewer address like {DEFAULT_VIEWER}");
+            };
+            sinks.push(Box::new(GrpcSink::new(uri)));
+        }
+        let rec = RecordingStreamBuilder::new("obslearn")
+            .recording_id(recording_id)
+            .set_sinks(sinks)
+            .with_context(|| format!("starting the recording {}", path.display()))?;
+        Ok(Self {
+            rec,
+            job: job.to_owned(),
+            every: every.max(1),
+            next: std::cell::Cell::new(0),
+        })
+    }
+
+    fn scalar(&self, group: &str, metric: &str, value: f64) -> Result<()> {
+        let entity = rerun::EntityPath::new(vec![
+            group.into(),
+            metric.into(),
+            rerun::EntityPathPart::new(self.job.as_str()),
+        ]);
+        self.rec.log(entity, &Scalars::single(value))?;
+        Ok(())
+    }
+
+    /// Logs `point` if `every` steps have passed since the last one.
+    pub fn update(&self, point: &TrainingPoint) -> Result<()> {
+        if point.global_step < self.next.get() {
+            return Ok(());
+        }
+        self.next.set(point.global_step + self.every);
+        self.rec.set_time_sequence("step", point.global_step as i64);
+        let stats = &point.stats;
+        for (metric, value) in [
+            ("steps_to_goal", point.recent_steps),
+            ("success", point.recent_success),
+            ("entropy", f64::from(stats.entropy)),
+            ("policy_loss", f64::from(stats.policy_loss)),
+            ("value_loss", f64::from(stats.value_loss)),
+            ("grad_norm", f64::from(stats.grad_norm)),
+            ("steps_per_second", point.steps_per_second),
+        ] {
+            self.scalar("training", metric, value)?;
+        }
+        Ok(())
+    }
+
+    /// Logs an evaluation's result (teacher shown, or hidden).
+    pub fn evaluation(
+        &self,
+        global_step: u64,
+        teacher_shown: bool,
+        mean_steps: f64,
+        success: f64,
+    ) -> Result<()> {
+        self.rec.set_time_sequence("step", global_step as i64);
+        let condition = if teacher_shown { "shown" } else { "hidden" };
+        self.scalar(
+            "evaluation",
+            &format!("steps_to_goal_teacher_{condition}"),
+            mean_steps,
+        )?;
+        self.scalar("evaluation", &format!("success_teacher_{condition}"), success)
+    }
+
+    /// Writes what is buffered; the file is complete when this returns.
+    pub fn finish(self) -> Result<()> {
+        self.rec.flush_blocking()?;
+        Ok(())
+    }
+}

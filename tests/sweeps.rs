@@ -1130,14 +1130,69 @@ fn train_runs_an_experiment_file_as_one_job() {
     let again = obslearn(&args);
     assert!(String::from_utf8_lossy(&again.stdout).contains("already done"));
 
+    // The training curves, as rerun reads them: a point every 1/500 of the steps (4 here), and
+    // the two evaluations, teacher shown and hidden.
+    let curves: Vec<_> = fs::read_dir(dir.join("training"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(curves.len(), 1, "one run, one file: {curves:?}");
+    let rows = obslearn::recording::read_recording(&curves[0]).unwrap();
+    let count = |entity: &str| {
+        rows.iter()
+            .filter(|(name, _)| name.starts_with(entity))
+            .map(|(_, n)| *n)
+            .sum::<usize>()
+    };
+    let points = count("/training/steps_to_goal/");
+    assert!(
+        (2000 / 80 - 1..=2000 / 4).contains(&points),
+        "{points} points: {rows:?}"
+    );
+    assert_eq!(count("/training/entropy/"), points, "{rows:?}");
+    assert_eq!(count("/evaluation/steps_to_goal_teacher_hidden/"), 2, "{rows:?}");
+    // A viewer that is not there does not stop a job.
+    let connected = obslearn(
+        &[
+            &args[..args.len() - 2],
+            &[
+                "--runs-dir",
+                runs_dir,
+                "--set",
+                "seed=4",
+                "--connect",
+                "rerun+http://127.0.0.1:9/proxy",
+            ],
+        ]
+        .concat(),
+    );
+    assert!(
+        connected.status.success(),
+        "{}",
+        String::from_utf8_lossy(&connected.stderr)
+    );
+
     // `diff` of this job and one with another channel set names that key alone.
     let other = [&args[..2], &["--channels", "LA"], &args[4..]].concat();
     assert!(obslearn(&other).status.success());
-    let folders: Vec<String> = fs::read_dir(runs.join("train-global_view"))
+    assert_eq!(
+        fs::read_dir(runs.join("train-global_view")).unwrap().count(),
+        3,
+        "seeds 3 and 4 of LAT, seed 3 of LA"
+    );
+    let la = fs::read_dir(runs.join("train-global_view"))
         .unwrap()
-        .map(|e| e.unwrap().path().to_string_lossy().into_owned())
-        .collect();
-    assert_eq!(folders.len(), 2);
+        .map(|e| e.unwrap().path())
+        .find(|p| {
+            fs::read_to_string(p.join("config.json"))
+                .unwrap()
+                .contains("\"channels\": \"LA\"")
+        })
+        .unwrap();
+    let folders = [
+        dir.to_string_lossy().into_owned(),
+        la.to_string_lossy().into_owned(),
+    ];
     let diff = obslearn(&["diff", &folders[0], &folders[1]]);
     let text = String::from_utf8_lossy(&diff.stdout);
     let keys: Vec<&str> = text

@@ -321,9 +321,14 @@ fn panel(
     style: &dyn Fn(&str) -> (RGBColor, bool),
     table: &mut Table,
 ) -> Panel {
-    let curves = samples
-        .curves
-        .iter()
+    // In the paper's order of variants (LA, LAG, LAT, LAGT), each variant's curves together.
+    let mut labelled: Vec<(&String, &PerSeed)> = samples.curves.iter().collect();
+    labelled.sort_by_key(|(label, _)| {
+        let variant = label.split(' ').next().unwrap_or("");
+        (variant.parse::<Channels>().map_or(9, |c| c as usize), label.as_str())
+    });
+    let curves = labelled
+        .into_iter()
         .map(|(label, per_seed)| {
             let (points, fin) = curve_points(per_seed, samples.x_extent);
             table.row(&title, label, &fin, points.clone());

@@ -4,7 +4,8 @@
 //! Folder `runs/<sweep>/<job-id>/`: `config.json` (resolved config), `stage-K/` (episodes and
 //! evaluations as parquet, checkpoint, recording), `progress.json` (finished stages with the
 //! SHA-256 of each of their files), `resume/` (the stage in progress at its last evaluation,
-//! A2C only), `manifest.json`, and `DONE`, written last.
+//! A2C only), `manifest.json`, `training/run-<start>.rrd` (the training curves of each run of
+//! the job, for the rerun viewer), and `DONE`, written last.
 
 use std::collections::BTreeMap;
 use std::fs::{self, File};
@@ -22,6 +23,7 @@ use crate::learner::evaluate::evaluate;
 use crate::learner::resume::{self, StageResume};
 use crate::learner::trainer::RecentEpisodes;
 use crate::learner::{Agent, StageSpec, backend, checkpoint, train_stage};
+use crate::recording::{TrainingCurves, TrainingPoint};
 use crate::results::{
     EpisodeRow, EvaluationRow, episodes_frame, evaluations_frame, read_parquet, relabel, write_parquet,
 };
@@ -398,7 +400,7 @@ pub fn run_job(
     // A panic is a failure of this job like any other: caught here, it writes FAILED also when
     // `run-job` runs alone (a Slurm task), where no launcher watches the process.
     let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        run_stages(&dir, job, report, say)
+        run_stages(&dir, (sweep, job), report, say)
     }))
     .unwrap_or_else(|panic| {
         let message = panic
@@ -468,15 +470,34 @@ fn preempted_by() -> Option<i32> {
     }
 }
 
+/// The environment variable that names a running rerun viewer to stream every job's training
+/// curves to (`--connect` sets it; the jobs a launcher starts inherit it).
+pub const VIEWER_VARIABLE: &str = "OBSLEARN_CONNECT";
+
+/// Training curves of this run of the job: `training/run-<start>.rrd` in its folder, under the
+/// sweep's recording id, a point every 1/500 of its steps.
+fn training_curves(dir: &Path, (sweep, job): (&Sweep, &Job), started_at: u64) -> Result<TrainingCurves> {
+    let labels: Vec<String> = job.labels.iter().map(|(k, v)| format!("{k}={v}")).collect();
+    let recording = format!("{}/{}", sweep.name, sweep.profile.as_deref().unwrap_or("-"));
+    TrainingCurves::create(
+        &dir.join("training").join(format!("run-{started_at}.rrd")),
+        &recording,
+        &labels.join(" "),
+        job.config.total_steps() / 500,
+        std::env::var(VIEWER_VARIABLE).ok().as_deref(),
+    )
+}
+
 fn run_stages(
     dir: &Path,
-    job: &Job,
+    (sweep, job): (&Sweep, &Job),
     report: &mut dyn FnMut(&JobProgress),
     say: &mut dyn FnMut(String),
 ) -> Result<()> {
     let config = &job.config;
     let started = Instant::now();
     let started_at = unix_seconds();
+    let curves = training_curves(dir, (sweep, job), started_at)?;
     backend::set_threads(config.threads)?;
     let device = backend::device(config.backend)?;
     let mut progress = verified_stages(dir, say)?;
@@ -585,6 +606,8 @@ fn run_stages(
                     !teacher_shown,
                     seed,
                 );
+                // The curves are for watching; a failure to log them never stops the job.
+                let _ = curves.evaluation(global_step, teacher_shown, e.mean_steps, e.success_rate);
                 rows.push(EvaluationRow {
                     stage: k as u32,
                     level: level.clone(),
@@ -659,6 +682,13 @@ fn run_stages(
                     }
                     return false;
                 }
+                let _ = curves.update(&TrainingPoint {
+                    global_step: p.global_step,
+                    recent_steps: recent.mean_steps(),
+                    recent_success: recent.success_rate(),
+                    steps_per_second: p.steps_per_second,
+                    stats: p.stats,
+                });
                 if last_report.elapsed() > Duration::from_millis(250) {
                     last_report = Instant::now();
                     report(&JobProgress {
@@ -732,6 +762,10 @@ fn run_stages(
         .clone(),
     );
     write_atomic(&dir.join("manifest.json"), &serde_json::to_vec_pretty(&manifest)?)?;
+    // Written in full to the file either way; a viewer that is not there is only a warning.
+    if let Err(e) = curves.finish() {
+        say(format!("training curves: {e:#}"));
+    }
     write_atomic(&dir.join("DONE"), b"done\n")?;
     Ok(())
 }
