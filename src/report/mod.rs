@@ -325,7 +325,10 @@ fn panel(
     let mut labelled: Vec<(&String, &PerSeed)> = samples.curves.iter().collect();
     labelled.sort_by_key(|(label, _)| {
         let variant = label.split(' ').next().unwrap_or("");
-        (variant.parse::<Channels>().map_or(9, |c| c as usize), label.as_str())
+        (
+            variant.parse::<Channels>().map_or(9, |c| c as usize),
+            label.as_str(),
+        )
     });
     let curves = labelled
         .into_iter()
