@@ -90,3 +90,107 @@ fn slurm_array_matches_a_local_run() {
         "the cluster's table equals the local one"
     );
 }
+
+/// A task requeued part-way through a stage (`scontrol requeue`, which signals it as a
+/// preemption does) writes its resume point, stops, runs again and resumes there: the table
+/// equals a local run's, and its manifest says where it resumed.
+#[test]
+#[ignore = "needs a running Slurm; run through .ci/slurm-test.sh"]
+fn a_requeued_task_resumes_mid_stage() {
+    assert!(
+        std::env::var("OBSLEARN_SLURM").is_ok(),
+        "run through .ci/slurm-test.sh"
+    );
+    let root = scratch("slurm-requeue");
+    let (local, cluster): (PathBuf, PathBuf) = (root.join("local"), root.join("cluster"));
+    // One job, long enough to be caught mid-stage, with a resume point every 6400 steps.
+    let set = [
+        "--set",
+        "curriculum.0.steps=400000",
+        "--set",
+        "evaluation.every=6400",
+    ];
+    let selection = |runs: &PathBuf| -> Vec<String> {
+        ["sweeps/smoke.yaml", "--runs-dir", runs.to_str().unwrap()]
+            .into_iter()
+            .chain(set)
+            .map(str::to_owned)
+            .collect()
+    };
+    let args = |command: &str, runs: &PathBuf, extra: &[&str]| -> Vec<String> {
+        std::iter::once(command.to_owned())
+            .chain(selection(runs))
+            .chain(extra.iter().map(|s| s.to_string()))
+            .collect()
+    };
+    let run = |a: Vec<String>| obslearn(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    let out = run(args("run-job", &local, &["--index", "0"]));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+
+    let out = run(args(
+        "sweep",
+        &cluster,
+        &["--launcher", "slurm", "--max-parallel", "1"],
+    ));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let id = String::from_utf8_lossy(&out.stdout)
+        .split("array job ")
+        .nth(1)
+        .and_then(|s| s.split_whitespace().next())
+        .expect("a job id")
+        .to_owned();
+    let sweep = obslearn::sweep::load_sweep_with(
+        &repo().join("sweeps/smoke.yaml"),
+        None,
+        &set.chunks(2).map(|kv| kv[1].to_owned()).collect::<Vec<_>>(),
+    )
+    .unwrap();
+    let job = obslearn::sweep::job::job_dir(&cluster, &sweep, &sweep.jobs[0]);
+    let deadline = Instant::now() + Duration::from_secs(600);
+    while obslearn::sweep::job::resume_point(&job).is_none_or(|(stage, _)| stage != 0) {
+        assert!(Instant::now() < deadline, "task 0 never reached a resume point");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let requeue = Command::new("scontrol")
+        .args(["requeue", &format!("{id}_0")])
+        .output()
+        .unwrap();
+    assert!(
+        requeue.status.success(),
+        "{}",
+        String::from_utf8_lossy(&requeue.stderr)
+    );
+    loop {
+        let q = Command::new("squeue").args(["-h", "-j", &id]).output().unwrap();
+        if String::from_utf8_lossy(&q.stdout).trim().is_empty() {
+            break;
+        }
+        assert!(Instant::now() < deadline, "the array did not finish in time");
+        std::thread::sleep(Duration::from_secs(1));
+    }
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(job.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(
+        manifest["resumed_at"]["stage"], 0,
+        "resumed mid-stage: {manifest}"
+    );
+    assert!(
+        manifest["resumed_at"]["stage_step"].as_u64().unwrap() > 0,
+        "{manifest}"
+    );
+    let sort = |f: DataFrame| {
+        f.sort(["job_id", "episode"], SortMultipleOptions::default())
+            .unwrap()
+    };
+    let only_first = |f: DataFrame| {
+        let first = sweep.jobs[0].id.clone();
+        f.lazy().filter(col("job_id").eq(lit(first))).collect().unwrap()
+    };
+    let a = only_first(collect(&sweep, &local).unwrap().episodes);
+    let b = only_first(collect(&sweep, &cluster).unwrap().episodes);
+    assert!(a.height() > 0);
+    assert!(
+        sort(a).equals(&sort(b)),
+        "the requeued task's table equals an uninterrupted run's"
+    );
+}
