@@ -10,7 +10,7 @@ use super::agent::Agent;
 use super::optimize::{clipped_gradients, rollout_loss};
 use super::resume;
 use super::rollout::{Actor, Episode, Rollout};
-use super::trainer::{Progress, StageSpec};
+use super::stage::{Progress, StageSpec};
 
 /// `steps_done`: steps of this stage already taken before `agent` and `actor` were saved.
 pub fn train(

@@ -14,7 +14,7 @@ use burn::module::Module;
 use super::agent::Agent;
 use super::optimize::{UpdateStats, clipped_gradients, rmsprop, rollout_loss};
 use super::rollout::{Episode, Rollout};
-use super::trainer::{Progress, StageSpec, stage_actor};
+use super::stage::{Progress, StageSpec, stage_actor};
 
 enum Report {
     Update(Vec<Episode>, UpdateStats),

@@ -1,7 +1,11 @@
 //! The learner: an actor-critic network on burn, trained with A2C or A3C.
 //!
 //! Read top to bottom: `config` (hyper-parameters) -> `model` (network) -> `rollout` (acting)
-//! -> `losses` and `optimize` (the update) -> `a2c` / `a3c` (the loops) -> `trainer` (a stage), `resume` (a stage resumed part-way).
+//! -> `losses` and `optimize` (the update) -> `stage` (what a stage is, what a loop reports) ->
+//! `a2c` / `a3c` (the loops) -> `trainer` (a stage with the configured loop), `resume` (a stage
+//! resumed part-way). The fast paths under the network: `host_kernels` (loops and gemm on
+//! slices) <- `sparse_trunk` (the trunk from where observations differ) <- `flex_ops` (both as
+//! burn operations with their backward); nothing imports in a circle.
 
 pub mod a2c;
 pub mod a3c;
@@ -11,6 +15,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod evaluate;
 pub mod flex_ops;
+pub mod host_kernels;
 pub mod losses;
 pub mod model;
 pub mod optimize;
@@ -18,12 +23,14 @@ pub mod resume;
 pub mod rmsprop;
 pub mod rollout;
 pub mod sparse_trunk;
+pub mod stage;
 pub mod trainer;
 
 pub use agent::Agent;
 pub use backend::Backend;
 pub use config::{Algorithm, LearnerConfig, NetworkConfig};
-pub use trainer::{Progress, StageSpec, train_stage};
+pub use stage::{Progress, StageSpec};
+pub use trainer::train_stage;
 
 /// The version of the training arithmetic. A job's id hashes it with the resolved config, so a
 /// change that moves any number a job writes (an operation's order of additions, a kernel, the

@@ -9,9 +9,9 @@ use burn::tensor::ops::ConvOptions;
 
 use super::config::{LearnerConfig, NetworkConfig};
 use super::flex_ops::{
-    ImageLayout, PatchShape, TrunkCache, flex_patches, gather, linear, linear_known, runs_flex_ops,
-    sparse_trunk, sparse_trunk_cached,
+    TrunkCache, flex_patches, linear, linear_known, runs_flex_ops, sparse_trunk, sparse_trunk_cached,
 };
+use super::host_kernels::{ImageLayout, PatchShape, gather};
 use super::sparse_trunk::{self, TrunkShape};
 use crate::world::ACTIONS;
 

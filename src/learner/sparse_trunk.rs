@@ -18,7 +18,7 @@
 
 use std::sync::Arc;
 
-use super::flex_ops::{
+use super::host_kernels::{
     ImageLayout, Mat, PatchShape, add_product, add_stretch, affine, channels_last, column_sums, gather,
     product, push_stretch, scatter_add, window_stretches,
 };

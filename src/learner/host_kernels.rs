@@ -1,0 +1,291 @@
+//! Host kernels of the network's hot path, plain loops and gemm over f32 slices: the 3x3
+//! neighbourhoods of a convolution ("im2col") and their adjoint, layout changes, and matrix
+//! products into fresh buffers. `flex_ops` wraps them as burn operations; `sparse_trunk`
+//! builds the trunk from them.
+
+/// How a batch of images lies in memory.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ImageLayout {
+    /// `[n, channels, h, w]`, as the world writes observations.
+    ChannelsFirst,
+    /// `[n, h, w, channels]`, as the convolutions pass activations on.
+    ChannelsLast,
+}
+
+/// The geometry of one gather: `images` of `[height, width]` with `channels`, output pixels
+/// every `stride`-th row and column.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PatchShape {
+    pub images: usize,
+    pub image: [usize; 2],
+    pub channels: usize,
+    pub stride: usize,
+}
+
+impl PatchShape {
+    /// The output's `[height, width]`.
+    pub fn out(&self) -> [usize; 2] {
+        self.image.map(|n| n.div_ceil(self.stride))
+    }
+
+    /// One row per output pixel.
+    pub fn rows(&self) -> usize {
+        let [h, w] = self.out();
+        self.images * h * w
+    }
+
+    /// Nine neighbours of all channels per row: tap `dy * 3 + dx`, then channel.
+    pub fn row_len(&self) -> usize {
+        9 * self.channels
+    }
+
+    /// Walks the patch rows in order and calls `visit` for each stretch of them: the padding
+    /// (`Padding(taps)`, that many neighbours outside the image) or `Pixels(pixel, taps)`, input
+    /// pixels `pixel..pixel + taps` (`pixel = image * h * w + y * w + x`). The stretches of one
+    /// row add up to its nine neighbours; a stretch of pixels is one row of the 3x3 window, so
+    /// with channels last it is contiguous in both the patches and the input.
+    fn for_each_stretch(&self, mut visit: impl FnMut(Stretch)) {
+        let [h, w] = self.image;
+        for image in 0..self.images {
+            for y in (0..h).step_by(self.stride) {
+                for x in (0..w).step_by(self.stride) {
+                    window_stretches(image, self.image, [y, x], &mut visit);
+                }
+            }
+        }
+    }
+}
+
+/// The stretches of one patch row: the 3x3 window of `image` centred on `[y, x]`.
+pub(super) fn window_stretches(
+    image: usize,
+    [h, w]: [usize; 2],
+    [y, x]: [usize; 2],
+    visit: &mut impl FnMut(Stretch),
+) {
+    // The window's columns x - 1..=x + 1, clipped to the image.
+    let left = x.saturating_sub(1);
+    let taps = (x + 2).min(w) - left;
+    for dy in 0..3 {
+        let Some(yy) = (y + dy).checked_sub(1).filter(|&yy| yy < h) else {
+            visit(Stretch::Padding(3));
+            continue;
+        };
+        if x == 0 {
+            visit(Stretch::Padding(1));
+        }
+        visit(Stretch::Pixels((image * h + yy) * w + left, taps));
+        if x + 1 == w {
+            visit(Stretch::Padding(1));
+        }
+    }
+}
+
+/// A stretch of neighbours in a patch row (see `PatchShape::for_each_stretch`).
+#[derive(Clone, Copy)]
+pub(super) enum Stretch {
+    Padding(usize),
+    Pixels(usize, usize),
+}
+
+/// The 3x3 neighbourhood of every output pixel of `input`, one row each (`[rows, 9 *
+/// channels]`); neighbours outside the image (the padding) read as zero. Channels-first input
+/// is transposed first.
+pub fn gather(input: &[f32], layout: ImageLayout, shape: &PatchShape) -> Vec<f32> {
+    let [h, w] = shape.image;
+    let c = shape.channels;
+    assert_eq!(input.len(), shape.images * c * h * w, "input of {shape:?}");
+    let transposed;
+    let input = match layout {
+        ImageLayout::ChannelsLast => input,
+        ImageLayout::ChannelsFirst => {
+            transposed = channels_last(input, c, h * w);
+            &transposed
+        }
+    };
+    // Written front to back, so nothing is zeroed twice.
+    let mut patches = Vec::with_capacity(shape.rows() * shape.row_len());
+    shape.for_each_stretch(|stretch| push_stretch(&mut patches, input, c, stretch));
+    patches
+}
+
+/// Channels-first images `[n, channels, cells]` as channels-last `[n, cells, channels]`.
+pub(super) fn channels_last(input: &[f32], channels: usize, cells: usize) -> Vec<f32> {
+    let mut transposed = vec![0.0; input.len()];
+    for (planes, pixels) in input
+        .chunks_exact(channels * cells)
+        .zip(transposed.chunks_exact_mut(channels * cells))
+    {
+        for (channel, plane) in planes.chunks_exact(cells).enumerate() {
+            for (pixel, &value) in plane.iter().enumerate() {
+                pixels[pixel * channels + channel] = value;
+            }
+        }
+    }
+    transposed
+}
+
+/// Appends one stretch of a patch row read from channels-last `input`.
+pub(super) fn push_stretch(patches: &mut Vec<f32>, input: &[f32], channels: usize, stretch: Stretch) {
+    match stretch {
+        Stretch::Padding(taps) => patches.extend(std::iter::repeat_n(0.0, taps * channels)),
+        Stretch::Pixels(pixel, taps) => {
+            patches.extend_from_slice(&input[pixel * channels..][..taps * channels])
+        }
+    }
+}
+
+/// Adds the stretch of patch values at `*at` back onto channels-last `input`; moves `at` on.
+pub(super) fn add_stretch(
+    input: &mut [f32],
+    patches: &[f32],
+    at: &mut usize,
+    channels: usize,
+    stretch: Stretch,
+) {
+    let taps = match stretch {
+        Stretch::Padding(taps) => taps,
+        Stretch::Pixels(pixel, taps) => {
+            let from = &patches[*at..][..taps * channels];
+            for (sum, value) in input[pixel * channels..][..taps * channels].iter_mut().zip(from) {
+                *sum += value;
+            }
+            taps
+        }
+    };
+    *at += taps * channels;
+}
+
+/// The adjoint of `gather` for channels-last images: adds every patch entry back onto the
+/// input value it was read from.
+pub(super) fn scatter_add(patches: &[f32], shape: &PatchShape) -> Vec<f32> {
+    let [h, w] = shape.image;
+    let c = shape.channels;
+    let mut input = vec![0.0; shape.images * h * w * c];
+    let mut at = 0;
+    shape.for_each_stretch(|stretch| add_stretch(&mut input, patches, &mut at, c, stretch));
+    input
+}
+
+/// `lhs . rhs` plus `bias` on every row, into a fresh row-major buffer (the bias rows are gemm's
+/// initial values, so nothing is zeroed first).
+pub(super) fn affine(lhs: Mat, rhs: Mat, bias: &[f32]) -> Vec<f32> {
+    let [m, n] = [lhs.shape[0], rhs.shape[1]];
+    assert_eq!(bias.len(), n, "a bias of {n} values");
+    let mut out = Vec::with_capacity(m * n);
+    (0..m).for_each(|_| out.extend_from_slice(bias));
+    add_product(&mut out, lhs, rhs);
+    out
+}
+
+/// The sums of the columns of row-major `x` (`columns` wide).
+pub(super) fn column_sums(x: &[f32], columns: usize) -> Vec<f32> {
+    let mut sums = vec![0.0; columns];
+    for row in x.chunks_exact(columns) {
+        sums.iter_mut().zip(row).for_each(|(sum, value)| *sum += value);
+    }
+    sums
+}
+
+/// A matrix view of f32 values: its `[rows, columns]` and their strides, from `values[0]`.
+#[derive(Clone, Copy)]
+pub(super) struct Mat<'a> {
+    pub(super) values: &'a [f32],
+    pub(super) shape: [usize; 2],
+    pub(super) strides: [isize; 2],
+}
+
+impl<'a> Mat<'a> {
+    /// `values` as a row-major `[rows, columns]` matrix.
+    pub fn new(values: &'a [f32], rows: usize, columns: usize) -> Self {
+        assert!(
+            values.len() >= rows * columns,
+            "{} values for [{rows}, {columns}]",
+            values.len()
+        );
+        Self {
+            values,
+            shape: [rows, columns],
+            strides: [columns as isize, 1],
+        }
+    }
+
+    pub fn t(self) -> Self {
+        Self {
+            values: self.values,
+            shape: [self.shape[1], self.shape[0]],
+            strides: [self.strides[1], self.strides[0]],
+        }
+    }
+}
+
+/// `lhs . rhs` into a fresh row-major buffer.
+pub(super) fn product(lhs: Mat, rhs: Mat) -> Vec<f32> {
+    let [m, n] = [lhs.shape[0], rhs.shape[1]];
+    let mut out = Vec::with_capacity(m * n);
+    // SAFETY: `out` has room for m * n values; gemm writes all of them and reads none.
+    unsafe {
+        gemm_raw(out.as_mut_ptr(), false, lhs, rhs);
+        out.set_len(m * n);
+    }
+    out
+}
+
+/// `out += lhs . rhs`, `out` row-major.
+pub(super) fn add_product(out: &mut [f32], lhs: Mat, rhs: Mat) {
+    assert_eq!(out.len(), lhs.shape[0] * rhs.shape[1], "the product's size");
+    // SAFETY: `out` holds exactly the m * n values gemm reads and writes.
+    unsafe { gemm_raw(out.as_mut_ptr(), true, lhs, rhs) }
+}
+
+/// # Safety
+/// `out` must have room for the row-major `[m, n]` product; with `read_dst` its values must be
+/// initialised (they are added to).
+pub(super) unsafe fn gemm_raw(out: *mut f32, read_dst: bool, lhs: Mat, rhs: Mat) {
+    let ([m, k], [rhs_k, n]) = (lhs.shape, rhs.shape);
+    assert_eq!(k, rhs_k, "matmul of [{m}, {k}] and [{rhs_k}, {n}]");
+    if m * n == 0 {
+        return;
+    }
+    if k == 0 {
+        if !read_dst {
+            // SAFETY: the caller gives room for m * n values.
+            unsafe { out.write_bytes(0, m * n) };
+        }
+        return;
+    }
+    let last = |mat: Mat| {
+        (mat.shape[0] - 1) * mat.strides[0] as usize + (mat.shape[1] - 1) * mat.strides[1] as usize
+    };
+    assert!(
+        last(lhs) < lhs.values.len() && last(rhs) < rhs.values.len(),
+        "a view past its values"
+    );
+    // SAFETY: the operands' last elements are in bounds (checked above, strides not negative),
+    // and the caller gives `out` room for m * n values, initialised if they are read.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            out,
+            1,
+            n as isize,
+            read_dst,
+            lhs.values.as_ptr(),
+            lhs.strides[1],
+            lhs.strides[0],
+            rhs.values.as_ptr(),
+            rhs.strides[1],
+            rhs.strides[0],
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            // Serial even with more threads: gemm's threading made one job slower here
+            // (`obslearn bench train --threads 2`), and so did splitting products over threads.
+            gemm::Parallelism::None,
+        )
+    }
+}
