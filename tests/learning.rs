@@ -1,8 +1,9 @@
 //! The learner learns: steps to goal near the reference within a fixed budget, and the paper's
 //! central claim (a visible teacher helps when the goal is hidden).
 //!
-//! These need release builds (`cargo test --release`); together they took 239 s here with the
-//! defaults of the lone-learner study.
+//! These need release builds (`cargo test --release`); together they took 176 s here with the
+//! defaults of the lone-learner study and the fused RMSProp, nothing else running (203 s with a
+//! two-job sweep sharing the cores, session 10).
 
 use obslearn::commands::{TrainArgs, TrainSummary, train};
 use obslearn::learner::{Algorithm, Backend, LearnerConfig};
@@ -37,9 +38,8 @@ fn run(channels: Channels, steps: u64, seed: u64, learner: LearnerConfig) -> Tra
 fn goal_visible_learner_comes_near_the_oracle() {
     let _one_at_a_time = serial();
     let oracle = reference(Level::L1).oracle;
-    // With the old defaults (t_max 20, beta 0.01), 16 environments per update: 9.62 steps at
-    // 500k here (10.18 at 300k with one thread).
-    // PyTorch A2C with 64 environments on this machine: 13.8 steps at 400k, 9.7 at 1M.
+    // With the defaults: 6.95 steps at 500k here (session 10); with the old t_max 20 and beta
+    // 0.01, 9.62. PyTorch A2C with 64 environments on this machine: 13.8 at 400k, 9.7 at 1M.
     let s = run(Channels::LAG, 500_000, 1, LearnerConfig::default());
     assert!(s.episodes > 5_000);
     assert!(
@@ -52,7 +52,8 @@ fn goal_visible_learner_comes_near_the_oracle() {
 #[test]
 fn teacher_helps_when_the_goal_is_hidden() {
     let _one_at_a_time = serial();
-    // With the old defaults (t_max 20, beta 0.01): LA 82.2, LAT 15.3 steps to goal.
+    // With the defaults: LA 47.5, LAT 9.95 steps to goal (session 10); with the old t_max 20
+    // and beta 0.01, LA 82.2 and LAT 15.3.
     let alone = run(Channels::LA, 300_000, 2, LearnerConfig::default());
     let with_teacher = run(Channels::LAT, 300_000, 2, LearnerConfig::default());
     assert!(
@@ -98,8 +99,9 @@ fn lone_blind_learner_tours_the_corners() {
     let _one_at_a_time = serial();
     // The lone-learner study (reports/README.md): LA with LSTM-32 on level 0 of the local view
     // leaves the uniform policy (about 60 steps to goal) after about 140k steps and ends near
-    // the best blind tour (7.92): 8.5 steps at 250k-400k here, two seeds. With the old t_max 20
-    // and beta 0.01 it was still uniform at 250k.
+    // the best blind tour (7.92): 9.10 steps at 250k here with seed 3 (session 10), 8.5 at
+    // 250k-400k in the study's two seeds. With the old t_max 20 and beta 0.01 it was still
+    // uniform at 250k.
     let tour = reference(Level::L0).blind_tour.unwrap();
     let args = TrainArgs {
         world: WorldConfig::new(Level::L0, View::Local, Channels::LA),

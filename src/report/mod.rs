@@ -67,9 +67,14 @@ fn tint(color: RGBColor) -> RGBColor {
 }
 
 /// Red alone, green with the teacher; bold when the goal is visible.
+/// The paper's colours: red alone, green with the teacher; bold where the goal shows. A label
+/// that names no variant (a sweep whose channels axis has other values) is drawn grey rather
+/// than passed off as one.
 fn variant_style(channels: &str) -> (RGBColor, bool) {
-    let c: Channels = channels.parse().unwrap_or(Channels::LA);
-    (if c.shows_teacher() { GREEN } else { RED }, c.shows_goal())
+    match channels.parse::<Channels>() {
+        Ok(c) => (if c.shows_teacher() { GREEN } else { RED }, c.shows_goal()),
+        Err(_) => (plot::GREY, false),
+    }
 }
 
 fn column_strings(df: &DataFrame, name: &str) -> Result<Vec<String>> {

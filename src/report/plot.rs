@@ -195,7 +195,10 @@ fn draw_panel<DB: DrawingBackend>(
     draw_legend(&legend_area, &panel.curves)
 }
 
-const GREY: RGBColor = RGBColor(90, 90, 90);
+pub const GREY: RGBColor = RGBColor(90, 90, 90);
+
+/// A conservative width in pixels of one character of a size-12 label.
+const LABEL_CHAR: i32 = 7;
 
 /// Horizontal reference lines across `x`, each labelled at its right end with its value.
 /// Distinct dashes: short for the first (the oracle), long for the next (the blind tour).
@@ -227,12 +230,22 @@ fn draw_references<DB: DrawingBackend>(
         } else {
             format!("{y:.2}")
         };
+        let text = format!("{label} {value}");
+        let at = (x_max - 0.01 * (x_max - x_min), *y);
+        // A pale backdrop, so that a bar or a curve under the label leaves it readable.
+        let (px, py) = chart.backend_coord(&at);
+        let plot = chart.plotting_area();
+        let (bx, by) = plot.get_base_pixel();
+        let (right, bottom) = (px - bx + 2, py - by - 1);
+        let width = LABEL_CHAR * text.chars().count() as i32 + 4;
+        plot.strip_coord_spec()
+            .draw(&Rectangle::new(
+                [(right - width, bottom - 14), (right, bottom)],
+                WHITE.mix(0.85).filled(),
+            ))
+            .map_err(err)?;
         chart
-            .draw_series(std::iter::once(Text::new(
-                format!("{label} {value}"),
-                (x_max - 0.01 * (x_max - x_min), *y),
-                label_style.clone(),
-            )))
+            .draw_series(std::iter::once(Text::new(text, at, label_style.clone())))
             .map_err(err)?;
     }
     Ok(())

@@ -228,9 +228,24 @@ pub fn run_sweep(sweep: &Sweep, runs_dir: &Path, parallel: usize) -> Result<Summ
 /// Why a job process failed, in one line: its own note in `FAILED` (written by `run_job`, a
 /// panic included), else the panic or last line of its log; then how it exited, naming the
 /// signal that killed it.
+/// The last 64 KiB of a job's log, where its failure is (a job can log for days).
+fn log_tail(path: &Path) -> String {
+    use std::io::{Read, Seek, SeekFrom};
+    const TAIL: u64 = 64 * 1024;
+    let Ok(mut file) = std::fs::File::open(path) else {
+        return String::new();
+    };
+    let length = file.metadata().map_or(0, |m| m.len());
+    let mut bytes = Vec::new();
+    if file.seek(SeekFrom::Start(length.saturating_sub(TAIL))).is_ok() {
+        let _ = file.read_to_end(&mut bytes);
+    }
+    String::from_utf8_lossy(&bytes).into_owned()
+}
+
 fn failure_reason(dir: &Path, status: std::process::ExitStatus) -> String {
     let own = std::fs::read_to_string(dir.join("FAILED")).unwrap_or_default();
-    let log = std::fs::read_to_string(dir.join("stderr.log")).unwrap_or_default();
+    let log = log_tail(&dir.join("stderr.log"));
     let lines: Vec<&str> = log.lines().filter(|l| !l.trim().is_empty()).collect();
     // A panic prints "thread '...' panicked at FILE:LINE:" and its message on the next line.
     let panic = lines.iter().position(|l| l.contains("panicked at")).map(|i| {

@@ -73,9 +73,11 @@ impl FromStr for Level {
 
 impl serde::Serialize for Level {
     fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        match self {
-            Level::Rooms9 => s.serialize_str("rooms9"),
-            other => s.serialize_u64(other.to_string().parse().expect("numeric level")),
+        // Numbered levels as numbers (`level: 1` in a YAML file), named ones as their names.
+        let name = self.to_string();
+        match name.parse::<u64>() {
+            Ok(number) => s.serialize_u64(number),
+            Err(_) => s.serialize_str(&name),
         }
     }
 }
