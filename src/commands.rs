@@ -282,10 +282,11 @@ fn status_warnings(sweep: &crate::sweep::Sweep, runs_dir: &Path) -> Vec<String> 
             .ok()
             .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
         {
-            // Older manifests have no diff hash: null, the same for all of them.
+            // Older manifests have no diff hash; a clean tree's is empty: the same build.
+            let diff = m["diff_hash"].as_str().unwrap_or("");
             builds.insert(format!(
-                "commit {} (dirty {}, diff {}, numerics {})",
-                m["commit"], m["dirty"], m["diff_hash"], m["numerics_version"]
+                "commit {} (dirty {}, diff \"{diff}\", numerics {})",
+                m["commit"], m["dirty"], m["numerics_version"]
             ));
         }
     }
