@@ -50,6 +50,19 @@ struct Viewer {
     /// one with `rerun`); the address defaults to the viewer's own on this machine.
     #[arg(long, value_name = "URL", num_args = 0..=1, default_missing_value = obslearn::recording::DEFAULT_VIEWER)]
     connect: Option<String>,
+    /// Start a rerun viewer (the `rerun` program) and stream the training curves to it.
+    #[arg(long, conflicts_with = "connect")]
+    spawn: bool,
+}
+
+impl Viewer {
+    /// The viewer to stream to, starting one for `--spawn`.
+    fn address(&self) -> anyhow::Result<Option<String>> {
+        match (&self.connect, self.spawn) {
+            (_, true) => obslearn::recording::spawn_viewer().map(Some),
+            (url, false) => Ok(url.clone()),
+        }
+    }
 }
 
 #[derive(Subcommand)]
@@ -325,6 +338,7 @@ impl TrainFlags {
             ("--print-config", self.print_config),
             ("--runs-dir", self.runs_dir.is_some()),
             ("--connect", self.viewer.connect.is_some()),
+            ("--spawn", self.viewer.spawn),
         ];
         if let Some((flag, _)) = only_with_a_file.iter().find(|(_, given)| *given) {
             anyhow::bail!(
@@ -469,14 +483,19 @@ fn main() -> ExitCode {
     }
     let cli = Cli::parse();
     let viewer = match &cli.command {
-        Command::Sweep { viewer, .. } | Command::RunJob { viewer, .. } => viewer.connect.as_deref(),
-        Command::Train(flags) if flags.experiment.is_some() => flags.viewer.connect.as_deref(),
-        _ => None,
+        Command::Sweep { viewer, .. } | Command::RunJob { viewer, .. } => viewer.address(),
+        Command::Train(flags) if flags.experiment.is_some() => flags.viewer.address(),
+        _ => Ok(None),
     };
-    if let Some(url) = viewer {
-        // SAFETY: no other thread runs yet. The jobs read it, and those a launcher starts
-        // inherit it.
-        unsafe { std::env::set_var(obslearn::sweep::job::VIEWER_VARIABLE, url) };
+    match viewer {
+        // SAFETY: no other thread of ours runs yet. The jobs read it, and those a launcher
+        // starts inherit it.
+        Ok(Some(url)) => unsafe { std::env::set_var(obslearn::sweep::job::VIEWER_VARIABLE, url) },
+        Ok(None) => {}
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            return ExitCode::FAILURE;
+        }
     }
     let result = match cli.command {
         Command::World {

@@ -250,6 +250,14 @@ pub struct TrainingPoint {
 /// What `--connect` gives when it names no address: the viewer's default on this machine.
 pub const DEFAULT_VIEWER: &str = "rerun+http://127.0.0.1:9876/proxy";
 
+/// Starts a rerun viewer on this machine (the `rerun` program, `pip install
+/// rerun-sdk==0.36.3`), or finds one already listening, and returns the address to connect to.
+pub fn spawn_viewer() -> Result<String> {
+    let viewer = rerun::spawn(&rerun::SpawnOptions::default())
+        .map_err(|e| anyhow::anyhow!("--spawn: {e} (pip install rerun-sdk=={RERUN_VERSION})"))?;
+    Ok(format!("rerun+http://127.0.0.1:{}/proxy", viewer.port))
+}
+
 impl TrainingCurves {
     /// A recording into `path` (and to the viewer at `connect`, if given) under `recording_id`.
     pub fn create(
