@@ -317,6 +317,11 @@ pub fn run_sweep(sweep: &crate::sweep::Sweep, runs_dir: &Path, parallel: usize) 
     for (index, why) in &summary.failed {
         println!("  job {index} failed: {why}");
     }
+    if summary.failed.is_empty() {
+        for line in next_steps(sweep, runs_dir) {
+            println!("{line}");
+        }
+    }
     if !summary.failed.is_empty() {
         anyhow::bail!(
             "{} of {} jobs failed; `{}` shows them",
@@ -434,9 +439,73 @@ pub fn train_experiment(sweep: &crate::sweep::Sweep, runs_dir: &Path) -> Result<
     Ok(())
 }
 
-/// `obslearn status`: each job's state.
+/// A command line of `obslearn` on `sweep` (its file, profile and `--set`s, and `runs_dir`).
+fn sweep_command(command: &str, sweep: &crate::sweep::Sweep, runs_dir: &Path) -> String {
+    let path = sweep.path.to_string_lossy().into_owned();
+    let mut words = vec!["obslearn".to_owned(), command.to_owned(), path];
+    words.extend(sweep.selection_args());
+    if runs_dir != Path::new("runs") {
+        words.extend(["--runs-dir".to_owned(), runs_dir.to_string_lossy().into_owned()]);
+    }
+    crate::provenance::shell_line(words.iter().map(String::as_str))
+}
+
+/// What to run after `sweep` (or `status`): the jobs not done, else where the results are and
+/// the commands that make tables and figures of them.
+pub fn next_steps(sweep: &crate::sweep::Sweep, runs_dir: &Path) -> Vec<String> {
+    use crate::sweep::job::{JobState, job_dir, job_state};
+    let left = sweep
+        .jobs
+        .iter()
+        .filter(|j| job_state(&job_dir(runs_dir, sweep, j), j) != JobState::Done)
+        .count();
+    if left > 0 {
+        return vec![format!(
+            "{left} of {} jobs not done; `{}` runs them (finished ones are skipped)",
+            sweep.jobs.len(),
+            sweep_command("sweep", sweep, runs_dir)
+        )];
+    }
+    let mut lines = vec![
+        format!(
+            "results: {} ({} jobs, each in its own folder)",
+            runs_dir.join(&sweep.name).display(),
+            sweep.jobs.len()
+        ),
+        format!("  tables:  {}", sweep_command("collect", sweep, runs_dir)),
+    ];
+    let name = sweep.path.file_name();
+    let figures: Vec<&str> = crate::report::FIGURES
+        .into_iter()
+        .filter(|f| crate::report::default_sweep(f).is_some_and(|d| Path::new(d).file_name() == name))
+        .collect();
+    let profile = sweep
+        .profile
+        .as_ref()
+        .map(|p| format!(" --profile {p}"))
+        .unwrap_or_default();
+    let runs = crate::provenance::shell_line([runs_dir.to_string_lossy().as_ref()]);
+    for figure in &figures {
+        lines.push(format!(
+            "  figure:  obslearn report --figure {figure}{profile} --runs-dir {runs}"
+        ));
+    }
+    if figures.is_empty() {
+        lines.push(format!(
+            "  (no figure of the paper is drawn from this sweep; `obslearn diff {}/<id> {}/<id>` compares two of its jobs)",
+            runs_dir.join(&sweep.name).display(),
+            runs_dir.join(&sweep.name).display()
+        ));
+    }
+    lines
+}
+
+/// `obslearn status`: each job's state, then what to run next.
 pub fn print_status(sweep: &crate::sweep::Sweep, runs_dir: &Path) {
     print_job_table(sweep, runs_dir);
+    for line in next_steps(sweep, runs_dir) {
+        println!("{line}");
+    }
     let slurm = crate::sweep::slurm::submitted(sweep, runs_dir);
     if !slurm.is_empty() {
         println!(
@@ -500,7 +569,7 @@ pub fn collect(
                 } else {
                     ""
                 },
-                shlex::try_join(command.iter().map(String::as_str)).unwrap_or_else(|_| command.join(" "))
+                crate::provenance::shell_line(command.iter().map(String::as_str))
             );
         }
     }

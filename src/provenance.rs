@@ -70,7 +70,26 @@ fn command_line() -> String {
     let words: Vec<String> = std::env::args_os()
         .map(|w| w.to_string_lossy().into_owned())
         .collect();
-    shlex::try_join(words.iter().map(String::as_str)).unwrap_or_else(|_| words.join(" "))
+    shell_line(words.iter().map(String::as_str))
+}
+
+/// `words` as one shell command line to copy: a word of plain characters (`--set a.b=1e3`)
+/// stays as it is, any other is quoted.
+pub fn shell_line<'a>(words: impl IntoIterator<Item = &'a str>) -> String {
+    words
+        .into_iter()
+        .map(|word| {
+            let plain = !word.is_empty()
+                && word
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || "_./=:,@+-%".contains(c));
+            match shlex::try_quote(word) {
+                Ok(quoted) if !plain => quoted.into_owned(),
+                _ => word.to_owned(),
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 /// The build and the machine, as JSON fields of a manifest.

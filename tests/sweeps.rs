@@ -723,6 +723,21 @@ fn overrides_on_the_command_line() {
     assert!(String::from_utf8_lossy(&without.stdout).contains("4 pending"));
     // ... and warns of their folders, which the sweep without them does not expand to.
     assert!(String::from_utf8_lossy(&without.stdout).contains("4 job folders"));
+    // Each says what comes next, with the same selection.
+    let next = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        next.contains(&format!(
+            "tables:  obslearn collect sweeps/smoke.yaml --set curriculum.0.steps=1e3 --set learner.beta=0.05 --runs-dir {runs_dir}"
+        )),
+        "{next}"
+    );
+    assert!(String::from_utf8_lossy(&with.stdout).contains("tables:  obslearn collect"));
+    assert!(
+        String::from_utf8_lossy(&without.stdout)
+            .contains("4 of 4 jobs not done; `obslearn sweep sweeps/smoke.yaml"),
+        "{}",
+        String::from_utf8_lossy(&without.stdout)
+    );
     assert!(!String::from_utf8_lossy(&with.stdout).contains("job folders"));
     let printed = obslearn(
         &[

@@ -108,7 +108,7 @@ impl Sweep {
         if runs_dir != Path::new("runs") {
             words.extend(["--runs-dir", &runs]);
         }
-        shlex::try_join(words.iter().copied()).unwrap_or_else(|_| words.join(" "))
+        crate::provenance::shell_line(words.iter().copied())
     }
 }
 
