@@ -105,6 +105,69 @@ impl Logger<'_> {
     }
 }
 
+/// The layout an episode recording opens on: the world with both agents' paths and the
+/// episodes' summaries on the left; on the right the four observation planes side by side, the
+/// policy, and value with reward.
+fn episode_blueprint() -> rerun::blueprint::Blueprint {
+    use rerun::blueprint::{
+        Blueprint, ContainerLike, Horizontal, Spatial2DView, TextLogView, TimeSeriesView, Vertical,
+    };
+    let planes = PLANE_NAMES.map(|name| -> ContainerLike {
+        Spatial2DView::new(format!("sees {name}"))
+            .with_origin(format!("observation/{name}"))
+            .into()
+    });
+    Blueprint::new(
+        Horizontal::new([
+            Vertical::new([
+                Spatial2DView::new("world").with_origin("world").into(),
+                TextLogView::new("episodes").with_origin("episode").into(),
+            ])
+            .with_row_shares([3.0, 1.0])
+            .into(),
+            Vertical::new([
+                Horizontal::new(planes).with_name("observation").into(),
+                TimeSeriesView::new("policy").with_origin("policy").into(),
+                TimeSeriesView::new("value and reward")
+                    .with_contents(["value", "reward"])
+                    .into(),
+            ])
+            .into(),
+        ])
+        .with_column_shares([1.0, 1.0]),
+    )
+}
+
+/// The layout training curves open on: one plot per metric, every job of the sweep in it.
+fn training_blueprint() -> rerun::blueprint::Blueprint {
+    use rerun::blueprint::{Blueprint, ContainerLike, Grid, TimeSeriesView};
+    let view = |group: &str, metric: &str| -> ContainerLike {
+        TimeSeriesView::new(metric.replace('_', " "))
+            .with_origin(format!("{group}/{metric}"))
+            .into()
+    };
+    let mut views: Vec<_> = TRAINING_METRICS.iter().map(|m| view("training", m)).collect();
+    views.extend(EVALUATION_METRICS.iter().map(|m| view("evaluation", m)));
+    Blueprint::new(Grid::new(views).with_grid_columns(3))
+}
+
+/// The training curves' metrics, as entity names.
+const TRAINING_METRICS: [&str; 7] = [
+    "steps_to_goal",
+    "success",
+    "entropy",
+    "policy_loss",
+    "value_loss",
+    "grad_norm",
+    "steps_per_second",
+];
+const EVALUATION_METRICS: [&str; 4] = [
+    "steps_to_goal_teacher_shown",
+    "steps_to_goal_teacher_hidden",
+    "success_teacher_shown",
+    "success_teacher_hidden",
+];
+
 /// Plays `episodes` episodes of `model` (a validation copy) in `world` and writes them to
 /// `path` as a rerun recording; `teacher_masked` hides the teacher from the learner.
 pub fn record_episodes(
@@ -119,6 +182,9 @@ pub fn record_episodes(
     let rec = RecordingStreamBuilder::new("obslearn")
         .save(path)
         .with_context(|| format!("creating {}", path.display()))?;
+    episode_blueprint()
+        .send(&rec, rerun::blueprint::BlueprintActivation::default())
+        .context("writing the recording's layout")?;
     let mut actor = evaluation_actor(model, device, world, 1, teacher_masked, seed);
     let layout = actor.env.layout.clone();
     let [_, h, w] = actor.env.obs_shape();
@@ -284,6 +350,9 @@ impl TrainingCurves {
             .recording_id(recording_id)
             .set_sinks(sinks)
             .with_context(|| format!("starting the recording {}", path.display()))?;
+        training_blueprint()
+            .send(&rec, rerun::blueprint::BlueprintActivation::default())
+            .with_context(|| format!("writing the layout of {}", path.display()))?;
         Ok(Self {
             rec,
             job: job.to_owned(),
@@ -310,15 +379,16 @@ impl TrainingCurves {
         self.next.set(point.global_step + self.every);
         self.rec.set_time_sequence("step", point.global_step as i64);
         let stats = &point.stats;
-        for (metric, value) in [
-            ("steps_to_goal", point.recent_steps),
-            ("success", point.recent_success),
-            ("entropy", f64::from(stats.entropy)),
-            ("policy_loss", f64::from(stats.policy_loss)),
-            ("value_loss", f64::from(stats.value_loss)),
-            ("grad_norm", f64::from(stats.grad_norm)),
-            ("steps_per_second", point.steps_per_second),
-        ] {
+        let values = [
+            point.recent_steps,
+            point.recent_success,
+            f64::from(stats.entropy),
+            f64::from(stats.policy_loss),
+            f64::from(stats.value_loss),
+            f64::from(stats.grad_norm),
+            point.steps_per_second,
+        ];
+        for (metric, value) in TRAINING_METRICS.iter().zip(values) {
             self.scalar("training", metric, value)?;
         }
         Ok(())

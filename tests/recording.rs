@@ -42,6 +42,16 @@ fn recording_has_the_entities_and_one_row_per_step() {
     ] {
         assert_eq!(rows.get(entity).copied(), Some(expected), "{entity}: {rows:?}");
     }
+    // The layout it opens on, read back from the blueprint it carries: eight views (the world,
+    // the episodes' log, four observation planes, policy, value with reward) in four containers.
+    let count = |prefix: &str| {
+        rows.keys()
+            .filter(|k| k.starts_with(prefix) && k.matches('/').count() == 2)
+            .count()
+    };
+    assert_eq!(count("/view/"), 8, "{rows:?}");
+    assert_eq!(count("/container/"), 4, "{rows:?}");
+    assert!(rows.contains_key("/viewport"), "{rows:?}");
     let size = std::fs::metadata(&path).unwrap().len();
     assert!(size < 3_000_000, "recordings stay small: {size} bytes");
     let _ = std::fs::remove_file(path);

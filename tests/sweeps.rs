@@ -1166,6 +1166,12 @@ fn train_runs_an_experiment_file_as_one_job() {
     );
     assert_eq!(count("/training/entropy/"), points, "{rows:?}");
     assert_eq!(count("/evaluation/steps_to_goal_teacher_hidden/"), 2, "{rows:?}");
+    // ... and the layout they open on: a plot per metric (7 of training, 4 of evaluations).
+    let views = rows
+        .keys()
+        .filter(|k| k.starts_with("/view/") && k.matches('/').count() == 2)
+        .count();
+    assert_eq!(views, 11, "{rows:?}");
     // A viewer that is not there does not stop a job.
     let connected = obslearn(
         &[
