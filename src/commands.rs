@@ -404,34 +404,17 @@ pub fn train_experiment(sweep: &crate::sweep::Sweep, runs_dir: &Path) -> Result<
     );
     for (k, stage) in job.config.curriculum.iter().enumerate() {
         let table = crate::results::read_parquet(&stage_dir(&dir, k).join(EVALUATIONS_FILE))?;
-        let column = |name: &str| -> Result<Vec<f64>> {
-            let s = table
-                .column(name)?
-                .as_materialized_series()
-                .cast(&polars::prelude::DataType::Float64)?;
-            let values = s.f64()?;
-            Ok((0..values.len())
-                .map(|i| values.get(i).unwrap_or(f64::NAN))
-                .collect())
-        };
-        let (step, steps, success) = (
-            column("global_step")?,
-            column("mean_steps")?,
-            column("success_rate")?,
-        );
-        let shown = table.column("teacher_shown")?.bool()?;
-        let last = step.iter().copied().fold(f64::MIN, f64::max);
-        for i in (0..table.height()).filter(|&i| step[i] == last) {
-            let teacher = match shown.get(i) {
-                Some(true) if job.config.channels.shows_teacher() => ", teacher shown",
-                Some(false) => ", teacher hidden",
-                _ => "",
+        for (shown, steps, success) in crate::results::last_evaluation(&table)? {
+            let teacher = match shown {
+                true if job.config.channels.shows_teacher() => ", teacher shown",
+                true => "",
+                false => ", teacher hidden",
             };
             println!(
                 "  stage {k} (level {}{teacher}): {:.2} steps to goal, {:.0}% success",
                 stage.level,
-                steps[i],
-                100.0 * success[i]
+                steps,
+                100.0 * success
             );
         }
     }

@@ -60,7 +60,8 @@ impl Viewer {
     fn address(&self) -> anyhow::Result<Option<String>> {
         match (&self.connect, self.spawn) {
             (_, true) => obslearn::recording::spawn_viewer().map(Some),
-            (url, false) => Ok(url.clone()),
+            (Some(url), false) => obslearn::recording::viewer_uri(url).map(|_| Some(url.clone())),
+            (None, false) => Ok(None),
         }
     }
 }

@@ -297,7 +297,11 @@ pub fn read_recording(path: &Path) -> Result<std::collections::BTreeMap<String, 
 /// jobs side by side in each metric's plot. A run resumed after a stop writes a new file
 /// beside the first; the viewer joins them.
 pub struct TrainingCurves {
-    rec: RecordingStream,
+    /// The file and, when a viewer answered, the viewer: the same messages to each. Two
+    /// streams, because rerun holds a stream's messages until every sink of it has connected.
+    streams: Vec<RecordingStream>,
+    recording_id: String,
+    /// The entity name of this job: its labels and id.
     job: String,
     /// Log a point every this many environment steps.
     every: u64,
@@ -316,6 +320,14 @@ pub struct TrainingPoint {
 /// What `--connect` gives when it names no address: the viewer's default on this machine.
 pub const DEFAULT_VIEWER: &str = "rerun+http://127.0.0.1:9876/proxy";
 
+/// A viewer's address, `rerun+http://HOST:PORT/proxy`, checked.
+pub fn viewer_uri(url: &str) -> Result<rerun::external::re_uri::ProxyUri> {
+    match url.parse::<rerun::external::re_uri::RedapUri>() {
+        Ok(rerun::external::re_uri::RedapUri::Proxy(uri)) => Ok(uri),
+        _ => anyhow::bail!("--connect {url}: not a viewer address like {DEFAULT_VIEWER}"),
+    }
+}
+
 /// Starts a rerun viewer on this machine (the `rerun` program, `pip install
 /// rerun-sdk==0.36.3`), or finds one already listening, and returns the address to connect to.
 pub fn spawn_viewer() -> Result<String> {
@@ -325,50 +337,63 @@ pub fn spawn_viewer() -> Result<String> {
 }
 
 impl TrainingCurves {
-    /// A recording into `path` (and to the viewer at `connect`, if given) under `recording_id`.
-    pub fn create(
-        path: &Path,
-        recording_id: &str,
-        job: &str,
-        every: u64,
-        connect: Option<&str>,
-    ) -> Result<Self> {
-        use rerun::external::re_uri;
-        use rerun::sink::{FileSink, GrpcSink, LogSink};
+    /// A recording into `path` under `recording_id`, for the job named `job`.
+    pub fn create(path: &Path, recording_id: &str, job: &str, every: u64) -> Result<Self> {
         if let Some(parent) = path.parent() {
             std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
         }
-        let file = FileSink::new(path).with_context(|| format!("creating {}", path.display()))?;
-        let mut sinks: Vec<Box<dyn LogSink>> = vec![Box::new(file)];
-        if let Some(url) = connect {
-            let Ok(re_uri::RedapUri::Proxy(uri)) = url.parse::<re_uri::RedapUri>() else {
-                anyhow::bail!("--connect {url}: not a viewer address like {DEFAULT_VIEWER}");
-            };
-            sinks.push(Box::new(GrpcSink::new(uri)));
-        }
-        let rec = RecordingStreamBuilder::new("obslearn")
+        let file = RecordingStreamBuilder::new("obslearn")
             .recording_id(recording_id)
-            .set_sinks(sinks)
-            .with_context(|| format!("starting the recording {}", path.display()))?;
+            .save(path)
+            .with_context(|| format!("creating {}", path.display()))?;
         training_blueprint()
-            .send(&rec, rerun::blueprint::BlueprintActivation::default())
+            .send(&file, rerun::blueprint::BlueprintActivation::default())
             .with_context(|| format!("writing the layout of {}", path.display()))?;
         Ok(Self {
-            rec,
+            streams: vec![file],
+            recording_id: recording_id.to_owned(),
             job: job.to_owned(),
             every: every.max(1),
             next: std::cell::Cell::new(0),
         })
     }
 
-    fn scalar(&self, group: &str, metric: &str, value: f64) -> Result<()> {
-        let entity = rerun::EntityPath::new(vec![
-            group.into(),
-            metric.into(),
-            rerun::EntityPathPart::new(self.job.as_str()),
-        ]);
-        self.rec.log(entity, &Scalars::single(value))?;
+    /// Streams the curves to the viewer at `url` too, if one listens there now. Rerun would
+    /// hold the messages of a viewer that never answers until its queue is full and then stall
+    /// the job, so the address is tried first, and an absent viewer is an error to warn of.
+    pub fn connect(&mut self, url: &str) -> Result<()> {
+        let uri = viewer_uri(url)?;
+        let address = format!("{}:{}", uri.origin.host, uri.origin.port);
+        let listening = std::net::ToSocketAddrs::to_socket_addrs(&address)
+            .ok()
+            .and_then(|mut found| found.next())
+            .is_some_and(|socket| {
+                std::net::TcpStream::connect_timeout(&socket, std::time::Duration::from_secs(2)).is_ok()
+            });
+        if !listening {
+            anyhow::bail!("no viewer listens at {url}; the curves go to the file only");
+        }
+        let viewer = RecordingStreamBuilder::new("obslearn")
+            .recording_id(self.recording_id.as_str())
+            .connect_grpc_opts(url)
+            .with_context(|| format!("connecting to {url}"))?;
+        training_blueprint().send(&viewer, rerun::blueprint::BlueprintActivation::default())?;
+        self.streams.push(viewer);
         Ok(())
+    }
+
+    fn scalar(&self, path: Vec<rerun::EntityPathPart>, value: f64) -> Result<()> {
+        let entity = rerun::EntityPath::new(path);
+        for stream in &self.streams {
+            stream.log(entity.clone(), &Scalars::single(value))?;
+        }
+        Ok(())
+    }
+
+    fn set_step(&self, global_step: u64) {
+        for stream in &self.streams {
+            stream.set_time_sequence("step", global_step as i64);
+        }
     }
 
     /// Logs `point` if `every` steps have passed since the last one.
@@ -377,7 +402,7 @@ impl TrainingCurves {
             return Ok(());
         }
         self.next.set(point.global_step + self.every);
-        self.rec.set_time_sequence("step", point.global_step as i64);
+        self.set_step(point.global_step);
         let stats = &point.stats;
         let values = [
             point.recent_steps,
@@ -389,32 +414,49 @@ impl TrainingCurves {
             point.steps_per_second,
         ];
         for (metric, value) in TRAINING_METRICS.iter().zip(values) {
-            self.scalar("training", metric, value)?;
+            self.scalar(
+                vec!["training".into(), (*metric).into(), self.job.as_str().into()],
+                value,
+            )?;
         }
         Ok(())
     }
 
-    /// Logs an evaluation's result (teacher shown, or hidden).
+    /// Logs an evaluation's result (teacher shown, or hidden) on `level`: each level its own
+    /// series, so that a transfer stage evaluated at the step of the stage before does not
+    /// overwrite that stage's last evaluation.
     pub fn evaluation(
         &self,
         global_step: u64,
+        level: &str,
         teacher_shown: bool,
-        mean_steps: f64,
-        success: f64,
+        (mean_steps, success): (f64, f64),
     ) -> Result<()> {
-        self.rec.set_time_sequence("step", global_step as i64);
+        self.set_step(global_step);
         let condition = if teacher_shown { "shown" } else { "hidden" };
-        self.scalar(
-            "evaluation",
-            &format!("steps_to_goal_teacher_{condition}"),
-            mean_steps,
-        )?;
-        self.scalar("evaluation", &format!("success_teacher_{condition}"), success)
+        for (metric, value) in [("steps_to_goal", mean_steps), ("success", success)] {
+            self.scalar(
+                vec![
+                    "evaluation".into(),
+                    format!("{metric}_teacher_{condition}").into(),
+                    self.job.as_str().into(),
+                    format!("level {level}").into(),
+                ],
+                value,
+            )?;
+        }
+        Ok(())
     }
 
-    /// Writes what is buffered; the file is complete when this returns.
+    /// Writes what is buffered: the file in full; a viewer for at most a few seconds.
     pub fn finish(self) -> Result<()> {
-        self.rec.flush_blocking()?;
+        let mut streams = self.streams.into_iter();
+        if let Some(file) = streams.next() {
+            file.flush_blocking()?;
+        }
+        for viewer in streams {
+            viewer.flush_with_timeout(std::time::Duration::from_secs(5))?;
+        }
         Ok(())
     }
 }

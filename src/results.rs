@@ -113,6 +113,32 @@ pub fn evaluations_frame(
 /// every check (the last 10% of a stage is its last 20 bins).
 pub const CURVE_BINS: u64 = 200;
 
+/// The last evaluation in one stage's evaluations table: `(teacher shown, mean steps to goal,
+/// success rate)` of each condition evaluated at its last step.
+pub fn last_evaluation(table: &DataFrame) -> Result<Vec<(bool, f64, f64)>> {
+    let numbers = |name: &str| -> Result<Vec<f64>> {
+        let s = table
+            .column(name)?
+            .as_materialized_series()
+            .cast(&DataType::Float64)?;
+        let values = s.f64()?;
+        Ok((0..values.len())
+            .map(|i| values.get(i).unwrap_or(f64::NAN))
+            .collect())
+    };
+    let (step, steps, success) = (
+        numbers("global_step")?,
+        numbers("mean_steps")?,
+        numbers("success_rate")?,
+    );
+    let shown = table.column("teacher_shown")?.bool()?;
+    let last = step.iter().copied().fold(f64::MIN, f64::max);
+    Ok((0..table.height())
+        .filter(|&i| step[i] == last)
+        .map(|i| (shown.get(i).unwrap_or(true), steps[i], success[i]))
+        .collect())
+}
+
 /// One stage's episodes binned by stage step: bin `k` holds the episodes that ended in
 /// `[k, k + 1) * steps / CURVE_BINS` (an unroll past the stage's end falls into the last bin).
 /// This is what the reports and shipped results are drawn from: a few hundred rows a stage

@@ -1187,10 +1187,10 @@ fn train_runs_an_experiment_file_as_one_job() {
         ]
         .concat(),
     );
+    let e = String::from_utf8_lossy(&connected.stderr);
     assert!(
-        connected.status.success(),
-        "{}",
-        String::from_utf8_lossy(&connected.stderr)
+        connected.status.success() && e.contains("no viewer listens at"),
+        "{e}"
     );
 
     // `diff` of this job and one with another channel set names that key alone.

@@ -7,7 +7,6 @@ use std::fs;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use polars::prelude::DataType;
 use serde_json::Value as Json;
 
 use crate::sweep::job::{EVALUATIONS_FILE, stage_dir};
@@ -55,27 +54,11 @@ fn final_evaluation(dir: &Path, stages: usize) -> Result<Option<Final>> {
         return Ok(None);
     }
     let table = crate::results::read_parquet(&stage_dir(dir, stages - 1).join(EVALUATIONS_FILE))?;
-    let numbers = |name: &str| -> Result<Vec<f64>> {
-        let s = table
-            .column(name)?
-            .as_materialized_series()
-            .cast(&DataType::Float64)?;
-        let values = s.f64()?;
-        Ok((0..values.len())
-            .map(|i| values.get(i).unwrap_or(f64::NAN))
-            .collect())
-    };
-    let (step, steps, success) = (
-        numbers("global_step")?,
-        numbers("mean_steps")?,
-        numbers("success_rate")?,
-    );
-    let shown = table.column("teacher_shown")?.bool()?;
-    let last = step.iter().copied().fold(f64::MIN, f64::max);
+    let last = crate::results::last_evaluation(&table)?;
     let at = |teacher_shown: bool| {
-        (0..table.height())
-            .find(|&i| step[i] == last && shown.get(i) == Some(teacher_shown))
-            .map(|i| (steps[i], success[i]))
+        last.iter()
+            .find(|(shown, ..)| *shown == teacher_shown)
+            .map(|&(_, steps, success)| (steps, success))
     };
     Ok(at(true).map(|(steps_shown, success_shown)| Final {
         steps_shown,
@@ -220,14 +203,20 @@ pub fn diff(a: &Path, b: &Path) -> Result<String> {
         return Ok(out);
     }
     // Two sweeps: each variant's mean final value over its seeds, side by side.
+    // A key that differs only between the two sides (`view` of local_view against global_view)
+    // is what is compared, not a variant: variants are told apart by what varies within a side.
+    let varies_within = |jobs: &[JobRun], key: &String| {
+        jobs.iter()
+            .map(|j| j.keys.get(key))
+            .collect::<BTreeSet<_>>()
+            .len()
+            > 1
+    };
     let varying: Vec<&String> = keys
         .iter()
         .copied()
         .filter(|k| k.as_str() != "seed")
-        .filter(|k| {
-            let all: BTreeSet<Option<&String>> = left.iter().chain(&right).map(|j| j.keys.get(*k)).collect();
-            all.len() > 1
-        })
+        .filter(|k| varies_within(&left, k) || varies_within(&right, k))
         .collect();
     let (l, r) = (by_variant(&left, &varying), by_variant(&right, &varying));
     let variants: BTreeSet<&String> = l.keys().chain(r.keys()).collect();

@@ -66,7 +66,6 @@ fn tint(color: RGBColor) -> RGBColor {
     RGBColor(light(color.0), light(color.1), light(color.2))
 }
 
-/// Red alone, green with the teacher; bold when the goal is visible.
 /// The paper's colours: red alone, green with the teacher; bold where the goal shows. A label
 /// that names no variant (a sweep whose channels axis has other values) is drawn grey rather
 /// than passed off as one.

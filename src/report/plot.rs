@@ -45,15 +45,14 @@ pub const PANEL_SIZE: (u32, u32) = (640, 480);
 
 static FONT: Once = Once::new();
 
-/// The font is compiled in (DejaVu Sans, assets/), so figures do not depend on fontconfig.
+/// The font of every figure, compiled in (DejaVu Sans), so figures do not depend on fontconfig.
+const FONT_BYTES: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
+
+/// Registers the bundled font with plotters.
 fn register_font() {
     FONT.call_once(|| {
-        plotters::style::register_font(
-            "sans-serif",
-            FontStyle::Normal,
-            include_bytes!("../../assets/DejaVuSans.ttf"),
-        )
-        .unwrap_or_else(|_| panic!("the bundled font is valid"));
+        plotters::style::register_font("sans-serif", FontStyle::Normal, FONT_BYTES)
+            .unwrap_or_else(|_| panic!("the bundled font is valid"));
     });
 }
 
@@ -440,7 +439,7 @@ pub fn png_from_svg(stem: &Path) -> Result<()> {
     let svg = std::fs::read_to_string(&svg_path)
         .map_err(|e| anyhow::anyhow!("reading {}: {e}", svg_path.display()))?;
     let mut fonts = usvg::fontdb::Database::new();
-    fonts.load_font_data(include_bytes!("../../assets/DejaVuSans.ttf").to_vec());
+    fonts.load_font_data(FONT_BYTES.to_vec());
     fonts.set_sans_serif_family("DejaVu Sans");
     let options = usvg::Options {
         font_family: "DejaVu Sans".into(),

@@ -4,7 +4,7 @@
 //! Folder `runs/<sweep>/<job-id>/`: `config.json` (resolved config), `stage-K/` (episodes and
 //! evaluations as parquet, checkpoint, recording), `progress.json` (finished stages with the
 //! SHA-256 of each of their files), `resume/` (the stage in progress at its last evaluation,
-//! A2C only), `manifest.json`, `training/run-<start>.rrd` (the training curves of each run of
+//! A2C only), `manifest.json`, `training/run-<start>-<pid>.rrd` (the training curves of each run of
 //! the job, for the rerun viewer), and `DONE`, written last.
 
 use std::collections::BTreeMap;
@@ -474,18 +474,38 @@ fn preempted_by() -> Option<i32> {
 /// curves to (`--connect` sets it; the jobs a launcher starts inherit it).
 pub const VIEWER_VARIABLE: &str = "OBSLEARN_CONNECT";
 
-/// Training curves of this run of the job: `training/run-<start>.rrd` in its folder, under the
-/// sweep's recording id, a point every 1/500 of its steps.
-fn training_curves(dir: &Path, (sweep, job): (&Sweep, &Job), started_at: u64) -> Result<TrainingCurves> {
+/// Training curves of this run of the job: `training/run-<start>-<pid>.rrd` in its folder,
+/// under the sweep's recording id, a point every 1/500 of its steps, and streamed to the viewer
+/// `VIEWER_VARIABLE` names if one listens there. They are for watching: a failure to write them
+/// is said and never stops the job.
+fn training_curves(
+    dir: &Path,
+    (sweep, job): (&Sweep, &Job),
+    started_at: u64,
+    say: &mut dyn FnMut(String),
+) -> Option<TrainingCurves> {
     let labels: Vec<String> = job.labels.iter().map(|(k, v)| format!("{k}={v}")).collect();
     let recording = format!("{}/{}", sweep.name, sweep.profile.as_deref().unwrap_or("-"));
-    TrainingCurves::create(
-        &dir.join("training").join(format!("run-{started_at}.rrd")),
+    let file = format!("run-{started_at}-{}.rrd", std::process::id());
+    let created = TrainingCurves::create(
+        &dir.join("training").join(file),
         &recording,
-        &labels.join(" "),
+        &format!("{} {}", labels.join(" "), job.id),
         job.config.total_steps() / 500,
-        std::env::var(VIEWER_VARIABLE).ok().as_deref(),
-    )
+    );
+    let mut curves = match created {
+        Ok(curves) => curves,
+        Err(e) => {
+            say(format!("no training curves: {e:#}"));
+            return None;
+        }
+    };
+    if let Ok(url) = std::env::var(VIEWER_VARIABLE)
+        && let Err(e) = curves.connect(&url)
+    {
+        say(format!("training curves: {e:#}"));
+    }
+    Some(curves)
 }
 
 fn run_stages(
@@ -497,7 +517,7 @@ fn run_stages(
     let config = &job.config;
     let started = Instant::now();
     let started_at = unix_seconds();
-    let curves = training_curves(dir, (sweep, job), started_at)?;
+    let curves = training_curves(dir, (sweep, job), started_at, say);
     backend::set_threads(config.threads)?;
     let device = backend::device(config.backend)?;
     let mut progress = verified_stages(dir, say)?;
@@ -607,7 +627,10 @@ fn run_stages(
                     seed,
                 );
                 // The curves are for watching; a failure to log them never stops the job.
-                let _ = curves.evaluation(global_step, teacher_shown, e.mean_steps, e.success_rate);
+                if let Some(curves) = &curves {
+                    let _ =
+                        curves.evaluation(global_step, &level, teacher_shown, (e.mean_steps, e.success_rate));
+                }
                 rows.push(EvaluationRow {
                     stage: k as u32,
                     level: level.clone(),
@@ -682,13 +705,15 @@ fn run_stages(
                     }
                     return false;
                 }
-                let _ = curves.update(&TrainingPoint {
-                    global_step: p.global_step,
-                    recent_steps: recent.mean_steps(),
-                    recent_success: recent.success_rate(),
-                    steps_per_second: p.steps_per_second,
-                    stats: p.stats,
-                });
+                if let Some(curves) = &curves {
+                    let _ = curves.update(&TrainingPoint {
+                        global_step: p.global_step,
+                        recent_steps: recent.mean_steps(),
+                        recent_success: recent.success_rate(),
+                        steps_per_second: p.steps_per_second,
+                        stats: p.stats,
+                    });
+                }
                 if last_report.elapsed() > Duration::from_millis(250) {
                     last_report = Instant::now();
                     report(&JobProgress {
@@ -762,8 +787,7 @@ fn run_stages(
         .clone(),
     );
     write_atomic(&dir.join("manifest.json"), &serde_json::to_vec_pretty(&manifest)?)?;
-    // Written in full to the file either way; a viewer that is not there is only a warning.
-    if let Err(e) = curves.finish() {
+    if let Some(Err(e)) = curves.map(TrainingCurves::finish) {
         say(format!("training curves: {e:#}"));
     }
     write_atomic(&dir.join("DONE"), b"done\n")?;

@@ -225,9 +225,6 @@ pub fn run_sweep(sweep: &Sweep, runs_dir: &Path, parallel: usize) -> Result<Summ
     Ok(summary)
 }
 
-/// Why a job process failed, in one line: its own note in `FAILED` (written by `run_job`, a
-/// panic included), else the panic or last line of its log; then how it exited, naming the
-/// signal that killed it.
 /// The last 64 KiB of a job's log, where its failure is (a job can log for days).
 fn log_tail(path: &Path) -> String {
     use std::io::{Read, Seek, SeekFrom};
@@ -243,6 +240,9 @@ fn log_tail(path: &Path) -> String {
     String::from_utf8_lossy(&bytes).into_owned()
 }
 
+/// Why a job process failed, in one line: its own note in `FAILED` (written by `run_job`, a
+/// panic included), else the panic or last line of its log; then how it exited, naming the
+/// signal that killed it.
 fn failure_reason(dir: &Path, status: std::process::ExitStatus) -> String {
     let own = std::fs::read_to_string(dir.join("FAILED")).unwrap_or_default();
     let log = log_tail(&dir.join("stderr.log"));

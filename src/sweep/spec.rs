@@ -184,26 +184,18 @@ fn yaml_to_json(value: &Yaml) -> Result<Json> {
     serde_json::to_value(value).map_err(|e| anyhow!("{e}"))
 }
 
-/// Sets `path` (dotted; `memory`, and `level` and `steps` of every stage, are shorthands) in
-/// the serialised experiment.
+/// Sets `path` (dotted; `memory`, and `level` and `steps` of every learning stage, are
+/// shorthands) in the serialised experiment.
 fn set_path(config: &mut Json, path: &str, value: Json) -> Result<()> {
     match path {
         "memory" => return set_path(config, "learner.memory", value),
-        "level" => {
-            let stages = config["curriculum"]
-                .as_array_mut()
-                .ok_or_else(|| anyhow!("the experiment has no curriculum"))?;
-            for stage in stages {
-                stage["level"] = value.clone();
-            }
-            return Ok(());
-        }
-        "steps" => {
+        // Every learning stage's; an evaluation-only stage (a transfer) keeps its own.
+        "level" | "steps" => {
             let stages = config["curriculum"]
                 .as_array_mut()
                 .ok_or_else(|| anyhow!("the experiment has no curriculum"))?;
             for stage in stages.iter_mut().filter(|s| s["learn"] != Json::Bool(false)) {
-                stage["steps"] = value.clone();
+                stage[path] = value.clone();
             }
             return Ok(());
         }
