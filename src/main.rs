@@ -483,9 +483,20 @@ fn main() -> ExitCode {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
     let cli = Cli::parse();
+    // Only where jobs train: not for a dry run or a printed config.
     let viewer = match &cli.command {
-        Command::Sweep { viewer, .. } | Command::RunJob { viewer, .. } => viewer.address(),
-        Command::Train(flags) if flags.experiment.is_some() => flags.viewer.address(),
+        Command::Sweep {
+            viewer,
+            dry_run: false,
+            print_config: false,
+            ..
+        }
+        | Command::RunJob {
+            viewer,
+            print_config: false,
+            ..
+        } => viewer.address(),
+        Command::Train(flags) if flags.experiment.is_some() && !flags.print_config => flags.viewer.address(),
         _ => Ok(None),
     };
     match viewer {
