@@ -256,7 +256,8 @@ struct TrainFlags {
     /// LSTM size; 0 = feed-forward [0].
     #[arg(long)]
     memory: Option<usize>,
-    /// Environment steps of every learning stage, e.g. 2e5 [200000].
+    /// Environment steps of every learning stage, e.g. 2e5 [200000]. With an experiment file
+    /// its evaluations stay `evaluation.every` apart (`--set evaluation.every=...` to change).
     #[arg(long, value_parser = step_count)]
     steps: Option<u64>,
     /// [1]
