@@ -170,7 +170,7 @@ fn draw_panel<DB: DrawingBackend>(
             ))
             .map_err(err)?;
     }
-    draw_references(&mut chart, &panel.references, (x_min, x_max), y_max)?;
+    draw_references(&mut chart, &panel.references, (x_min, x_max), y_max, false)?;
     let mark_style = TextStyle::from(("sans-serif", 12).into_font())
         .color(&GREY)
         .pos(Pos::new(HPos::Left, VPos::Top));
@@ -199,7 +199,8 @@ pub const GREY: RGBColor = RGBColor(90, 90, 90);
 /// A conservative width in pixels of one character of a size-12 label.
 const LABEL_CHAR: i32 = 7;
 
-/// Horizontal reference lines across `x`, each labelled at its right end with its value.
+/// Horizontal reference lines across `x`, each labelled at its right end with its value (on
+/// a pale backdrop if `backdrop`).
 /// Distinct dashes: short for the first (the oracle), long for the next (the blind tour).
 fn draw_references<DB: DrawingBackend>(
     chart: &mut ChartContext<
@@ -209,6 +210,7 @@ fn draw_references<DB: DrawingBackend>(
     references: &[(String, f64)],
     (x_min, x_max): (f64, f64),
     y_max: f64,
+    backdrop: bool,
 ) -> Result<()> {
     let label_style = TextStyle::from(("sans-serif", 12).into_font())
         .color(&GREY)
@@ -231,18 +233,20 @@ fn draw_references<DB: DrawingBackend>(
         };
         let text = format!("{label} {value}");
         let at = (x_max - 0.01 * (x_max - x_min), *y);
-        // A pale backdrop, so that a bar or a curve under the label leaves it readable.
-        let (px, py) = chart.backend_coord(&at);
-        let plot = chart.plotting_area();
-        let (bx, by) = plot.get_base_pixel();
-        let (right, bottom) = (px - bx + 2, py - by - 1);
-        let width = LABEL_CHAR * text.chars().count() as i32 + 4;
-        plot.strip_coord_spec()
-            .draw(&Rectangle::new(
-                [(right - width, bottom - 14), (right, bottom)],
-                WHITE.mix(0.85).filled(),
-            ))
-            .map_err(err)?;
+        if backdrop {
+            // A pale backdrop, so that a bar under the label leaves it readable.
+            let (px, py) = chart.backend_coord(&at);
+            let plot = chart.plotting_area();
+            let (bx, by) = plot.get_base_pixel();
+            let (right, bottom) = (px - bx + 2, py - by - 1);
+            let width = LABEL_CHAR * text.chars().count() as i32 + 4;
+            plot.strip_coord_spec()
+                .draw(&Rectangle::new(
+                    [(right - width, bottom - 14), (right, bottom)],
+                    WHITE.mix(0.85).filled(),
+                ))
+                .map_err(err)?;
+        }
         chart
             .draw_series(std::iter::once(Text::new(text, at, label_style.clone())))
             .map_err(err)?;
@@ -331,7 +335,8 @@ fn draw_bars<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &BarPanel
         )
         .map_err(err)?;
     }
-    draw_references(&mut chart, &panel.references, (0.0, n as f64), y_max)
+    // Over bars a label needs a backdrop; over curves it would hide the curve under it.
+    draw_references(&mut chart, &panel.references, (0.0, n as f64), y_max, true)
 }
 
 /// Bars side by side under one label (a variant).
