@@ -301,7 +301,16 @@ fn status_warnings(sweep: &crate::sweep::Sweep, runs_dir: &Path) -> Vec<String> 
 }
 
 /// `obslearn sweep`: runs the jobs not done; an error if any failed.
+/// Refuses a results folder that cannot be written (read-only, full, not ours) before any job
+/// starts, instead of every job failing on it.
+fn ensure_writable(runs_dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(runs_dir)
+        .and_then(|()| tempfile::tempfile_in(runs_dir).map(drop))
+        .map_err(|e| anyhow::anyhow!("--runs-dir {}: cannot write there: {e}", runs_dir.display()))
+}
+
 pub fn run_sweep(sweep: &crate::sweep::Sweep, runs_dir: &Path, parallel: usize) -> Result<()> {
+    ensure_writable(runs_dir)?;
     let started = std::time::Instant::now();
     let summary = crate::sweep::launcher::run_sweep(sweep, runs_dir, parallel)?;
     println!(
@@ -341,6 +350,7 @@ pub fn run_job(
     progress_json: bool,
 ) -> Result<()> {
     use std::io::Write;
+    ensure_writable(runs_dir)?;
     crate::sweep::job::stop_at_signals();
     let job = sweep.jobs.get(index).ok_or_else(|| {
         anyhow::anyhow!(
