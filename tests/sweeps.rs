@@ -225,6 +225,20 @@ fn bad_input_names_file_line_and_key() {
             "{command}: {e}"
         );
     }
+    // One that cannot be written (here: inside a file) is refused before any job starts.
+    let inside = file.join("runs");
+    for args in [
+        &["sweep", "sweeps/smoke.yaml"][..],
+        &["run-job", "sweeps/smoke.yaml", "--index", "0"],
+        &["train", "experiments/smoke.yaml"],
+    ] {
+        let out = obslearn(&[args, &["--runs-dir", inside.to_str().unwrap()]].concat());
+        let e = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            out.status.code() == Some(1) && e.contains("cannot write there") && e.contains("not-a-folder"),
+            "{args:?}: {e}"
+        );
+    }
     // `train` holds its flags to the same bounds, naming the flag, before anything runs.
     for (flag, value) in [
         ("--num-envs", "0"),
