@@ -469,8 +469,9 @@ pub fn next_steps(sweep: &crate::sweep::Sweep, runs_dir: &Path) -> Vec<String> {
     ];
     let name = sweep.path.file_name();
     let figures: Vec<&str> = crate::report::FIGURES
-        .into_iter()
-        .filter(|f| crate::report::default_sweep(f).is_some_and(|d| Path::new(d).file_name() == name))
+        .iter()
+        .filter(|f| f.sweep.is_some_and(|d| Path::new(d).file_name() == name))
+        .map(|f| f.id)
         .collect();
     let profile = sweep
         .profile
@@ -675,7 +676,7 @@ pub fn report(
     output_dir: &Path,
 ) -> Result<()> {
     let figures: Vec<&str> = if all {
-        crate::report::FIGURES.to_vec()
+        crate::report::figure_ids().collect()
     } else {
         figure.into_iter().collect()
     };

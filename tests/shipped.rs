@@ -6,7 +6,7 @@ use std::path::Path;
 
 mod common;
 use common::{obslearn, repo, scratch};
-use obslearn::report::{FIGURES, default_sweep};
+use obslearn::report::FIGURES;
 
 /// (profile, sweep name) of every shipped manifest.
 fn shipped() -> Vec<(String, String)> {
@@ -37,8 +37,11 @@ fn every_shipped_sweep_draws_its_figures_and_is_verified() {
     for (profile, sweep) in &shipped {
         let figures: Vec<&str> = FIGURES
             .iter()
-            .copied()
-            .filter(|f| default_sweep(f).is_some_and(|s| Path::new(s).file_stem().unwrap() == sweep.as_str()))
+            .filter(|f| {
+                f.sweep
+                    .is_some_and(|s| Path::new(s).file_stem().unwrap() == sweep.as_str())
+            })
+            .map(|f| f.id)
             .collect();
         for figure in figures {
             let report = obslearn(&[

@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use super::{FIGURES, FinalValue, Source, default_sweep, figure_table};
+use super::{FinalValue, Source, default_sweep, figure_ids, figure_table};
 
 /// One curve in both tables.
 pub struct Comparison {
@@ -44,7 +44,7 @@ pub fn compare(shipped: &Source, yours: &Source, sweeps_dir: &Path, profile: Opt
         comparisons: Vec::new(),
         skipped: Vec::new(),
     };
-    for figure in FIGURES {
+    for figure in figure_ids() {
         let Some(file) = default_sweep(figure).and_then(|s| Path::new(s).file_name()) else {
             continue;
         };

@@ -38,20 +38,68 @@ pub const MASKING_BEFORE: &str = "before masking (last evaluation of the stage b
 /// The transfer table's rows of behaviour on rooms9 (not drawn).
 pub const TRANSFER_BEHAVIOUR: &str = "rooms9 behaviour";
 
-pub const FIGURES: [&str; 8] = ["1", "2", "3", "4", "transfer", "masking", "opposite", "behaviour"];
+/// A figure of the paper: what `obslearn report --figure ID` draws, from which sweep, and the
+/// checks of its findings that `obslearn verify` runs. Adding a figure: a line here and its
+/// drawing in `figure_table`.
+pub struct Figure {
+    pub id: &'static str,
+    /// The sweep it is drawn from; figure 1 is drawn from the layouts.
+    pub sweep: Option<&'static str>,
+    pub checks: Option<verify::Checks>,
+}
+
+pub const FIGURES: [Figure; 8] = [
+    Figure {
+        id: "1",
+        sweep: None,
+        checks: None,
+    },
+    Figure {
+        id: "2",
+        sweep: Some("sweeps/global_view.yaml"),
+        checks: Some(verify::global_view_checks),
+    },
+    Figure {
+        id: "3",
+        sweep: Some("sweeps/curriculum.yaml"),
+        checks: Some(verify::curriculum_checks),
+    },
+    Figure {
+        id: "4",
+        sweep: Some("sweeps/local_view.yaml"),
+        checks: Some(verify::local_view_checks),
+    },
+    Figure {
+        id: "transfer",
+        sweep: Some("sweeps/transfer_rooms9.yaml"),
+        checks: Some(verify::transfer_checks),
+    },
+    Figure {
+        id: "masking",
+        sweep: Some("sweeps/teacher_masking.yaml"),
+        checks: Some(verify::masking_checks),
+    },
+    Figure {
+        id: "opposite",
+        sweep: Some("sweeps/opposite_teacher.yaml"),
+        checks: Some(verify::opposite_checks),
+    },
+    // The same sweep as figure 4; its numbers are in the local-view checks.
+    Figure {
+        id: "behaviour",
+        sweep: Some("sweeps/local_view.yaml"),
+        checks: None,
+    },
+];
+
+/// The figures' ids, in order.
+pub fn figure_ids() -> impl Iterator<Item = &'static str> {
+    FIGURES.iter().map(|f| f.id)
+}
 
 /// The sweep each figure is drawn from.
 pub fn default_sweep(figure: &str) -> Option<&'static str> {
-    match figure {
-        "2" => Some("sweeps/global_view.yaml"),
-        "3" => Some("sweeps/curriculum.yaml"),
-        "4" => Some("sweeps/local_view.yaml"),
-        "transfer" => Some("sweeps/transfer_rooms9.yaml"),
-        "masking" => Some("sweeps/teacher_masking.yaml"),
-        "opposite" => Some("sweeps/opposite_teacher.yaml"),
-        "behaviour" => Some("sweeps/local_view.yaml"),
-        _ => None,
-    }
+    FIGURES.iter().find(|f| f.id == figure)?.sweep
 }
 
 const RED: RGBColor = RGBColor(200, 30, 30);
@@ -1017,7 +1065,10 @@ pub fn figure_table(
                 )?;
             }
         }
-        other => bail!("no figure `{other}`; the figures are {}", FIGURES.join(", ")),
+        other => bail!(
+            "no figure `{other}`; the figures are {}",
+            figure_ids().collect::<Vec<_>>().join(", ")
+        ),
     }
     Ok(table)
 }

@@ -156,7 +156,7 @@ fn below_blind_tour(table: &Table, claim: String, panel: &str, curve: &str, leve
 }
 
 /// Global view, level 1 (figure 2): both panels.
-fn global_view_checks(table: &Table) -> Vec<Check> {
+pub(super) fn global_view_checks(table: &Table) -> Vec<Check> {
     let mut checks = Vec::new();
     for panel in panels(table) {
         let setting = format!("global view level 1, {panel}");
@@ -208,7 +208,7 @@ fn steps_to_reach(curve: &CurveSummary, target: f64) -> Option<f64> {
 
 /// Global curriculum (figure 3): LAT below LA on levels 2 and 3, and the curriculum reaching a
 /// fixed level of performance sooner than training from scratch.
-fn curriculum_checks(table: &Table) -> Vec<Check> {
+pub(super) fn curriculum_checks(table: &Table) -> Vec<Check> {
     let mut checks = Vec::new();
     for level in [Level::L2, Level::L3] {
         let panel = format!("level {level}");
@@ -279,7 +279,7 @@ fn zero_shot(table: &Table, panel: &str) -> Check {
 
 /// Local view curriculum (figure 4): on level 0 the teacher gives no benefit (a lone learner
 /// tours the four corners); on levels 1-3 with the teacher matches or beats alone.
-fn local_view_checks(table: &Table) -> Vec<Check> {
+pub(super) fn local_view_checks(table: &Table) -> Vec<Check> {
     let mut checks = vec![
         within_margin(
             table,
@@ -332,7 +332,7 @@ fn local_view_checks(table: &Table) -> Vec<Check> {
 
 /// Zero-shot transfer to rooms9: high success with the teacher, much lower without; and
 /// without it the learner is lost, "not even attempting to leave the spawning room".
-fn transfer_checks(table: &Table) -> Vec<Check> {
+pub(super) fn transfer_checks(table: &Table) -> Vec<Check> {
     let lost = ["LAT", "LAGT"].iter().map(|channels| {
         judge(
             table,
@@ -379,7 +379,7 @@ fn transfer_checks(table: &Table) -> Vec<Check> {
 /// below success with it shown, in the same evaluations); afterwards, success without the
 /// teacher close to success with it. Without the first, the second would not show masking did
 /// anything.
-fn masking_checks(table: &Table) -> Vec<Check> {
+pub(super) fn masking_checks(table: &Table) -> Vec<Check> {
     vec![
         compare(
             table,
@@ -420,7 +420,7 @@ fn masking_checks(table: &Table) -> Vec<Check> {
 
 /// The opposite-goal teacher (appendix): the learner reads the goal from where the teacher
 /// goes, so even a teacher heading elsewhere leaves it clearly below alone.
-fn opposite_checks(table: &Table) -> Vec<Check> {
+pub(super) fn opposite_checks(table: &Table) -> Vec<Check> {
     vec![clearly_below(
         table,
         "goal hidden, global view level 1: with the opposite-goal teacher (LAT) clearly below alone (LA)"
@@ -430,16 +430,8 @@ fn opposite_checks(table: &Table) -> Vec<Check> {
     )]
 }
 
-/// The sweeps behind the findings: (figure, sweep file name, its checks).
-type Checks = fn(&Table) -> Vec<Check>;
-const FINDINGS: [(&str, &str, Checks); 6] = [
-    ("2", "global_view.yaml", global_view_checks),
-    ("3", "curriculum.yaml", curriculum_checks),
-    ("4", "local_view.yaml", local_view_checks),
-    ("transfer", "transfer_rooms9.yaml", transfer_checks),
-    ("masking", "teacher_masking.yaml", masking_checks),
-    ("opposite", "opposite_teacher.yaml", opposite_checks),
-];
+/// The checks of a figure's findings, from its table (`super::FIGURES`).
+pub type Checks = fn(&Table) -> Vec<Check>;
 
 /// How many jobs of the sweep in `file` are not done in `source`, of how many.
 fn jobs_not_done(file: &Path, source: &Source, profile: Option<&str>) -> Result<(usize, usize)> {
@@ -462,7 +454,10 @@ fn jobs_not_done(file: &Path, source: &Source, profile: Option<&str>) -> Result<
 /// jobs not done yet is not checked: a finding is judged on every seed and variant.
 pub fn verify(sweeps_dir: &Path, source: &Source, profile: Option<&str>) -> Vec<Check> {
     let mut checks = Vec::new();
-    for (figure, file, checks_of) in FINDINGS {
+    for (figure, file, checks_of) in super::FIGURES.iter().filter_map(|f| {
+        let file = std::path::Path::new(f.sweep?).file_name()?;
+        Some((f.id, file, f.checks?))
+    }) {
         let sweep = sweeps_dir.join(file);
         let not_run = |why: String| Check {
             claim: format!("the findings of {}", sweep.display()),
