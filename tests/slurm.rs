@@ -12,15 +12,43 @@ use polars::prelude::*;
 mod common;
 use common::{obslearn, repo, scratch};
 
-#[test]
-#[ignore = "needs a running Slurm; run through .ci/slurm-test.sh"]
-fn slurm_array_matches_a_local_run() {
+/// The local and the cluster runs folders of a Slurm test, which runs only under
+/// `.ci/slurm-test.sh`.
+fn slurm_dirs(name: &str) -> (PathBuf, PathBuf) {
     assert!(
         std::env::var("OBSLEARN_SLURM").is_ok(),
         "run through .ci/slurm-test.sh"
     );
-    let root = scratch("slurm");
-    let (local, cluster): (PathBuf, PathBuf) = (root.join("local"), root.join("cluster"));
+    let root = scratch(name);
+    (root.join("local"), root.join("cluster"))
+}
+
+/// The array job id that `obslearn sweep --launcher slurm` printed.
+fn array_job_id(out: &std::process::Output) -> String {
+    String::from_utf8_lossy(&out.stdout)
+        .split("array job ")
+        .nth(1)
+        .and_then(|s| s.split_whitespace().next())
+        .expect("a job id")
+        .to_owned()
+}
+
+/// Waits until Slurm's queue no longer holds array job `id`.
+fn wait_for_array(id: &str, deadline: Instant) {
+    loop {
+        let q = Command::new("squeue").args(["-h", "-j", id]).output().unwrap();
+        if String::from_utf8_lossy(&q.stdout).trim().is_empty() {
+            return;
+        }
+        assert!(Instant::now() < deadline, "the array did not finish in time");
+        std::thread::sleep(Duration::from_secs(1));
+    }
+}
+
+#[test]
+#[ignore = "needs a running Slurm; run through .ci/slurm-test.sh"]
+fn slurm_array_matches_a_local_run() {
+    let (local, cluster) = slurm_dirs("slurm");
     let sweep = load_sweep(&repo().join("sweeps/smoke.yaml"), None).unwrap();
 
     let out = obslearn(&[
@@ -42,22 +70,8 @@ fn slurm_array_matches_a_local_run() {
         cluster.to_str().unwrap(),
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let id = stdout
-        .split("array job ")
-        .nth(1)
-        .and_then(|s| s.split_whitespace().next())
-        .expect("a job id")
-        .to_owned();
-    let deadline = Instant::now() + Duration::from_secs(600);
-    loop {
-        let q = Command::new("squeue").args(["-h", "-j", &id]).output().unwrap();
-        if String::from_utf8_lossy(&q.stdout).trim().is_empty() {
-            break;
-        }
-        assert!(Instant::now() < deadline, "the array did not finish in time");
-        std::thread::sleep(Duration::from_secs(1));
-    }
+    let id = array_job_id(&out);
+    wait_for_array(&id, Instant::now() + Duration::from_secs(600));
     let status = obslearn(&[
         "status",
         "sweeps/smoke.yaml",
@@ -97,12 +111,7 @@ fn slurm_array_matches_a_local_run() {
 #[test]
 #[ignore = "needs a running Slurm; run through .ci/slurm-test.sh"]
 fn a_requeued_task_resumes_mid_stage() {
-    assert!(
-        std::env::var("OBSLEARN_SLURM").is_ok(),
-        "run through .ci/slurm-test.sh"
-    );
-    let root = scratch("slurm-requeue");
-    let (local, cluster): (PathBuf, PathBuf) = (root.join("local"), root.join("cluster"));
+    let (local, cluster) = slurm_dirs("slurm-requeue");
     // One job, long enough to be caught mid-stage, with a resume point every 6400 steps.
     let set = [
         "--set",
@@ -133,12 +142,7 @@ fn a_requeued_task_resumes_mid_stage() {
         &["--launcher", "slurm", "--max-parallel", "1"],
     ));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let id = String::from_utf8_lossy(&out.stdout)
-        .split("array job ")
-        .nth(1)
-        .and_then(|s| s.split_whitespace().next())
-        .expect("a job id")
-        .to_owned();
+    let id = array_job_id(&out);
     let sweep = obslearn::sweep::load_sweep_with(
         &repo().join("sweeps/smoke.yaml"),
         None,
@@ -160,14 +164,7 @@ fn a_requeued_task_resumes_mid_stage() {
         "{}",
         String::from_utf8_lossy(&requeue.stderr)
     );
-    loop {
-        let q = Command::new("squeue").args(["-h", "-j", &id]).output().unwrap();
-        if String::from_utf8_lossy(&q.stdout).trim().is_empty() {
-            break;
-        }
-        assert!(Instant::now() < deadline, "the array did not finish in time");
-        std::thread::sleep(Duration::from_secs(1));
-    }
+    wait_for_array(&id, deadline);
     let manifest: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(job.join("manifest.json")).unwrap()).unwrap();
     assert_eq!(
