@@ -336,7 +336,7 @@ pub fn run_sweep(sweep: &crate::sweep::Sweep, runs_dir: &Path, parallel: usize) 
             "{} of {} jobs failed; `{}` shows them",
             summary.failed.len(),
             sweep.jobs.len(),
-            sweep.status_command(runs_dir)
+            sweep.command_line("status", runs_dir)
         );
     }
     Ok(())
@@ -432,17 +432,6 @@ pub fn train_experiment(sweep: &crate::sweep::Sweep, runs_dir: &Path) -> Result<
     Ok(())
 }
 
-/// A command line of `obslearn` on `sweep` (its file, profile and `--set`s, and `runs_dir`).
-fn sweep_command(command: &str, sweep: &crate::sweep::Sweep, runs_dir: &Path) -> String {
-    let path = sweep.path.to_string_lossy().into_owned();
-    let mut words = vec!["obslearn".to_owned(), command.to_owned(), path];
-    words.extend(sweep.selection_args());
-    if runs_dir != Path::new("runs") {
-        words.extend(["--runs-dir".to_owned(), runs_dir.to_string_lossy().into_owned()]);
-    }
-    crate::provenance::shell_line(words.iter().map(String::as_str))
-}
-
 /// What to run after `sweep` (or `status`): the jobs not done, else where the results are and
 /// the commands that make tables and figures of them.
 pub fn next_steps(sweep: &crate::sweep::Sweep, runs_dir: &Path) -> Vec<String> {
@@ -456,7 +445,7 @@ pub fn next_steps(sweep: &crate::sweep::Sweep, runs_dir: &Path) -> Vec<String> {
         return vec![format!(
             "{left} of {} jobs not done; `{}` runs them (finished ones are skipped)",
             sweep.jobs.len(),
-            sweep_command("sweep", sweep, runs_dir)
+            sweep.command_line("sweep", runs_dir)
         )];
     }
     let mut lines = vec![
@@ -465,7 +454,7 @@ pub fn next_steps(sweep: &crate::sweep::Sweep, runs_dir: &Path) -> Vec<String> {
             runs_dir.join(&sweep.name).display(),
             sweep.jobs.len()
         ),
-        format!("  tables:  {}", sweep_command("collect", sweep, runs_dir)),
+        format!("  tables:  {}", sweep.command_line("collect", runs_dir)),
     ];
     let name = sweep.path.file_name();
     let figures: Vec<&str> = crate::report::FIGURES

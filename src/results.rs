@@ -113,23 +113,24 @@ pub fn evaluations_frame(
 /// every check (the last 10% of a stage is its last 20 bins).
 pub const CURVE_BINS: u64 = 200;
 
+/// A column of `df` as f64 values (a missing value as NaN).
+pub fn column_f64(df: &DataFrame, name: &str) -> Result<Vec<f64>> {
+    let s = df
+        .column(name)
+        .map_err(|_| anyhow::anyhow!("the table has no column `{name}`"))?
+        .as_materialized_series()
+        .cast(&DataType::Float64)?;
+    let ca = s.f64()?;
+    Ok((0..ca.len()).map(|i| ca.get(i).unwrap_or(f64::NAN)).collect())
+}
+
 /// The last evaluation in one stage's evaluations table: `(teacher shown, mean steps to goal,
 /// success rate)` of each condition evaluated at its last step.
 pub fn last_evaluation(table: &DataFrame) -> Result<Vec<(bool, f64, f64)>> {
-    let numbers = |name: &str| -> Result<Vec<f64>> {
-        let s = table
-            .column(name)?
-            .as_materialized_series()
-            .cast(&DataType::Float64)?;
-        let values = s.f64()?;
-        Ok((0..values.len())
-            .map(|i| values.get(i).unwrap_or(f64::NAN))
-            .collect())
-    };
     let (step, steps, success) = (
-        numbers("global_step")?,
-        numbers("mean_steps")?,
-        numbers("success_rate")?,
+        column_f64(table, "global_step")?,
+        column_f64(table, "mean_steps")?,
+        column_f64(table, "success_rate")?,
     );
     let shown = table.column("teacher_shown")?.bool()?;
     let last = step.iter().copied().fold(f64::MIN, f64::max);

@@ -17,7 +17,7 @@ use anyhow::{Context, Result, bail};
 use plotters::style::RGBColor;
 use polars::prelude::*;
 
-use crate::results::CURVE_BINS;
+use crate::results::{CURVE_BINS, column_f64};
 use crate::sweep::collect::gather;
 use crate::sweep::load_sweep;
 use crate::sweep::spec::Sweep;
@@ -134,16 +134,6 @@ fn column_strings(df: &DataFrame, name: &str) -> Result<Vec<String>> {
     Ok((0..ca.len())
         .map(|i| ca.get(i).unwrap_or("").to_owned())
         .collect())
-}
-
-fn column_f64(df: &DataFrame, name: &str) -> Result<Vec<f64>> {
-    let s = df
-        .column(name)
-        .map_err(|_| anyhow::anyhow!("the table has no column `{name}`"))?
-        .as_materialized_series()
-        .cast(&DataType::Float64)?;
-    let ca = s.f64()?;
-    Ok((0..ca.len()).map(|i| ca.get(i).unwrap_or(f64::NAN)).collect())
 }
 
 /// One curve's `(x, y, weight)` samples per seed.

@@ -169,7 +169,7 @@ pub fn submit(
     println!(
         "submitted Slurm array job {id} ({}); `{}` follows it",
         path.display(),
-        sweep.status_command(runs_dir)
+        sweep.command_line("status", runs_dir)
     );
     Ok(Some(id))
 }

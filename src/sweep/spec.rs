@@ -97,11 +97,11 @@ impl Sweep {
         args
     }
 
-    /// The command line that shows this sweep's jobs under `runs_dir` (for hints).
-    pub fn status_command(&self, runs_dir: &Path) -> String {
-        let mut words = vec!["obslearn", "status"];
+    /// The command line of `obslearn COMMAND` on this sweep (its file, profile and `--set`s)
+    /// under `runs_dir`, to print as a hint.
+    pub fn command_line(&self, command: &str, runs_dir: &Path) -> String {
         let path = self.path.to_string_lossy();
-        words.push(&path);
+        let mut words = vec!["obslearn", command, &path];
         let selection = self.selection_args();
         words.extend(selection.iter().map(String::as_str));
         let runs = runs_dir.to_string_lossy();
