@@ -232,6 +232,9 @@ pub struct TrainBench {
     pub pytorch: Option<String>,
     /// Print one JSON object per row instead of the table (what `jobs` reads back).
     pub json: bool,
+    /// `network.fast_path` of every row: `off` measures the dense trunk everywhere (framework
+    /// against framework on the global view too).
+    pub fast_path: crate::learner::FastPath,
 }
 
 /// One measured configuration of `bench train`.
@@ -261,10 +264,15 @@ fn obslearn_rows(bench: &TrainBench) -> anyhow::Result<Vec<TrainRow>> {
     let mut rows = Vec::new();
     for (name, world) in bench_worlds() {
         for memory in BENCH_MEMORIES {
+            let defaults = crate::learner::LearnerConfig::default();
             let learner = crate::learner::LearnerConfig {
                 memory,
                 num_envs: bench.num_envs,
-                ..Default::default()
+                network: crate::learner::NetworkConfig {
+                    fast_path: bench.fast_path,
+                    ..defaults.network.clone()
+                },
+                ..defaults
             };
             rows.push(TrainRow {
                 world: name.into(),
@@ -307,6 +315,12 @@ fn obslearn_command(bench: &TrainBench) -> anyhow::Result<std::process::Command>
         format!("--runs={}", bench.runs),
         format!("--steps={}", bench.steps),
         format!("--num-envs={}", bench.num_envs),
+        format!(
+            "--fast-path={}",
+            clap::ValueEnum::to_possible_value(&bench.fast_path)
+                .expect("a named value")
+                .get_name()
+        ),
     ]);
     Ok(command)
 }
@@ -368,9 +382,13 @@ pub fn bench_train(bench: &TrainBench) -> anyhow::Result<()> {
     };
     let defaults = crate::learner::LearnerConfig::default();
     println!(
-        "training throughput (A2C, {} envs, t_max {}, flex backend), env-steps/s: {} job(s) at once, {} thread(s) each, median of {} runs of {} steps{}",
+        "training throughput (A2C, {} envs, t_max {}, flex backend, {}), env-steps/s: {} job(s) at once, {} thread(s) each, median of {} runs of {} steps{}",
         bench.num_envs,
         defaults.t_max,
+        match bench.fast_path {
+            crate::learner::FastPath::Auto => "fast path where it pays",
+            crate::learner::FastPath::Off => "fast path off: the dense trunk everywhere",
+        },
         bench.jobs,
         bench.threads,
         bench.runs,

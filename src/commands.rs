@@ -171,12 +171,8 @@ pub fn train(args: &TrainArgs, show_progress: bool) -> Result<TrainSummary> {
 /// `--print-config`: the resolved config of every job (or of job `index`) as YAML, each under
 /// a comment with its index, id and labels.
 pub fn print_configs(sweep: &crate::sweep::Sweep, index: Option<usize>) -> Result<()> {
-    if let Some(i) = index.filter(|&i| i >= sweep.jobs.len()) {
-        bail!(
-            "{}: no job {i} (the sweep has {})",
-            sweep.path.display(),
-            sweep.jobs.len()
-        );
+    if let Some(i) = index {
+        sweep.job(i)?;
     }
     for job in sweep.jobs.iter().filter(|j| index.is_none_or(|i| i == j.index)) {
         let labels: Vec<String> = job.labels.iter().map(|(k, v)| format!("{k}={v}")).collect();
@@ -186,14 +182,24 @@ pub fn print_configs(sweep: &crate::sweep::Sweep, index: Option<usize>) -> Resul
     Ok(())
 }
 
-/// `obslearn sweep --dry-run`: the job table.
-pub fn print_job_table(sweep: &crate::sweep::Sweep, runs_dir: &Path) {
+/// ` (the piece of seeds 1, 2)` for a `--seeds` piece, else nothing.
+fn piece_note(sweep: &crate::sweep::Sweep) -> String {
+    if sweep.piece_seeds.is_empty() {
+        return String::new();
+    }
+    let seeds: Vec<String> = sweep.piece_seeds.iter().map(u64::to_string).collect();
+    format!(" (the piece of seeds {})", seeds.join(", "))
+}
+
+/// `obslearn sweep --dry-run`: the job table. Returns how many jobs are not done.
+pub fn print_job_table(sweep: &crate::sweep::Sweep, runs_dir: &Path) -> usize {
     use crate::sweep::job::{JobState, is_running, job_dir, job_state, resume_point};
     println!(
-        "sweep {} (profile {}): {} jobs",
+        "sweep {} (profile {}): {} jobs{}",
         sweep.name,
         sweep.profile.as_deref().unwrap_or("none"),
-        sweep.jobs.len()
+        sweep.jobs.len(),
+        piece_note(sweep)
     );
     let mut header = format!("{:>5}  {:<12}", "index", "id");
     for axis in sweep.axes.iter().map(String::as_str).chain(["seed"]) {
@@ -237,19 +243,28 @@ pub fn print_job_table(sweep: &crate::sweep::Sweep, runs_dir: &Path) {
             if running { ", running" } else { "" }
         );
     }
+    let counts_done = counts.get("done").copied().unwrap_or(0);
     let counts: Vec<String> = counts.iter().map(|(k, n)| format!("{n} {k}")).collect();
     println!("{}", counts.join(", "));
     for warning in status_warnings(sweep, runs_dir) {
         println!("warning: {warning}");
     }
+    sweep.jobs.len() - counts_done
 }
 
 /// What `status` should warn of: job folders the sweep no longer expands to (an older
 /// numerics version, or a changed config), and finished jobs made by different builds.
 fn status_warnings(sweep: &crate::sweep::Sweep, runs_dir: &Path) -> Vec<String> {
     let mut warnings = Vec::new();
-    // The jobs of the sweep's other profiles share its runs folder and are not stale.
+    // The jobs of the sweep's other profiles (and seeds, for a piece) share its runs folder
+    // and are not stale.
     let mut ids: std::collections::BTreeSet<String> = sweep.jobs.iter().map(|j| j.id.clone()).collect();
+    if !sweep.piece_seeds.is_empty()
+        && let Ok(whole) =
+            crate::sweep::load_sweep_with(&sweep.path, sweep.profile.as_deref(), &sweep.overrides)
+    {
+        ids.extend(whole.jobs.into_iter().map(|j| j.id));
+    }
     for profile in sweep
         .profiles
         .iter()
@@ -327,7 +342,8 @@ pub fn run_sweep(sweep: &crate::sweep::Sweep, runs_dir: &Path, parallel: usize) 
         println!("  job {index} failed: {why}");
     }
     if summary.failed.is_empty() {
-        for line in next_steps(sweep, runs_dir) {
+        // Every job is done here or by another launcher still at it.
+        for line in next_steps(sweep, runs_dir, summary.elsewhere) {
             println!("{line}");
         }
     }
@@ -352,13 +368,7 @@ pub fn run_job(
     use std::io::Write;
     ensure_writable(runs_dir)?;
     crate::sweep::job::stop_at_signals();
-    let job = sweep.jobs.get(index).ok_or_else(|| {
-        anyhow::anyhow!(
-            "{} has jobs 0..{}; there is no job {index}",
-            sweep.path.display(),
-            sweep.jobs.len()
-        )
-    })?;
+    let job = sweep.job(index)?;
     let bar = if progress_json {
         indicatif::ProgressBar::hidden()
     } else {
@@ -434,13 +444,7 @@ pub fn train_experiment(sweep: &crate::sweep::Sweep, runs_dir: &Path) -> Result<
 
 /// What to run after `sweep` (or `status`): the jobs not done, else where the results are and
 /// the commands that make tables and figures of them.
-pub fn next_steps(sweep: &crate::sweep::Sweep, runs_dir: &Path) -> Vec<String> {
-    use crate::sweep::job::{JobState, job_dir, job_state};
-    let left = sweep
-        .jobs
-        .iter()
-        .filter(|j| job_state(&job_dir(runs_dir, sweep, j), j) != JobState::Done)
-        .count();
+pub fn next_steps(sweep: &crate::sweep::Sweep, runs_dir: &Path, left: usize) -> Vec<String> {
     if left > 0 {
         return vec![format!(
             "{left} of {} jobs not done; `{}` runs them (finished ones are skipped)",
@@ -450,12 +454,19 @@ pub fn next_steps(sweep: &crate::sweep::Sweep, runs_dir: &Path) -> Vec<String> {
     }
     let mut lines = vec![
         format!(
-            "results: {} ({} jobs, each in its own folder)",
+            "results: {} ({} jobs{}, each in its own folder)",
             runs_dir.join(&sweep.name).display(),
-            sweep.jobs.len()
+            sweep.jobs.len(),
+            piece_note(sweep)
         ),
         format!("  tables:  {}", sweep.command_line("collect", runs_dir)),
     ];
+    if !sweep.piece_seeds.is_empty() {
+        lines.push(format!(
+            "  publish: {} --publish (adds this piece to the shipped results, keeping the other seeds' jobs there)",
+            sweep.command_line("collect", runs_dir)
+        ));
+    }
     let name = sweep.path.file_name();
     let figures: Vec<&str> = crate::report::FIGURES
         .iter()
@@ -485,8 +496,8 @@ pub fn next_steps(sweep: &crate::sweep::Sweep, runs_dir: &Path) -> Vec<String> {
 
 /// `obslearn status`: each job's state, then what to run next.
 pub fn print_status(sweep: &crate::sweep::Sweep, runs_dir: &Path) {
-    print_job_table(sweep, runs_dir);
-    for line in next_steps(sweep, runs_dir) {
+    let left = print_job_table(sweep, runs_dir);
+    for line in next_steps(sweep, runs_dir, left) {
         println!("{line}");
     }
     let slurm = crate::sweep::slurm::submitted(sweep, runs_dir);
@@ -694,14 +705,19 @@ pub fn report(
 }
 
 /// `obslearn verify`: the paper's findings as checks over the collected tables.
-pub fn verify(sweeps_dir: &Path, source: &crate::report::Source, profile: Option<&str>) -> Result<()> {
+pub fn verify(
+    sweeps_dir: &Path,
+    source: &crate::report::Source,
+    profile: Option<&str>,
+    allow_incomplete: bool,
+) -> Result<()> {
     println!(
         "the paper's findings against {} (sweeps in {}, profile {}):",
         source.describe(),
         sweeps_dir.display(),
         profile.unwrap_or("each sweep's default")
     );
-    let checks = crate::report::verify::verify(sweeps_dir, source, profile);
+    let checks = crate::report::verify::verify(sweeps_dir, source, profile, allow_incomplete);
     if !crate::report::verify::print_checks(&checks) {
         anyhow::bail!("not every finding holds (or none could be checked); see the FAIL and NOT RUN lines");
     }

@@ -2,7 +2,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use obslearn::learner::{Algorithm, Backend, LearnerConfig};
+use obslearn::learner::{Algorithm, Backend, FastPath, LearnerConfig};
 use obslearn::report::Source;
 use obslearn::world::{Channels, Level, View, WorldConfig};
 
@@ -32,6 +32,12 @@ struct SweepSelection {
     /// Results folder (on a cluster: a folder every node sees).
     #[arg(long, default_value = "runs")]
     runs_dir: PathBuf,
+    /// Only the jobs of these seeds (each one of the sweep's), e.g. `--seeds 1,2`: a piece of
+    /// the sweep, to run a long one a piece per machine or per day. Job ids stay the whole
+    /// sweep's; `collect --seeds ... --publish` merges the piece into the shipped results,
+    /// keeping the other seeds' jobs already there.
+    #[arg(long, value_delimiter = ',', value_name = "SEED,...")]
+    seeds: Vec<u64>,
 }
 
 impl SweepSelection {
@@ -39,7 +45,12 @@ impl SweepSelection {
         if self.runs_dir.exists() && !self.runs_dir.is_dir() {
             anyhow::bail!("--runs-dir {}: not a folder", self.runs_dir.display());
         }
-        obslearn::sweep::load_sweep_with(&self.file, self.profile.as_deref(), &self.overrides)
+        let mut sweep =
+            obslearn::sweep::load_sweep_with(&self.file, self.profile.as_deref(), &self.overrides)?;
+        if !self.seeds.is_empty() {
+            sweep.retain_seeds(&self.seeds)?;
+        }
+        Ok(sweep)
     }
 }
 
@@ -208,6 +219,10 @@ enum Command {
         /// transfer_rooms9.yaml, teacher_masking.yaml).
         #[arg(long, default_value = "sweeps")]
         sweeps_dir: PathBuf,
+        /// Also check sweeps with jobs not done, on the jobs that are (each such claim says on
+        /// how many); without it such a sweep is NOT RUN.
+        #[arg(long)]
+        allow_incomplete: bool,
     },
     /// Put every curve's final value from your runs beside the shipped one, with each seed
     /// spread, and name the curves that differ by more than seed noise (exit status 1 if any).
@@ -305,8 +320,12 @@ struct TrainFlags {
 impl TrainFlags {
     /// The flags given, as `KEY=VALUE` overrides of an experiment file, before its `--set`s.
     fn as_overrides(&self) -> Vec<String> {
+        // A name as itself (`channels=LA`, as a user would type it), a number as JSON.
         fn yaml<T: serde::Serialize>(value: &T) -> String {
-            serde_json::to_string(value).expect("a plain value")
+            match serde_json::to_value(value).expect("a plain value") {
+                serde_json::Value::String(name) => name,
+                other => other.to_string(),
+            }
         }
         let given = [
             ("level", self.level.as_ref().map(yaml)),
@@ -438,6 +457,10 @@ enum BenchCommand {
         /// Print JSON rows instead of the table.
         #[arg(long, hide = true)]
         json: bool,
+        /// `auto`: the network's fast path where it pays (the sparse trunk on the global view);
+        /// `off`: the dense trunk everywhere, framework against framework.
+        #[arg(long, value_enum, default_value_t = FastPath::Auto)]
+        fast_path: FastPath,
     },
     /// The network's two convolutions (global level 1 shapes) as burn's `Conv2d` and as the
     /// model's gather-and-matmul `Conv3x3`, forward and forward+backward, one thread.
@@ -646,10 +669,12 @@ fn main() -> ExitCode {
             runs_dir,
             results_dir,
             sweeps_dir,
+            allow_incomplete,
         } => obslearn::commands::verify(
             &sweeps_dir,
             &Source::new(runs_dir.as_deref(), &results_dir),
             profile.as_deref(),
+            allow_incomplete,
         ),
         Command::Compare {
             profile,
@@ -669,6 +694,7 @@ fn main() -> ExitCode {
                     vs_pytorch,
                     python,
                     json,
+                    fast_path,
                 },
         } => obslearn::bench::bench_train(&obslearn::bench::TrainBench {
             threads,
@@ -678,6 +704,7 @@ fn main() -> ExitCode {
             jobs,
             pytorch: vs_pytorch.then_some(python),
             json,
+            fast_path,
         }),
         Command::Bench {
             command: BenchCommand::Conv { runs },

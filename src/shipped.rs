@@ -8,7 +8,7 @@ use std::fs;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, anyhow, bail};
-use polars::prelude::DataFrame;
+use polars::prelude::{ChunkCompareEq, DataFrame};
 use serde_json::{Value, json};
 
 use crate::results::{CURVE_BINS, read_parquet, write_parquet};
@@ -126,25 +126,101 @@ fn peak_overlap(intervals: &[(u64, u64)]) -> usize {
     peak as usize
 }
 
-/// Writes `collected` (`sweep` collected from `runs_dir`): its curves, evaluations and manifest under
-/// `results_dir/<profile>/`. The manifest joins the job manifests: the build and machine
-/// (distinct values, so mixed builds show), the sweep's wall time from the first job's start to
-/// the last one's end, and its machine steps/s.
+/// The rows of `table` that belong to job `id`.
+fn rows_of(table: &DataFrame, id: &str) -> Result<DataFrame> {
+    if table.height() == 0 {
+        return Ok(table.clone());
+    }
+    let mask = table.column("job_id")?.str()?.equal(id);
+    Ok(table.filter(&mask)?)
+}
+
+fn job_ids_in(table: &DataFrame) -> Result<BTreeSet<String>> {
+    if table.height() == 0 {
+        return Ok(BTreeSet::new());
+    }
+    let ids = table.column("job_id")?.str()?;
+    Ok((0..ids.len())
+        .filter_map(|i| ids.get(i))
+        .map(str::to_owned)
+        .collect())
+}
+
+fn id_list(value: &Value) -> Option<BTreeSet<String>> {
+    Some(
+        value
+            .as_array()?
+            .iter()
+            .filter_map(|v| Some(v.as_str()?.to_owned()))
+            .collect(),
+    )
+}
+
+/// Writes `collected` (`sweep` collected from `runs_dir`): its curves, evaluations and manifest
+/// under `results_dir/<profile>/`.
+///
+/// Pieces add up: where the sweep's shipped results hold jobs this publish does not bring done
+/// (another `--seeds` piece, run on another machine), their rows are kept, and the manifest
+/// lists each piece (the build, machine and wall time of the jobs it brought) under `pieces`,
+/// its top level joining them (distinct values, so mixed builds show; wall time and steps
+/// summed). A piece's manifest joins its job manifests: the sweep's wall time from the first
+/// job's start to the last one's end, and its machine steps/s.
 pub fn publish(
     sweep: &Sweep,
     collected: &Collected,
     runs_dir: &Path,
     results_dir: &Path,
 ) -> Result<Vec<PathBuf>> {
-    let dir = profile_dir(results_dir, sweep.profile.as_deref());
-    fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let paths = TablePaths::new(&dir, &sweep.name);
-    let (mut curves, mut evaluations) = (collected.curves.clone(), collected.evaluations.clone());
-    write_parquet(&mut curves, &paths.curves)?;
-    write_parquet(&mut evaluations, &paths.evaluations)?;
+    // The whole sweep (a `--seeds` piece holds only some of its jobs).
+    let mut whole = sweep.clone();
+    if !sweep.piece_seeds.is_empty() {
+        whole = crate::sweep::load_sweep(&sweep.path, sweep.profile.as_deref())?;
+    }
+    let not_done: BTreeSet<usize> = collected.incomplete.iter().map(|(i, _)| *i).collect();
+    let done_here: BTreeSet<String> = sweep
+        .jobs
+        .iter()
+        .filter(|j| !not_done.contains(&j.index))
+        .map(|j| j.id.clone())
+        .collect();
+    let earlier = if manifest_path(results_dir, sweep).exists() {
+        let shipped = read(results_dir, &whole)
+            .context("the shipped results this publish would add to (remove them to publish afresh)")?;
+        if shipped.manifest["numerics_version"] != json!([crate::learner::NUMERICS_VERSION]) {
+            bail!(
+                "{}: made with numerics version {}, this build has {}: pieces of both cannot be joined; remove them to publish afresh",
+                manifest_path(results_dir, sweep).display(),
+                shipped.manifest["numerics_version"],
+                crate::learner::NUMERICS_VERSION
+            );
+        }
+        Some(shipped)
+    } else {
+        None
+    };
+    // Each job's rows from here where it is done here (or shipped nowhere), else the shipped ones.
+    let shipped_ids = match &earlier {
+        Some(shipped) => job_ids_in(&shipped.evaluations)?,
+        None => BTreeSet::new(),
+    };
+    let from_shipped: BTreeSet<String> = shipped_ids.difference(&done_here).cloned().collect();
+    let (mut curves, mut evaluations) = (Vec::new(), Vec::new());
+    let mut brought = BTreeSet::new();
+    for job in &whole.jobs {
+        let (source_curves, source_evaluations) = match &earlier {
+            Some(shipped) if from_shipped.contains(&job.id) => (&shipped.curves, &shipped.evaluations),
+            _ => (&collected.curves, &collected.evaluations),
+        };
+        let rows = rows_of(source_evaluations, &job.id)?;
+        if rows.height() > 0 && !from_shipped.contains(&job.id) {
+            brought.insert(job.id.clone());
+        }
+        evaluations.push(rows);
+        curves.push(rows_of(source_curves, &job.id)?);
+    }
 
     let mut job_manifests = Vec::new();
-    for job in &sweep.jobs {
+    for job in sweep.jobs.iter().filter(|j| brought.contains(&j.id)) {
         let path = job_dir(runs_dir, sweep, job).join("manifest.json");
         if let Ok(text) = fs::read_to_string(&path) {
             job_manifests.push(
@@ -153,16 +229,96 @@ pub fn publish(
             );
         }
     }
-    let distinct = |key: &str| -> Vec<Value> {
+    let mut piece = piece_manifest(&job_manifests);
+    piece["job_ids"] = json!(brought);
+    // The earlier pieces still shipped (a piece whose jobs all came again here is replaced).
+    let mut pieces = Vec::new();
+    let mut jobs_done: BTreeSet<String> = done_here;
+    if let Some(shipped) = earlier.filter(|_| !from_shipped.is_empty()) {
+        let manifest = shipped.manifest;
+        let earlier_pieces = match manifest["pieces"].as_array() {
+            Some(list) => list.clone(),
+            None => {
+                let mut only = manifest.clone();
+                only["job_ids"] = json!(shipped_ids);
+                vec![only]
+            }
+        };
+        for earlier_piece in earlier_pieces {
+            let ids = id_list(&earlier_piece["job_ids"]).unwrap_or_default();
+            if !ids.is_subset(&brought) {
+                pieces.push(earlier_piece);
+            }
+        }
+        // Manifests published before pieces existed had every job done or said how many.
+        let earlier_done = id_list(&manifest["jobs_done_ids"]).unwrap_or_else(|| {
+            if manifest["jobs_done"] == manifest["jobs"] {
+                shipped_ids.clone()
+            } else {
+                BTreeSet::new()
+            }
+        });
+        jobs_done.extend(earlier_done.intersection(&from_shipped).cloned());
+    }
+    pieces.push(piece);
+    let mut manifest = join_pieces(&pieces);
+    let top = json!({
+        "sweep": sweep.path.display().to_string(),
+        "profile": sweep.profile,
+        "jobs": whole.jobs.len(),
+        "jobs_done": jobs_done.len(),
+        "jobs_done_ids": jobs_done,
+        "curve_bins_per_stage": CURVE_BINS,
+        "published_by": crate::provenance::describe(),
+    });
+    for (key, value) in top.as_object().expect("an object") {
+        manifest[key] = value.clone();
+    }
+    if pieces.len() > 1 {
+        manifest["pieces"] = json!(pieces);
+    } else if let Some(fields) = manifest.as_object_mut() {
+        fields.remove("job_ids");
+    }
+
+    let dir = profile_dir(results_dir, sweep.profile.as_deref());
+    fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let paths = TablePaths::new(&dir, &sweep.name);
+    write_parquet(&mut crate::results::concat(curves)?, &paths.curves)?;
+    write_parquet(&mut crate::results::concat(evaluations)?, &paths.evaluations)?;
+    let manifest_file = manifest_path(results_dir, sweep);
+    let mut bytes = serde_json::to_vec_pretty(&manifest)?;
+    bytes.push(b'\n');
+    fs::write(&manifest_file, bytes).with_context(|| format!("writing {}", manifest_file.display()))?;
+    Ok(vec![paths.curves, paths.evaluations, manifest_file])
+}
+
+/// The keys of a manifest that hold the distinct values of a job-manifest key.
+const DISTINCT_KEYS: [&str; 10] = [
+    "commit",
+    "dirty",
+    "diff_hash",
+    "cargo_lock",
+    "numerics_version",
+    "features",
+    "cpu",
+    "gemm_kernels",
+    "threads",
+    "host",
+];
+
+/// What one run of jobs (a piece of the sweep) was: its builds and machines, and its time.
+fn piece_manifest(job_manifests: &[Value]) -> Value {
+    let mut piece = json!({});
+    for key in DISTINCT_KEYS {
         let mut values: Vec<Value> = Vec::new();
-        for m in &job_manifests {
+        for m in job_manifests {
             let v = m.get(key).cloned().unwrap_or(Value::Null);
             if !values.contains(&v) {
                 values.push(v);
             }
         }
-        values
-    };
+        piece[key] = json!(values);
+    }
     // Only jobs that ran in one go: a resumed job's manifest covers its last run only.
     let in_one_go = |m: &&Value| {
         m.get("copied_from").is_none()
@@ -183,38 +339,53 @@ pub fn publish(
     // launches do not count), where every job ran in one go.
     let wall =
         (intervals.len() == job_manifests.len() && !intervals.is_empty()).then(|| busy_seconds(&intervals));
-    let manifest = json!({
-        "sweep": sweep.path.display().to_string(),
-        "profile": sweep.profile,
-        "jobs": sweep.jobs.len(),
-        "jobs_done": sweep.jobs.len() - collected.incomplete.len(),
-        "jobs_copied_from_other_sweeps": job_manifests.iter().filter(|m| m.get("copied_from").is_some()).count(),
-        "curve_bins_per_stage": CURVE_BINS,
-        "commit": distinct("commit"),
-        "dirty": distinct("dirty"),
-        "diff_hash": distinct("diff_hash"),
-        "cargo_lock": distinct("cargo_lock"),
-        "numerics_version": distinct("numerics_version"),
-        "features": distinct("features"),
-        "cpu": distinct("cpu"),
-        "gemm_kernels": distinct("gemm_kernels"),
-        "threads": distinct("threads"),
-        "host": distinct("host"),
-        "jobs_at_once": wall.map(|_| peak_overlap(&intervals)),
-        "training_steps": steps,
-        // Only where every job ran in one go (none resumed or copied): else it is not one run's.
-        "wall_seconds": wall,
-        "jobs_resumed_or_copied": job_manifests.len() - intervals.len(),
-        "machine_steps_per_second": wall.map(|w| steps as f64 / w.max(1) as f64),
-        "first_start": intervals.iter().map(|i| i.0).min(),
-        "last_end": intervals.iter().map(|i| i.1).max(),
-        "published_by": crate::provenance::describe(),
-    });
-    let manifest_file = manifest_path(results_dir, sweep);
-    let mut bytes = serde_json::to_vec_pretty(&manifest)?;
-    bytes.push(b'\n');
-    fs::write(&manifest_file, bytes).with_context(|| format!("writing {}", manifest_file.display()))?;
-    Ok(vec![paths.curves, paths.evaluations, manifest_file])
+    piece["jobs_copied_from_other_sweeps"] = json!(
+        job_manifests
+            .iter()
+            .filter(|m| m.get("copied_from").is_some())
+            .count()
+    );
+    piece["jobs_at_once"] = json!(wall.map(|_| peak_overlap(&intervals)));
+    piece["training_steps"] = json!(steps);
+    // Only where every job ran in one go (none resumed or copied): else it is not one run's.
+    piece["wall_seconds"] = json!(wall);
+    piece["jobs_resumed_or_copied"] = json!(job_manifests.len() - intervals.len());
+    piece["machine_steps_per_second"] = json!(wall.map(|w| steps as f64 / w.max(1) as f64));
+    piece["first_start"] = json!(intervals.iter().map(|i| i.0).min());
+    piece["last_end"] = json!(intervals.iter().map(|i| i.1).max());
+    piece["published_by"] = crate::provenance::describe();
+    piece
+}
+
+/// The pieces joined: distinct values of each build and machine key, steps and wall time
+/// summed (the wall time only where every piece has one), the earliest start, the latest end.
+fn join_pieces(pieces: &[Value]) -> Value {
+    if let [only] = pieces {
+        return only.clone();
+    }
+    let mut joined = json!({});
+    for key in DISTINCT_KEYS {
+        let mut values: Vec<Value> = Vec::new();
+        for v in pieces.iter().filter_map(|p| p[key].as_array()).flatten() {
+            if !values.contains(v) {
+                values.push(v.clone());
+            }
+        }
+        joined[key] = json!(values);
+    }
+    let sum = |key: &str| pieces.iter().filter_map(|p| p[key].as_u64()).sum::<u64>();
+    let all = |key: &str| -> Option<Vec<u64>> { pieces.iter().map(|p| p[key].as_u64()).collect() };
+    let steps = sum("training_steps");
+    let wall = all("wall_seconds").map(|w| w.iter().sum::<u64>());
+    joined["training_steps"] = json!(steps);
+    joined["wall_seconds"] = json!(wall);
+    joined["machine_steps_per_second"] = json!(wall.map(|w| steps as f64 / w.max(1) as f64));
+    joined["jobs_at_once"] = json!(all("jobs_at_once").and_then(|n| n.into_iter().max()));
+    joined["jobs_copied_from_other_sweeps"] = json!(sum("jobs_copied_from_other_sweeps"));
+    joined["jobs_resumed_or_copied"] = json!(sum("jobs_resumed_or_copied"));
+    joined["first_start"] = json!(pieces.iter().filter_map(|p| p["first_start"].as_u64()).min());
+    joined["last_end"] = json!(pieces.iter().filter_map(|p| p["last_end"].as_u64()).max());
+    joined
 }
 
 #[cfg(test)]

@@ -61,6 +61,26 @@ fn report(figure: &str, sweep: &str, source: [&str; 2], out: &Path) {
     );
 }
 
+/// Every file under `dir` with its bytes and modification time.
+fn files_under(
+    dir: &Path,
+) -> std::collections::BTreeMap<std::path::PathBuf, (Vec<u8>, std::time::SystemTime)> {
+    let mut files = std::collections::BTreeMap::new();
+    let mut folders = vec![dir.to_owned()];
+    while let Some(folder) = folders.pop() {
+        for entry in std::fs::read_dir(&folder).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                folders.push(path);
+            } else {
+                let modified = std::fs::metadata(&path).unwrap().modified().unwrap();
+                files.insert(path.clone(), (std::fs::read(&path).unwrap(), modified));
+            }
+        }
+    }
+    files
+}
+
 /// `obslearn verify` over the fixture sweeps' results in `runs`.
 fn verify_fixtures(runs: &Path) -> std::process::Output {
     obslearn(&[
@@ -189,6 +209,28 @@ fn every_figure_is_drawn_with_its_table() {
             && rows.iter().any(|r| r[1] == "LAT same teacher")
             && rows.iter().any(|r| r[1] == "LA (alone)"),
         "{rows:?}"
+    );
+
+    // Drawing and checking only read the runs folder (it may be another user's, or read-only):
+    // every file there is as it was, to the byte and the modification time.
+    let before = files_under(&runs);
+    let again = root.join("again");
+    for (figure, sweep) in [
+        ("2", "global_view"),
+        ("3", "curriculum"),
+        ("4", "local_view"),
+        ("behaviour", "local_view"),
+        ("transfer", "transfer_rooms9"),
+        ("masking", "teacher_masking"),
+        ("opposite", "opposite_teacher"),
+    ] {
+        let sweep = format!("tests/fixtures/{sweep}.yaml");
+        report(figure, &sweep, ["--runs-dir", runs.to_str().unwrap()], &again);
+    }
+    let _ = verify_fixtures(&runs);
+    assert!(
+        files_under(&runs) == before,
+        "report or verify wrote into the runs folder"
     );
 
     // Published into a results folder, the runs draw the same figures and pass the same checks

@@ -78,6 +78,15 @@ fn every_shipped_sweep_draws_its_figures_and_is_verified() {
             )
             .unwrap();
             if manifest["jobs_done"] != manifest["jobs"] {
+                // ... and judged on the jobs done when asked, each claim saying on how many.
+                let partial = obslearn(&["verify", "--profile", profile, "--allow-incomplete"]);
+                let text = String::from_utf8_lossy(&partial.stdout);
+                let note = format!("[on {} of its {} jobs]", manifest["jobs_done"], manifest["jobs"]);
+                assert!(
+                    text.contains(&note)
+                        && !text.contains(&format!("NOT RUN  the findings of sweeps/{sweep}.yaml")),
+                    "{text}"
+                );
                 continue;
             }
             assert!(

@@ -38,6 +38,21 @@ fn expansion_counts_and_stable_ids() {
         a.jobs[0].config.curriculum[0].steps, 250_000,
         "quick profile scales the steps"
     );
+    // `network.fast_path: auto` is every config's default and stays out of its id; `off`
+    // changes the numbers (float rounding), so it is another job.
+    let with_path = |value: &str| {
+        obslearn::sweep::load_sweep_with(
+            &path,
+            Some("quick"),
+            &[format!("learner.network.fast_path={value}")],
+        )
+        .unwrap()
+        .jobs[0]
+            .id
+            .clone()
+    };
+    assert_eq!(with_path("auto"), a.jobs[0].id);
+    assert_ne!(with_path("off"), a.jobs[0].id);
     let paper = load_sweep(&path, Some("paper")).unwrap();
     assert_eq!(paper.jobs[0].config.curriculum[0].steps, 1_000_000);
     assert_ne!(
@@ -210,6 +225,31 @@ fn bad_input_names_file_line_and_key() {
     ] {
         let e = load_error(&dir, experiment, &sweep);
         assert!(names.iter().all(|n| e.contains(n)), "{e} should name {names:?}");
+    }
+    // Keys each within bounds that multiply past any machine are refused too, by the
+    // estimated memory, naming the key of the largest part and its line.
+    for (setting, key, line) in [
+        (
+            "learner: { network: { hidden: 65536, conv2_channels: 1024 } }",
+            "learner.network.hidden",
+            "line 5",
+        ),
+        (
+            "learner: { num_envs: 4096, t_max: 10000 }",
+            "learner.num_envs",
+            "line 5",
+        ),
+        (
+            "evaluation: { every: 100, episodes: 1000000 }",
+            "evaluation.episodes",
+            "line 5",
+        ),
+    ] {
+        let e = load_error(&dir, &format!("{GOOD_EXPERIMENT}{setting}\n"), two_channels);
+        assert!(
+            e.contains(key) && e.contains("GiB") && e.contains("exp.yaml") && e.contains(line),
+            "{key}: {e}"
+        );
     }
     let huge = "view: global\nchannels: LAT\ncurriculum:\n  - { level: 1, steps: 18446744073709551615 }\n";
     let e = load_error(&dir, huge, two_channels);
@@ -1261,4 +1301,95 @@ fn train_runs_an_experiment_file_as_one_job() {
     let typo = obslearn(&["train", "experiments/global_view.yaml", "--set", "learner.bta=1"]);
     let e = String::from_utf8_lossy(&typo.stderr);
     assert!(!typo.status.success() && e.contains("did you mean `beta`"), "{e}");
+}
+
+/// A sweep run in pieces on two machines (`--seeds`), each piece published into the same
+/// shipped results: the rows add up to the whole sweep's, the manifest lists both pieces, and
+/// publishing a piece again replaces it instead of counting it twice.
+#[test]
+fn pieces_of_a_sweep_published_from_two_machines_add_up() {
+    let root = scratch("pieces");
+    let results = root.join("results");
+    let results = results.to_str().unwrap();
+    let stranger = obslearn(&["sweep", "sweeps/smoke.yaml", "--seeds", "1,9", "--dry-run"]);
+    let e = String::from_utf8_lossy(&stranger.stderr);
+    assert!(
+        !stranger.status.success() && e.contains("9 is not a seed") && e.contains("1, 2"),
+        "{e}"
+    );
+    let mut evaluation_rows = 0;
+    for (machine, seed) in [("a", "1"), ("b", "2")] {
+        let runs = root.join(machine);
+        let runs = runs.to_str().unwrap();
+        let piece = ["sweeps/smoke.yaml", "--seeds", seed, "--runs-dir", runs];
+        let run = obslearn(&[&["sweep"][..], &piece].concat());
+        let out = String::from_utf8_lossy(&run.stdout);
+        assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+        assert!(out.contains("2 done"), "{out}");
+        let publish =
+            obslearn(&[&["collect"][..], &piece, &["--publish", "--results-dir", results]].concat());
+        assert!(
+            publish.status.success(),
+            "{}",
+            String::from_utf8_lossy(&publish.stderr)
+        );
+        let sweep = load_sweep(&repo().join("sweeps/smoke.yaml"), None).unwrap();
+        let mut piece_sweep = sweep.clone();
+        piece_sweep.retain_seeds(&[seed.parse().unwrap()]).unwrap();
+        evaluation_rows += collect(&piece_sweep, Path::new(runs))
+            .unwrap()
+            .evaluations
+            .height();
+    }
+    let manifest = |root: &Path| -> serde_json::Value {
+        serde_json::from_slice(&fs::read(root.join("results/default/smoke.manifest.json")).unwrap()).unwrap()
+    };
+    let joined = manifest(&root);
+    assert_eq!(
+        (joined["jobs"].as_u64(), joined["jobs_done"].as_u64()),
+        (Some(4), Some(4)),
+        "{joined}"
+    );
+    let pieces = joined["pieces"].as_array().expect("two pieces");
+    assert_eq!(pieces.len(), 2);
+    let walls: Vec<u64> = pieces
+        .iter()
+        .map(|p| p["wall_seconds"].as_u64().unwrap())
+        .collect();
+    assert_eq!(joined["wall_seconds"].as_u64(), Some(walls.iter().sum()));
+    let shipped = read_parquet(&root.join("results/default/smoke.evaluations.parquet")).unwrap();
+    assert_eq!(shipped.height(), evaluation_rows);
+    // The shipped tables are in the sweep's job order, whichever piece came first.
+    let sweep = load_sweep(&repo().join("sweeps/smoke.yaml"), None).unwrap();
+    let column = shipped.column("job_id").unwrap().str().unwrap().clone();
+    let ids: Vec<String> = (0..column.len())
+        .filter_map(|i| column.get(i))
+        .fold(Vec::new(), |mut v, id| {
+            if v.last().is_none_or(|last: &String| last != id) {
+                v.push(id.to_owned());
+            }
+            v
+        });
+    assert_eq!(ids, sweep.jobs.iter().map(|j| j.id.clone()).collect::<Vec<_>>());
+    // Piece b published again: still two pieces, the same rows.
+    let b = root.join("b");
+    let again = obslearn(&[
+        "collect",
+        "sweeps/smoke.yaml",
+        "--seeds",
+        "2",
+        "--runs-dir",
+        b.to_str().unwrap(),
+        "--publish",
+        "--results-dir",
+        results,
+    ]);
+    assert!(
+        again.status.success(),
+        "{}",
+        String::from_utf8_lossy(&again.stderr)
+    );
+    assert_eq!(manifest(&root)["pieces"].as_array().map(Vec::len), Some(2));
+    let reread = read_parquet(&root.join("results/default/smoke.evaluations.parquet")).unwrap();
+    assert!(reread.equals(&shipped));
 }

@@ -157,6 +157,27 @@ pub struct NetworkConfig {
     pub conv2_stride: usize,
     /// Width of the fully connected layer.
     pub hidden: usize,
+    /// `auto` lets the trunk take its fast path where it pays (the sparse trunk, on flex, for
+    /// the global view); `off` always runs the dense reference trunk: to measure the framework
+    /// alone, or to rule the fast path out. They agree within float rounding, not bit for bit.
+    /// Left out of a config (and so of its job id) when `auto`.
+    #[serde(skip_serializing_if = "FastPath::is_auto")]
+    pub fast_path: FastPath,
+}
+
+/// Whether the network may take its fast paths (`NetworkConfig::fast_path`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum FastPath {
+    #[default]
+    Auto,
+    Off,
+}
+
+impl FastPath {
+    fn is_auto(&self) -> bool {
+        *self == FastPath::Auto
+    }
 }
 
 impl Default for NetworkConfig {
@@ -166,6 +187,7 @@ impl Default for NetworkConfig {
             conv2_channels: 32,
             conv2_stride: 1,
             hidden: 256,
+            fast_path: FastPath::Auto,
         }
     }
 }

@@ -28,7 +28,7 @@ pub mod trainer;
 
 pub use agent::Agent;
 pub use backend::Backend;
-pub use config::{Algorithm, LearnerConfig, NetworkConfig};
+pub use config::{Algorithm, FastPath, LearnerConfig, NetworkConfig};
 pub use stage::{Progress, StageSpec};
 pub use trainer::train_stage;
 

@@ -7,7 +7,7 @@ use burn::tensor::activation::{relu, sigmoid, tanh};
 use burn::tensor::module::conv2d;
 use burn::tensor::ops::ConvOptions;
 
-use super::config::{LearnerConfig, NetworkConfig};
+use super::config::{FastPath, LearnerConfig, NetworkConfig};
 use super::flex_ops::{
     TrunkCache, flex_patches, linear, linear_known, runs_flex_ops, sparse_trunk, sparse_trunk_cached,
 };
@@ -141,6 +141,9 @@ pub struct ActorCritic {
     lstm: Option<LstmCell>,
     policy: Linear,
     value: Linear,
+    /// `network.fast_path` is `auto`.
+    #[module(skip)]
+    sparse_allowed: bool,
 }
 
 impl ActorCritic {
@@ -151,6 +154,7 @@ impl ActorCritic {
             conv2_channels,
             conv2_stride,
             hidden,
+            fast_path,
         } = config.network;
         let [planes, h, w] = obs_shape;
         // Initialised in this order, which fixes the weights a seed gives.
@@ -165,6 +169,7 @@ impl ActorCritic {
             lstm: (config.memory > 0).then(|| LstmCell::new(hidden, config.memory, device)),
             policy: LinearConfig::new(head_inputs, ACTIONS).init(device),
             value: LinearConfig::new(head_inputs, 1).init(device),
+            sparse_allowed: fast_path == FastPath::Auto,
         }
     }
 
@@ -194,9 +199,11 @@ impl ActorCritic {
     }
 
     /// Whether `features` runs the sparse trunk on these observations: on flex, where few
-    /// conv outputs differ from the batch's reference image (the global view).
+    /// conv outputs differ from the batch's reference image (the global view), unless
+    /// `network.fast_path` is `off`.
     pub fn runs_sparse_trunk(&self, observations: &[f32]) -> bool {
-        runs_flex_ops(&self.fc.weight.device())
+        self.sparse_allowed
+            && runs_flex_ops(&self.fc.weight.device())
             && sparse_trunk::pays(observations, &self.trunk_shape(observations))
     }
 
@@ -383,6 +390,10 @@ mod tests {
             let mut config = LearnerConfig::default();
             config.network.conv2_stride = stride;
             let model = ActorCritic::new(&config, env.obs_shape(), &device);
+            // `network.fast_path: off` keeps the dense trunk where the sparse one would pay.
+            config.network.fast_path = FastPath::Off;
+            let dense_only = ActorCritic::new(&config, env.obs_shape(), &device);
+            assert!(!dense_only.runs_sparse_trunk(&world));
             for (name, observations, sparse) in [("world", &world, true), ("random", &random, false)] {
                 assert_eq!(model.runs_sparse_trunk(observations), sparse, "{name}: pays");
                 let dense = model.dense_trunk(observations);

@@ -10,7 +10,7 @@ use super::{
     CurveSummary, FinalValue, MASKING_BEFORE, MASKING_STAGE, Source, TRANSFER_BEHAVIOUR, Table, figure_table,
 };
 use crate::sweep::job::{JobState, job_dir, job_state};
-use crate::sweep::load_sweep;
+use crate::sweep::{Sweep, load_sweep};
 use crate::world::Level;
 use crate::world::reference::reference;
 
@@ -433,8 +433,8 @@ pub(super) fn opposite_checks(table: &Table) -> Vec<Check> {
 /// The checks of a figure's findings, from its table (`super::FIGURES`).
 pub type Checks = fn(&Table) -> Vec<Check>;
 
-/// How many jobs of the sweep in `file` are not done in `source`, of how many.
-fn jobs_not_done(file: &Path, source: &Source, profile: Option<&str>) -> Result<(usize, usize)> {
+/// How many jobs of the sweep in `file` are not done in `source`, of how many, and the sweep.
+fn jobs_not_done(file: &Path, source: &Source, profile: Option<&str>) -> Result<(usize, usize, Sweep)> {
     let sweep = load_sweep(file, profile)?;
     let not_done = match source {
         Source::Runs(runs_dir) => sweep
@@ -447,12 +447,18 @@ fn jobs_not_done(file: &Path, source: &Source, profile: Option<&str>) -> Result<
             .len()
             .saturating_sub(crate::shipped::read(results_dir, &sweep)?.jobs_done),
     };
-    Ok((not_done, sweep.jobs.len()))
+    Ok((not_done, sweep.jobs.len(), sweep))
 }
 
 /// Every check, from the sweeps in `sweeps_dir` and their results in `source`. A sweep with
-/// jobs not done yet is not checked: a finding is judged on every seed and variant.
-pub fn verify(sweeps_dir: &Path, source: &Source, profile: Option<&str>) -> Vec<Check> {
+/// jobs not done yet is not checked (a finding is judged on every seed and variant), unless
+/// `allow_incomplete`: then on the jobs done, each claim saying on how many.
+pub fn verify(
+    sweeps_dir: &Path,
+    source: &Source,
+    profile: Option<&str>,
+    allow_incomplete: bool,
+) -> Vec<Check> {
     let mut checks = Vec::new();
     for (figure, file, checks_of) in super::FIGURES.iter().filter_map(|f| {
         let file = std::path::Path::new(f.sweep?).file_name()?;
@@ -464,14 +470,22 @@ pub fn verify(sweeps_dir: &Path, source: &Source, profile: Option<&str>) -> Vec<
             evidence: String::new(),
             outcome: Outcome::NotRun(why),
         };
+        let mut partial = None;
         match jobs_not_done(&sweep, source, profile) {
-            Ok((0, _)) => {}
-            Ok((not_done, jobs)) => {
+            Ok((0, _, _)) => {}
+            Ok((not_done, jobs, _)) if allow_incomplete && not_done < jobs => {
+                partial = Some(format!(" [on {} of its {jobs} jobs]", jobs - not_done));
+            }
+            Ok((not_done, jobs, resolved)) => {
+                let runs_dir = match source {
+                    Source::Runs(runs_dir) => runs_dir.as_path(),
+                    Source::Shipped(_) => Path::new("runs"),
+                };
                 checks.push(not_run(format!(
-                    "{not_done} of its {jobs} jobs are not done in {}; finish them (the sweep resumes):\n  obslearn sweep {}{}",
+                    "{not_done} of its {jobs} jobs are not done in {}; finish them (the sweep resumes):\n  {}{}",
                     source.describe(),
-                    sweep.display(),
-                    profile.map(|p| format!(" --profile {p}")).unwrap_or_default()
+                    resolved.command_line("sweep", runs_dir),
+                    if not_done < jobs { "\n(or check the jobs done with --allow-incomplete)" } else { "" }
                 )));
                 continue;
             }
@@ -481,7 +495,12 @@ pub fn verify(sweeps_dir: &Path, source: &Source, profile: Option<&str>) -> Vec<
             }
         }
         match figure_table(figure, Some(&sweep), source, profile, None) {
-            Ok(table) => checks.extend(checks_of(&table)),
+            Ok(table) => checks.extend(checks_of(&table).into_iter().map(|mut check| {
+                if let Some(note) = &partial {
+                    check.claim.push_str(note);
+                }
+                check
+            })),
             Err(e) => checks.push(not_run(format!("{e:#}"))),
         }
     }

@@ -37,8 +37,8 @@ impl TablePaths {
         }
     }
 
-    /// Under `runs_dir/<sweep>/`, named by the profile, and by a hash of the `--set`
-    /// overrides if any (their jobs are others than the sweep file's own).
+    /// Under `runs_dir/<sweep>/`, named by the profile, by a hash of the `--set` overrides if
+    /// any (their jobs are others than the sweep file's own), and by the seeds of a piece.
     pub fn in_runs(runs_dir: &Path, sweep: &Sweep) -> Self {
         let mut stem = sweep.profile.clone().unwrap_or_else(|| "default".into());
         if !sweep.overrides.is_empty() {
@@ -46,6 +46,9 @@ impl TablePaths {
             let hash = Sha256::digest(sweep.overrides.join("\n").as_bytes());
             stem.push_str("-set-");
             stem.extend(hash.iter().take(4).map(|b| format!("{b:02x}")));
+        }
+        for seed in &sweep.piece_seeds {
+            stem.push_str(&format!("-seed{seed}"));
         }
         Self::new(&runs_dir.join(&sweep.name), &stem)
     }

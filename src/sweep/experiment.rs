@@ -183,6 +183,73 @@ impl Experiment {
             }
             shape = Some(this);
         }
-        Ok(())
+        self.check_memory()
+    }
+
+    /// Refuses a run whose memory, estimated from its sizes, exceeds `MAX_JOB_BYTES`: keys each
+    /// within bounds can still multiply past any machine (a wide network on many environments),
+    /// which would abort every job on its first allocation. The message leads with the key of
+    /// the largest part, so that its line is found.
+    fn check_memory(&self) -> Result<(), String> {
+        let l = &self.learner;
+        let n = &l.network;
+        let mut largest = [0u64; 3];
+        for stage in &self.curriculum {
+            let [planes, h, w] =
+                crate::world::observation::shape(&self.world(stage), &crate::world::Layout::new(stage.level))
+                    .map(|d| d as u64);
+            let stride = n.conv2_stride as u64;
+            let out = ((h - 1) / stride + 1) * ((w - 1) / stride + 1);
+            let (c1, c2, hidden, memory) = (
+                n.conv1_channels as u64,
+                n.conv2_channels as u64,
+                n.hidden as u64,
+                l.memory as u64,
+            );
+            let parameters = 9 * planes * c1
+                + 9 * c1 * c2
+                + c2 * out * hidden
+                + 4 * memory * (hidden + memory)
+                + 5 * hidden.max(memory);
+            // Per image: the observation, both convolutions' outputs and the gathered patches
+            // of the second, the fc and LSTM activations.
+            let per_image = planes * h * w + c1 * h * w + 9 * c1 * h * w + c2 * out + hidden + 6 * memory;
+            let floats = [
+                // weights, gradients, RMSProp's average, the acting copy, each A3C worker's copy
+                (4 + l.workers as u64) * parameters,
+                // one update's unroll, forward and backward
+                2 * (l.num_envs * l.t_max) as u64 * per_image,
+                // an evaluation runs all its episodes at once, forward only
+                self.evaluation.episodes as u64 * per_image,
+            ];
+            for (most, part) in largest.iter_mut().zip(floats) {
+                *most = (*most).max(part.saturating_mul(4));
+            }
+        }
+        let total: u64 = largest.iter().fold(0u64, |a, b| a.saturating_add(*b));
+        if total <= MAX_JOB_BYTES {
+            return Ok(());
+        }
+        let gib = |bytes: u64| bytes as f64 / (1u64 << 30) as f64;
+        let keys = [
+            "learner.network.hidden (the network's parameters)",
+            "learner.num_envs (times t_max: one update's unroll)",
+            "evaluation.episodes (run at once)",
+        ];
+        let (part, key) = largest
+            .iter()
+            .zip(keys)
+            .max_by_key(|(bytes, _)| **bytes)
+            .expect("three parts");
+        Err(format!(
+            "{key}: the run would need about {:.0} GiB, {:.0} of them here, over the bound of {:.0} GiB per job",
+            gib(total),
+            gib(*part),
+            gib(MAX_JOB_BYTES)
+        ))
     }
 }
+
+/// The most memory a job may need (estimated by `Experiment::check_memory`): far beyond any
+/// run of the paper's (tens of MB), within a large machine's.
+const MAX_JOB_BYTES: u64 = 64 << 30;

@@ -191,7 +191,7 @@ pub fn run_sweep(sweep: &Sweep, runs_dir: &Path, parallel: usize) -> Result<Summ
                 Some(status) => {
                     let _ = reader.join();
                     pending -= 1;
-                    let job = &sweep.jobs[index];
+                    let job = sweep.job(index)?;
                     *finished_steps.lock().expect("counter") += job.config.total_steps();
                     let wall = started.elapsed().as_secs_f64();
                     let outcome = if status.success() {

@@ -82,10 +82,41 @@ pub struct Sweep {
     pub overrides: Vec<String>,
     /// The profiles the sweep file names (their jobs may share a runs folder).
     pub profiles: Vec<String>,
+    /// The seeds a `--seeds` piece keeps (`retain_seeds`); empty for the whole sweep.
+    pub piece_seeds: Vec<u64>,
 }
 
 impl Sweep {
-    /// The arguments that select this sweep again: `--profile`, then each `--set`.
+    /// Keeps only the jobs of `seeds`, each one of the sweep's own (a piece of it, run on one
+    /// machine while others run the rest; job ids and indices stay the whole sweep's).
+    pub fn retain_seeds(&mut self, seeds: &[u64]) -> Result<()> {
+        let ours: Vec<u64> = self
+            .jobs
+            .iter()
+            .map(|j| j.config.seed)
+            .fold(Vec::new(), |mut v, s| {
+                if !v.contains(&s) {
+                    v.push(s);
+                }
+                v
+            });
+        if let Some(stranger) = seeds.iter().find(|s| !ours.contains(s)) {
+            bail!(
+                "--seeds: {stranger} is not a seed of {}{} (its seeds: {})",
+                self.path.display(),
+                self.profile
+                    .as_ref()
+                    .map(|p| format!(" in profile {p}"))
+                    .unwrap_or_default(),
+                ours.iter().map(u64::to_string).collect::<Vec<_>>().join(", ")
+            );
+        }
+        self.jobs.retain(|j| seeds.contains(&j.config.seed));
+        self.piece_seeds = seeds.to_vec();
+        Ok(())
+    }
+
+    /// The arguments that select this sweep again: `--profile`, each `--set`, `--seeds`.
     pub fn selection_args(&self) -> Vec<String> {
         let mut args = Vec::new();
         if let Some(profile) = &self.profile {
@@ -94,7 +125,27 @@ impl Sweep {
         for set in &self.overrides {
             args.extend(["--set".to_owned(), set.clone()]);
         }
+        if !self.piece_seeds.is_empty() {
+            let seeds: Vec<String> = self.piece_seeds.iter().map(u64::to_string).collect();
+            args.extend(["--seeds".to_owned(), seeds.join(",")]);
+        }
         args
+    }
+
+    /// The job with `index` (its index in the whole sweep, also in a `--seeds` piece).
+    pub fn job(&self, index: usize) -> Result<&Job> {
+        self.jobs.iter().find(|j| j.index == index).ok_or_else(|| {
+            let total = self.jobs.iter().map(|j| j.index + 1).max().unwrap_or(0);
+            anyhow!(
+                "{} has jobs 0..{total}{}; there is no job {index}",
+                self.path.display(),
+                if self.piece_seeds.is_empty() {
+                    ""
+                } else {
+                    " (of the seeds asked)"
+                }
+            )
+        })
     }
 
     /// The command line of `obslearn COMMAND` on this sweep (its file, profile and `--set`s)
@@ -423,6 +474,7 @@ pub fn load_experiment_job(path: &Path, overrides: &[String], seed: Option<u64>)
         sbatch: Vec::new(),
         overrides: overrides.to_vec(),
         profiles: Vec::new(),
+        piece_seeds: Vec::new(),
     })
 }
 
@@ -578,5 +630,6 @@ pub fn load_sweep_with(path: &Path, profile: Option<&str>, overrides: &[String])
         sbatch: file.sbatch,
         overrides: overrides.to_vec(),
         profiles: file.profiles.keys().cloned().collect(),
+        piece_seeds: Vec::new(),
     })
 }

@@ -35,5 +35,6 @@ pub fn tiny_network() -> NetworkConfig {
         conv2_channels: 4,
         conv2_stride: 2,
         hidden: 16,
+        ..NetworkConfig::default()
     }
 }
