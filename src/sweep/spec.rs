@@ -402,7 +402,7 @@ fn parse_override(text: &str) -> Result<(String, Json)> {
 fn with_overrides(experiment: Experiment, parsed: &[(String, Json)], texts: &[String]) -> Result<Experiment> {
     let mut experiment = experiment;
     if !parsed.is_empty() {
-        let mut json = serde_json::to_value(&experiment)?;
+        let mut json = experiment.settable_json();
         for ((key, value), text) in parsed.iter().zip(texts) {
             set_path(&mut json, key, value.clone()).map_err(|e| anyhow!("--set {text}: {e}"))?;
         }
@@ -549,7 +549,7 @@ pub fn load_sweep_with(path: &Path, profile: Option<&str>, overrides: &[String])
         axis_choices.push(c);
     }
 
-    let mut base_json = serde_json::to_value(&base)?;
+    let mut base_json = base.settable_json();
     apply(&mut base_json, &file.set).map_err(|(k, e)| anyhow!("{}: {e}", at_line(path, &text, &k)))?;
     if let Some(p) = &chosen {
         apply(&mut base_json, &p.set).map_err(|(k, e)| anyhow!("{}: {e}", at_line(path, &text, &k)))?;
