@@ -718,7 +718,7 @@ pub fn verify(
         profile.unwrap_or("each sweep's default")
     );
     let checks = crate::report::verify::verify(sweeps_dir, source, profile, allow_incomplete);
-    if !crate::report::verify::print_checks(&checks) {
+    if !print_checks(&checks) {
         anyhow::bail!("not every finding holds (or none could be checked); see the FAIL and NOT RUN lines");
     }
     Ok(())
@@ -733,8 +733,76 @@ pub fn compare(runs_dir: &Path, results_dir: &Path, sweeps_dir: &Path, profile: 
         sweeps_dir,
         profile,
     );
-    if !compare::print(&report) {
+    if !print_comparison(&report) {
         anyhow::bail!("your runs do not match the shipped results (or nothing could be compared)");
     }
     Ok(())
+}
+
+/// Prints the checks; true when at least one ran and none failed.
+fn print_checks(checks: &[crate::report::verify::Check]) -> bool {
+    use crate::report::verify::Outcome;
+    let (mut passed, mut failed, mut not_run) = (0, 0, 0);
+    for c in checks {
+        match &c.outcome {
+            Outcome::Pass => passed += 1,
+            Outcome::Fail => failed += 1,
+            Outcome::NotRun(_) => not_run += 1,
+        }
+        let tag = match c.outcome {
+            Outcome::Pass => "PASS",
+            Outcome::Fail => "FAIL",
+            Outcome::NotRun(_) => "NOT RUN",
+        };
+        println!("{tag:<8} {}", c.claim);
+        match &c.outcome {
+            Outcome::NotRun(why) => {
+                for line in why.lines() {
+                    println!("         {line}");
+                }
+            }
+            _ => println!("         {}", c.evidence),
+        }
+    }
+    println!("{passed} passed, {failed} failed, {not_run} sweep(s) not run");
+    failed == 0 && passed > 0
+}
+
+/// Prints the report; true when nothing differs and something was compared.
+fn print_comparison(report: &crate::report::compare::Report) -> bool {
+    let value =
+        |v: &crate::report::FinalValue| format!("{:>8.2} +- {:<6.2} (n={})", v.mean, v.std(), v.seeds);
+    println!(
+        "{:<9} {:<44} {:<22} {:>25} {:>25}",
+        "figure", "panel", "curve", "shipped: mean +- sd", "yours: mean +- sd"
+    );
+    let (mut compared, mut differ) = (0, 0);
+    for c in &report.comparisons {
+        let yours = c.yours.as_ref().map_or("not in your runs".to_owned(), value);
+        let verdict = if c.yours.is_none() {
+            ""
+        } else if c.differs() {
+            differ += 1;
+            "  DIFFERS"
+        } else {
+            ""
+        };
+        compared += usize::from(c.yours.is_some());
+        println!(
+            "{:<9} {:<44} {:<22} {:>25} {:>25}{verdict}",
+            c.figure,
+            c.panel,
+            c.curve,
+            value(&c.shipped),
+            yours
+        );
+    }
+    for (figure, why) in &report.skipped {
+        println!(
+            "figure {figure}: not compared: {}",
+            why.lines().next().unwrap_or("")
+        );
+    }
+    println!("{compared} curves compared, {differ} differ by more than seed noise");
+    compared > 0 && differ == 0
 }

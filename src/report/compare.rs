@@ -82,44 +82,6 @@ pub fn compare(shipped: &Source, yours: &Source, sweeps_dir: &Path, profile: Opt
     report
 }
 
-/// Prints the report; true when nothing differs and something was compared.
-pub fn print(report: &Report) -> bool {
-    let value = |v: &FinalValue| format!("{:>8.2} +- {:<6.2} (n={})", v.mean, v.std(), v.seeds);
-    println!(
-        "{:<9} {:<44} {:<22} {:>25} {:>25}",
-        "figure", "panel", "curve", "shipped: mean +- sd", "yours: mean +- sd"
-    );
-    let (mut compared, mut differ) = (0, 0);
-    for c in &report.comparisons {
-        let yours = c.yours.as_ref().map_or("not in your runs".to_owned(), value);
-        let verdict = if c.yours.is_none() {
-            ""
-        } else if c.differs() {
-            differ += 1;
-            "  DIFFERS"
-        } else {
-            ""
-        };
-        compared += usize::from(c.yours.is_some());
-        println!(
-            "{:<9} {:<44} {:<22} {:>25} {:>25}{verdict}",
-            c.figure,
-            c.panel,
-            c.curve,
-            value(&c.shipped),
-            yours
-        );
-    }
-    for (figure, why) in &report.skipped {
-        println!(
-            "figure {figure}: not compared: {}",
-            why.lines().next().unwrap_or("")
-        );
-    }
-    println!("{compared} curves compared, {differ} differ by more than seed noise");
-    compared > 0 && differ == 0
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -507,34 +507,6 @@ pub fn verify(
     checks
 }
 
-/// Prints the checks; true when at least one ran and none failed.
-pub fn print_checks(checks: &[Check]) -> bool {
-    let (mut passed, mut failed, mut not_run) = (0, 0, 0);
-    for c in checks {
-        match &c.outcome {
-            Outcome::Pass => passed += 1,
-            Outcome::Fail => failed += 1,
-            Outcome::NotRun(_) => not_run += 1,
-        }
-        let tag = match c.outcome {
-            Outcome::Pass => "PASS",
-            Outcome::Fail => "FAIL",
-            Outcome::NotRun(_) => "NOT RUN",
-        };
-        println!("{tag:<8} {}", c.claim);
-        match &c.outcome {
-            Outcome::NotRun(why) => {
-                for line in why.lines() {
-                    println!("         {line}");
-                }
-            }
-            _ => println!("         {}", c.evidence),
-        }
-    }
-    println!("{passed} passed, {failed} failed, {not_run} sweep(s) not run");
-    failed == 0 && passed > 0
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
