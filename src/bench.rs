@@ -39,6 +39,38 @@ pub fn world_steps_per_second(config: &WorldConfig, batch: usize, steps: usize, 
     median(rates)
 }
 
+/// Distinct wall planes (so at most the distinct learner cells) among the observations of each
+/// of `unrolls` unrolls of `envs` environments x `t_max` steps, random actions: how much a
+/// trunk computed once per learner cell could reuse in the local view (#23's hint).
+pub fn distinct_windows_per_unroll(
+    config: &WorldConfig,
+    envs: usize,
+    t_max: usize,
+    unrolls: usize,
+) -> Vec<usize> {
+    let mut env = BatchEnv::new(config.clone(), envs, 3);
+    let mut rng = Rng::new(4);
+    let mut actions = vec![0usize; envs];
+    let image_len: usize = env.obs_shape().iter().product();
+    let plane_len = image_len / crate::world::observation::PLANES;
+    (0..unrolls)
+        .map(|_| {
+            let mut seen = std::collections::HashSet::new();
+            for _ in 0..t_max {
+                for image in env.observations().chunks(image_len) {
+                    let walls: Vec<u8> = image[..plane_len].iter().map(|&x| x as u8).collect();
+                    seen.insert(walls);
+                }
+                for a in actions.iter_mut() {
+                    *a = (rng.next_u64() & 3) as usize;
+                }
+                env.step(&actions);
+            }
+            seen.len()
+        })
+        .collect()
+}
+
 pub fn bench_world(batch: usize, runs: usize) {
     println!("world throughput, batch {batch}, one thread, median of {runs} runs (random actions):");
     println!("{:<8} {:<7} {:<6} {:>16}", "level", "view", "vars", "env-steps/s");
@@ -57,6 +89,19 @@ pub fn bench_world(batch: usize, runs: usize) {
             "LAGT",
             rate
         );
+    }
+    let defaults = crate::learner::LearnerConfig::default();
+    for level in [Level::L3, Level::Rooms9] {
+        let config = WorldConfig::new(level, View::Local, Channels::LAGT);
+        let (envs, t_max) = (defaults.num_envs, defaults.t_max);
+        for steps in [t_max, 4 * t_max] {
+            let distinct = distinct_windows_per_unroll(&config, envs, steps, 200);
+            let median = median(distinct.iter().map(|&n| n as f64).collect());
+            println!(
+                "local view, level {level}: distinct learner windows per unroll of {envs} envs x {steps} steps (random actions, 200 unrolls): median {median:.0} of {}",
+                envs * steps
+            );
+        }
     }
 }
 
