@@ -446,11 +446,25 @@ pub fn train_experiment(sweep: &crate::sweep::Sweep, runs_dir: &Path) -> Result<
 /// the commands that make tables and figures of them.
 pub fn next_steps(sweep: &crate::sweep::Sweep, runs_dir: &Path, left: usize) -> Vec<String> {
     if left > 0 {
-        return vec![format!(
+        let mut lines = vec![format!(
             "{left} of {} jobs not done; `{}` runs them (finished ones are skipped)",
             sweep.jobs.len(),
             sweep.command_line("sweep", runs_dir)
         )];
+        // The repository's own results of this sweep, which need no training to draw.
+        if sweep.overrides.is_empty()
+            && let Ok(manifest) = crate::shipped::read_manifest(Path::new("results"), sweep)
+        {
+            lines.push(format!(
+                "the repository ships this sweep's results ({} of {} jobs, results/{}/{}.*): `obslearn report` and `obslearn verify` with{} read them without training",
+                manifest["jobs_done"],
+                manifest["jobs"],
+                sweep.profile.as_deref().unwrap_or("default"),
+                sweep.name,
+                sweep.profile.as_ref().map(|p| format!(" --profile {p}")).unwrap_or_else(|| " no --runs-dir".into())
+            ));
+        }
+        return lines;
     }
     let mut lines = vec![
         format!(
@@ -468,10 +482,23 @@ pub fn next_steps(sweep: &crate::sweep::Sweep, runs_dir: &Path, left: usize) -> 
         ));
     }
     let name = sweep.path.file_name();
-    let figures: Vec<&str> = crate::report::FIGURES
+    // (figure, `--sweep FILE` where the sweep is not the figure's own file)
+    let figures: Vec<(&str, String)> = crate::report::FIGURES
         .iter()
-        .filter(|f| f.sweep.is_some_and(|d| Path::new(d).file_name() == name))
-        .map(|f| f.id)
+        .filter_map(|f| {
+            let own = Path::new(f.sweep?);
+            (own.file_name() == name).then(|| {
+                let other = if own == sweep.path {
+                    String::new()
+                } else {
+                    format!(
+                        " --sweep {}",
+                        crate::provenance::shell_line([sweep.path.to_string_lossy().as_ref()])
+                    )
+                };
+                (f.id, other)
+            })
+        })
         .collect();
     let profile = sweep
         .profile
@@ -479,9 +506,9 @@ pub fn next_steps(sweep: &crate::sweep::Sweep, runs_dir: &Path, left: usize) -> 
         .map(|p| format!(" --profile {p}"))
         .unwrap_or_default();
     let runs = crate::provenance::shell_line([runs_dir.to_string_lossy().as_ref()]);
-    for figure in &figures {
+    for (figure, other) in &figures {
         lines.push(format!(
-            "  figure:  obslearn report --figure {figure}{profile} --runs-dir {runs}"
+            "  figure:  obslearn report --figure {figure}{other}{profile} --runs-dir {runs}"
         ));
     }
     if figures.is_empty() {
