@@ -7,6 +7,7 @@
 
 pub mod compare;
 pub mod diff;
+pub mod figures;
 pub mod plot;
 pub mod verify;
 
@@ -24,7 +25,7 @@ use crate::sweep::spec::Sweep;
 use crate::world::reference::reference;
 use crate::world::render::{draw_key, draw_layout};
 use crate::world::{Channels, Layout, Level};
-use plot::{Bar, BarGroup, BarPanel, Content, Curve, PANEL_SIZE, Panel, save};
+use plot::{Bar, BarGroup, Curve, Panel};
 
 /// Simulated episodes of the random policy behind a success-rate figure's chance line.
 const CHANCE_EPISODES: usize = 2000;
@@ -38,13 +39,15 @@ pub const MASKING_BEFORE: &str = "before masking (last evaluation of the stage b
 /// The transfer table's rows of behaviour on rooms9 (not drawn).
 pub const TRANSFER_BEHAVIOUR: &str = "rooms9 behaviour";
 
-/// A figure of the paper: what `obslearn report --figure ID` draws, from which sweep, and the
-/// checks of its findings that `obslearn verify` runs. Adding a figure: a line here and its
-/// drawing in `figure_table`.
+/// A figure of the paper: what `obslearn report --figure ID` draws, from which sweep and how,
+/// and the checks of its findings that `obslearn verify` runs. Adding a figure: a file in
+/// `figures/` and a line here.
 pub struct Figure {
     pub id: &'static str,
     /// The sweep it is drawn from; figure 1 is drawn from the layouts.
     pub sweep: Option<&'static str>,
+    /// Its table of final values, drawn when the input has a stem (`figures/`).
+    pub table: Option<fn(&figures::Input) -> Result<Table>>,
     pub checks: Option<verify::Checks>,
 }
 
@@ -52,42 +55,50 @@ pub const FIGURES: [Figure; 8] = [
     Figure {
         id: "1",
         sweep: None,
+        table: None,
         checks: None,
     },
     Figure {
         id: "2",
         sweep: Some("sweeps/global_view.yaml"),
+        table: Some(figures::global_view::table),
         checks: Some(verify::global_view_checks),
     },
     Figure {
         id: "3",
         sweep: Some("sweeps/curriculum.yaml"),
+        table: Some(figures::curriculum::table),
         checks: Some(verify::curriculum_checks),
     },
     Figure {
         id: "4",
         sweep: Some("sweeps/local_view.yaml"),
+        table: Some(figures::local_view::table),
         checks: Some(verify::local_view_checks),
     },
     Figure {
         id: "transfer",
         sweep: Some("sweeps/transfer_rooms9.yaml"),
+        table: Some(figures::transfer::table),
         checks: Some(verify::transfer_checks),
     },
     Figure {
         id: "masking",
         sweep: Some("sweeps/teacher_masking.yaml"),
+        table: Some(figures::masking::table),
         checks: Some(verify::masking_checks),
     },
     Figure {
         id: "opposite",
         sweep: Some("sweeps/opposite_teacher.yaml"),
+        table: Some(figures::opposite::table),
         checks: Some(verify::opposite_checks),
     },
     // The same sweep as figure 4; its numbers are in the local-view checks.
     Figure {
         id: "behaviour",
         sweep: Some("sweeps/local_view.yaml"),
+        table: Some(figures::behaviour::table),
         checks: None,
     },
 ];
@@ -616,66 +627,6 @@ fn push_grouped(groups: &mut Vec<BarGroup>, group: &str, bar: Bar) {
     }
 }
 
-/// The behaviour figure: per variant and teacher shown / masked, the fractions of
-/// `BEHAVIOUR_FRACTIONS` at the last evaluation of the last stage of each job.
-fn behaviour_panels(v: &DataFrame, table: &mut Table) -> Result<Vec<BarPanel>> {
-    let (stages, channels, shown, seeds) = (
-        column_f64(v, "stage")?,
-        column_strings(v, "channels")?,
-        column_strings(v, "teacher_shown")?,
-        column_strings(v, "seed")?,
-    );
-    let steps = column_f64(v, "global_step")?;
-    let last_stage = stages.iter().copied().fold(0.0, f64::max);
-    let mut panels = Vec::new();
-    for (column, title) in BEHAVIOUR_FRACTIONS {
-        let values = column_f64(v, column)?;
-        // (variant, shown) -> seed -> (step, value) of its last evaluation
-        let mut last: BTreeMap<(String, String), BTreeMap<String, (f64, f64)>> = BTreeMap::new();
-        for i in (0..v.height()).filter(|&i| stages[i] == last_stage) {
-            let entry = last
-                .entry((channels[i].clone(), shown[i].clone()))
-                .or_default()
-                .entry(seeds[i].clone())
-                .or_insert((f64::MIN, 0.0));
-            if steps[i] >= entry.0 {
-                *entry = (steps[i], values[i]);
-            }
-        }
-        // Variants in the paper's order, the teacher shown before masked.
-        let keys = in_paper_order(&last);
-        let mut groups: Vec<BarGroup> = Vec::new();
-        for key in keys {
-            let value = FinalValue::of(last[key].values().map(|&(_, y)| y).collect());
-            let shown = key.1 == "true";
-            let label = format!("{} {}", key.0, if shown { "shown" } else { "masked" });
-            table.row(title, &label, &value, Vec::new());
-            let (color, _) = variant_style(&key.0);
-            let bar = Bar {
-                label: if shown { "shown" } else { "masked" }.into(),
-                color: if shown { color } else { tint(color) },
-                mean: value.mean,
-                low: value.ci_low,
-                high: value.ci_high,
-            };
-            push_grouped(&mut groups, &key.0, bar);
-        }
-        panels.push(BarPanel {
-            title: title.to_owned(),
-            y_label: "fraction".into(),
-            groups,
-            references: Vec::new(),
-        });
-    }
-    Ok(panels)
-}
-
-/// The behaviour columns drawn as fractions: (column, panel title).
-const BEHAVIOUR_FRACTIONS: [(&str, &str); 2] = [
-    ("teacher_in_window", "teacher inside the 7x7 window (of steps)"),
-    ("left_spawn_room", "learner left the spawn room (of episodes)"),
-];
-
 /// Draws one figure into `reports_dir`; returns the files written.
 pub fn draw_figure(
     figure: &str,
@@ -698,8 +649,9 @@ pub fn draw_figure(
         .collect())
 }
 
-/// The curves of a data figure (2, 3, 4, transfer, masking, opposite) from the collected
-/// tables; drawn to `stem`.png/.svg when a stem is given.
+/// The curves of a data figure (2, 3, 4, transfer, masking, opposite, behaviour) from the
+/// collected tables of `sweep_file` (the figure's own sweep if `None`); drawn to `stem`.png
+/// and .svg when a stem is given.
 pub fn figure_table(
     figure: &str,
     sweep_file: Option<&Path>,
@@ -707,358 +659,19 @@ pub fn figure_table(
     profile: Option<&str>,
     stem: Option<&Path>,
 ) -> Result<Table> {
-    let sweep_file = sweep_file
-        .map(Path::to_path_buf)
-        .or_else(|| default_sweep(figure).map(PathBuf::from));
-    let window = format!(
-        "each point: mean steps to goal of the episodes ending in a window of 1/{BINS} of training; line: mean over seeds; band: 95% bootstrap interval over seeds"
-    );
-    let mut table = Table::default();
-    match figure {
-        "1" => bail!("figure 1 is drawn from the layouts, not from results"),
-        "2" | "3" | "4" | "opposite" => {
-            let data = load(sweep_file.as_deref().expect("a sweep"), source, profile)?;
-            let e = &data.curves;
-            let channels = column_strings(e, "channels")?;
-            let levels: Vec<Level> = column_strings(e, "level")?
-                .iter()
-                .map(|l| l.parse().unwrap_or(Level::L1))
-                .collect();
-            let (panels, title, x) = match figure {
-                "2" => {
-                    let memory = column_strings(e, "memory")?;
-                    let panel_of = |i: usize| {
-                        Some((
-                            if memory[i] == "0" {
-                                "feed-forward".to_owned()
-                            } else {
-                                format!("LSTM-{}", memory[i])
-                            },
-                            levels[i],
-                        ))
-                    };
-                    let panels =
-                        episode_panels(e, &panel_of, &|i| channels[i].clone(), &variant_style, &mut table)?;
-                    (panels, "Figure 2: global view, level 1", "global_step")
-                }
-                "3" => {
-                    let schedule = column_strings(e, "schedule")?;
-                    let panel_of = |i: usize| {
-                        (levels[i] != Level::L1).then(|| (format!("level {}", levels[i]), levels[i]))
-                    };
-                    let curve = |i: usize| {
-                        if schedule[i] == "curriculum" {
-                            format!("{} curriculum", channels[i])
-                        } else {
-                            format!("{} scratch", channels[i])
-                        }
-                    };
-                    let style = |label: &str| {
-                        let (color, bold) = variant_style(label.split(' ').next().unwrap_or(""));
-                        // From-scratch baselines are blue: dark with the teacher, light without.
-                        let scratch = if color == GREEN { BLUE } else { LIGHT_BLUE };
-                        (
-                            if label.ends_with("scratch") {
-                                scratch
-                            } else {
-                                color
-                            },
-                            bold,
-                        )
-                    };
-                    let panels = episode_panels(e, &panel_of, &curve, &style, &mut table)?;
-                    (
-                        panels,
-                        "Figure 3: global view, LSTM-32, curriculum against from scratch",
-                        "stage_step",
-                    )
-                }
-                "4" => {
-                    let panel_of = |i: usize| Some((format!("level {}", levels[i]), levels[i]));
-                    let panels =
-                        episode_panels(e, &panel_of, &|i| channels[i].clone(), &variant_style, &mut table)?;
-                    (
-                        panels,
-                        "Figure 4: local view, curriculum over levels 0-3",
-                        "stage_step",
-                    )
-                }
-                _ => {
-                    let teacher = column_strings(e, "teacher")?;
-                    // LA cannot see the teacher, so its jobs beside the opposite teacher are
-                    // more seeds of the same variant: one LA curve, from its "same" jobs, so
-                    // that seeds are not merged.
-                    let panel_of = |i: usize| {
-                        (channels[i] != Channels::LA.to_string() || teacher[i] == "same")
-                            .then(|| (format!("level {}", levels[i]), levels[i]))
-                    };
-                    let curve = |i: usize| {
-                        if Channels::LA.to_string() == channels[i] {
-                            "LA (alone)".to_owned()
-                        } else {
-                            format!("{} {} teacher", channels[i], teacher[i])
-                        }
-                    };
-                    let style = |label: &str| {
-                        if label.contains("opposite") {
-                            (PURPLE, false)
-                        } else {
-                            variant_style(label.split(' ').next().unwrap_or(""))
-                        }
-                    };
-                    let panels = episode_panels(e, &panel_of, &curve, &style, &mut table)?;
-                    (
-                        panels,
-                        "Appendix: negatively correlated (opposite-goal) teacher, global view",
-                        "global_step",
-                    )
-                }
-            };
-            let seeds = table.0.iter().map(|r| r.value.seeds).max().unwrap_or(0);
-            let caption = format!(
-                "{title}. x: {}. {window} ({seeds} seeds).",
-                if x == "stage_step" {
-                    "steps within the level"
-                } else {
-                    "training steps"
-                }
-            );
-            if let Some(stem) = stem {
-                save(
-                    stem,
-                    &caption,
-                    &Content::Panels(&panels),
-                    plot::panels_size(panels.len()),
-                )?;
-            }
-        }
-        "transfer" => {
-            let data = load(sweep_file.as_deref().expect("a sweep"), source, profile)?;
-            let v = &data.evaluations;
-            let (levels, channels, shown, seeds) = (
-                column_strings(v, "level")?,
-                column_strings(v, "channels")?,
-                column_strings(v, "teacher_shown")?,
-                column_strings(v, "seed")?,
-            );
-            let success = column_f64(v, "success_rate")?;
-            let left_spawn_room = column_f64(v, "left_spawn_room")?;
-            let in_window = column_f64(v, "teacher_in_window")?;
-            let mut groups: BTreeMap<(String, String), BTreeMap<String, f64>> = BTreeMap::new();
-            let mut behaviour: BTreeMap<String, BTreeMap<String, f64>> = BTreeMap::new();
-            for i in 0..v.height() {
-                if levels[i] == "rooms9" {
-                    groups
-                        .entry((channels[i].clone(), shown[i].clone()))
-                        .or_default()
-                        .insert(seeds[i].clone(), success[i]);
-                    let teacher = if shown[i] == "true" { "shown" } else { "hidden" };
-                    for (what, value) in [
-                        ("left spawn room", left_spawn_room[i]),
-                        ("teacher in window", in_window[i]),
-                    ] {
-                        behaviour
-                            .entry(format!("{} teacher {teacher}: {what}", channels[i]))
-                            .or_default()
-                            .insert(seeds[i].clone(), value);
-                    }
-                }
-            }
-            // The behaviour behind the success rates (fractions of episodes and of steps).
-            for (label, per_seed) in &behaviour {
-                table.row(
-                    TRANSFER_BEHAVIOUR,
-                    label,
-                    &FinalValue::of(per_seed.values().copied().collect()),
-                    Vec::new(),
-                );
-            }
-            if groups.is_empty() {
-                bail!(
-                    "the transfer sweep has no rooms9 evaluation yet (its last stage); finish it with `obslearn sweep {}`",
-                    sweep_file.unwrap().display()
-                );
-            }
-            // Variants in the paper's order, the teacher shown before hidden.
-            let mut bar_groups: Vec<BarGroup> = Vec::new();
-            let keys = in_paper_order(&groups);
-            for key in keys {
-                let value = FinalValue::of(groups[key].values().copied().collect());
-                let shown = key.1 == "true";
-                let condition = if shown { "shown" } else { "hidden" };
-                table.row(
-                    "rooms9",
-                    &format!("{} teacher {condition}", key.0),
-                    &value,
-                    Vec::new(),
-                );
-                let bar = Bar {
-                    label: format!("teacher {condition}"),
-                    color: if shown { GREEN } else { RED },
-                    mean: value.mean,
-                    low: value.ci_low,
-                    high: value.ci_high,
-                };
-                push_grouped(&mut bar_groups, &key.0, bar);
-            }
-            let chance = crate::world::reference::random_policy_success(Level::Rooms9, CHANCE_EPISODES);
-            let seeds_per_bar = groups.values().map(BTreeMap::len).max().unwrap_or(0);
-            let episodes = data
-                .sweep
-                .jobs
-                .first()
-                .map_or(0, |job| job.config.evaluation.episodes);
-            let caption = format!(
-                "Zero-shot transfer to rooms9 (no learning): success rate; bar: mean over {seeds_per_bar} seeds of each seed's rate over {episodes} evaluation episodes, whisker: 95% bootstrap interval over seeds; dashed: the uniform random policy ({CHANCE_EPISODES} episodes)."
-            );
-            if let Some(stem) = stem {
-                let panel = BarPanel {
-                    title: "Transfer to rooms9".into(),
-                    y_label: "success rate".into(),
-                    groups: bar_groups,
-                    references: vec![("random policy".into(), chance)],
-                };
-                save(
-                    stem,
-                    &caption,
-                    &Content::Bars(std::slice::from_ref(&panel)),
-                    PANEL_SIZE,
-                )?;
-            }
-        }
-        "behaviour" => {
-            let data = load(sweep_file.as_deref().expect("a sweep"), source, profile)?;
-            let panels = behaviour_panels(&data.evaluations, &mut table)?;
-            let caption = "Behaviour at the end of the local-view curriculum (level 3): the last evaluation of each job, the teacher shown and (for the variants that see it) masked; bar: mean over seeds, whisker: 95% bootstrap interval over seeds.";
-            if let Some(stem) = stem {
-                save(
-                    stem,
-                    caption,
-                    &Content::Bars(&panels),
-                    (PANEL_SIZE.0 * panels.len() as u32, PANEL_SIZE.1),
-                )?;
-            }
-        }
-        "masking" => {
-            let data = load(sweep_file.as_deref().expect("a sweep"), source, profile)?;
-            let v = &data.evaluations;
-            let (stages, shown, seeds) = (
-                column_strings(v, "stage")?,
-                column_strings(v, "teacher_shown")?,
-                column_strings(v, "seed")?,
-            );
-            let (xs, success) = (column_f64(v, "global_step")?, column_f64(v, "success_rate")?);
-            let last = stages
-                .iter()
-                .filter_map(|s| s.parse::<u32>().ok())
-                .max()
-                .unwrap_or(0)
-                .to_string();
-            // The dependence before masking: the last evaluation of the stage before, the
-            // teacher shown and masked in the same evaluation.
-            let before = last
-                .parse::<u32>()
-                .unwrap_or(0)
-                .checked_sub(1)
-                .map(|s| s.to_string());
-            let mut before_final: BTreeMap<(&str, &str), (f64, f64)> = BTreeMap::new();
-            for i in 0..v.height() {
-                if Some(&stages[i]) == before.as_ref() {
-                    let label = if shown[i] == "true" {
-                        "teacher shown"
-                    } else {
-                        "teacher masked"
-                    };
-                    let entry = before_final
-                        .entry((label, seeds[i].as_str()))
-                        .or_insert((f64::MIN, 0.0));
-                    if xs[i] >= entry.0 {
-                        *entry = (xs[i], success[i]);
-                    }
-                }
-            }
-            for label in ["teacher masked", "teacher shown"] {
-                let per_seed: Vec<f64> = before_final
-                    .iter()
-                    .filter(|((l, _), _)| *l == label)
-                    .map(|(_, &(_, y))| y)
-                    .collect();
-                if !per_seed.is_empty() {
-                    table.row(MASKING_BEFORE, label, &FinalValue::of(per_seed), Vec::new());
-                }
-            }
-            // x: steps into the masking stage, which starts where each seed's stage before
-            // ended (its last evaluation), so that the final value, the last 10% of x, is the
-            // stage's end and the marks fall where the masking probability changes.
-            let mut stage_start: BTreeMap<&str, f64> = before_final
-                .iter()
-                .map(|((_, seed), &(x, _))| (*seed, x))
-                .collect();
-            // A seed without a stage before: from its first evaluation in the stage.
-            let mut first_seen: BTreeMap<&str, f64> = BTreeMap::new();
-            for i in (0..v.height()).filter(|&i| stages[i] == last) {
-                let first = first_seen.entry(seeds[i].as_str()).or_insert(f64::INFINITY);
-                *first = first.min(xs[i]);
-            }
-            for (seed, first) in first_seen {
-                stage_start.entry(seed).or_insert(first);
-            }
-            let mut samples = Samples::default();
-            for i in 0..v.height() {
-                if stages[i] == last {
-                    samples.push(
-                        if shown[i] == "true" {
-                            "teacher shown"
-                        } else {
-                            "teacher masked"
-                        },
-                        &seeds[i],
-                        (xs[i] - stage_start[seeds[i].as_str()], success[i], 1.0),
-                    );
-                }
-            }
-            let style = |label: &str| (if label.contains("shown") { GREEN } else { RED }, true);
-            let before_references = ["teacher shown", "teacher masked"]
-                .into_iter()
-                .filter_map(|label| {
-                    let row = table.get(MASKING_BEFORE, label)?;
-                    Some((format!("before masking, {}", &label[8..]), row.value.mean))
-                })
-                .collect();
-            let mut p = panel(
-                MASKING_STAGE.into(),
-                "steps into the masking stage",
-                "success rate",
-                &samples,
-                before_references,
-                &style,
-                &mut table,
-            );
-            if let Some(stage) = data
-                .sweep
-                .jobs
-                .first()
-                .and_then(|job| job.config.curriculum.last())
-            {
-                let quarter = stage.steps as f64 / stage.masking.len().max(1) as f64;
-                p.marks = (stage.masking.iter().enumerate())
-                    .map(|(i, probability)| (i as f64 * quarter, format!("p = {probability}")))
-                    .collect();
-            }
-            let caption = "Teacher-masking curriculum: evaluation success with the teacher shown and masked during the masking stage, whose masking probability p changes at each dotted line; dashed: the same two evaluations at the end of the stage before; line: mean over seeds; band: 95% bootstrap interval over seeds.";
-            if let Some(stem) = stem {
-                save(
-                    stem,
-                    caption,
-                    &Content::Panels(std::slice::from_ref(&p)),
-                    PANEL_SIZE,
-                )?;
-            }
-        }
-        other => bail!(
-            "no figure `{other}`; the figures are {}",
+    let Some(entry) = FIGURES.iter().find(|f| f.id == figure) else {
+        bail!(
+            "no figure `{figure}`; the figures are {}",
             figure_ids().collect::<Vec<_>>().join(", ")
-        ),
-    }
-    Ok(table)
+        );
+    };
+    let (Some(table), Some(own)) = (entry.table, entry.sweep) else {
+        bail!("figure {figure} is drawn from the layouts, not from results");
+    };
+    table(&figures::Input {
+        sweep_file: sweep_file.unwrap_or(Path::new(own)),
+        source,
+        profile,
+        stem,
+    })
 }
