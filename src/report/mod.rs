@@ -62,37 +62,37 @@ pub const FIGURES: [Figure; 8] = [
         id: "2",
         sweep: Some("sweeps/global_view.yaml"),
         table: Some(figures::global_view::table),
-        checks: Some(verify::global_view_checks),
+        checks: Some(figures::global_view::checks),
     },
     Figure {
         id: "3",
         sweep: Some("sweeps/curriculum.yaml"),
         table: Some(figures::curriculum::table),
-        checks: Some(verify::curriculum_checks),
+        checks: Some(figures::curriculum::checks),
     },
     Figure {
         id: "4",
         sweep: Some("sweeps/local_view.yaml"),
         table: Some(figures::local_view::table),
-        checks: Some(verify::local_view_checks),
+        checks: Some(figures::local_view::checks),
     },
     Figure {
         id: "transfer",
         sweep: Some("sweeps/transfer_rooms9.yaml"),
         table: Some(figures::transfer::table),
-        checks: Some(verify::transfer_checks),
+        checks: Some(figures::transfer::checks),
     },
     Figure {
         id: "masking",
         sweep: Some("sweeps/teacher_masking.yaml"),
         table: Some(figures::masking::table),
-        checks: Some(verify::masking_checks),
+        checks: Some(figures::masking::checks),
     },
     Figure {
         id: "opposite",
         sweep: Some("sweeps/opposite_teacher.yaml"),
         table: Some(figures::opposite::table),
-        checks: Some(verify::opposite_checks),
+        checks: Some(figures::opposite::checks),
     },
     // The same sweep as figure 4; its numbers are in the local-view checks.
     Figure {

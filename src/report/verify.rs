@@ -6,9 +6,7 @@ use std::path::Path;
 
 use anyhow::Result;
 
-use super::{
-    CurveSummary, FinalValue, MASKING_BEFORE, MASKING_STAGE, Source, TRANSFER_BEHAVIOUR, Table, figure_table,
-};
+use super::{CurveSummary, FinalValue, Source, Table, figure_table};
 use crate::sweep::job::{JobState, job_dir, job_state};
 use crate::sweep::{Sweep, load_sweep};
 use crate::world::Level;
@@ -49,7 +47,7 @@ pub struct Check {
     pub outcome: Outcome,
 }
 
-fn check(claim: String, evidence: String, pass: bool) -> Check {
+pub(crate) fn check(claim: String, evidence: String, pass: bool) -> Check {
     Check {
         claim,
         evidence,
@@ -58,7 +56,7 @@ fn check(claim: String, evidence: String, pass: bool) -> Check {
 }
 
 /// The final value of a curve, or why there is none.
-fn final_value<'a>(table: &'a Table, panel: &str, curve: &str) -> Result<&'a FinalValue, String> {
+pub(crate) fn final_value<'a>(table: &'a Table, panel: &str, curve: &str) -> Result<&'a FinalValue, String> {
     match table.get(panel, curve) {
         Some(CurveSummary { value, .. }) if value.mean.is_finite() => Ok(value),
         _ => Err(format!("no final value for {curve} in panel `{panel}`")),
@@ -66,7 +64,7 @@ fn final_value<'a>(table: &'a Table, panel: &str, curve: &str) -> Result<&'a Fin
 }
 
 /// A final value as the checks print it: mean [95% interval] over n seeds.
-fn show(v: &FinalValue) -> String {
+pub(crate) fn show(v: &FinalValue) -> String {
     format!(
         "{:.2} [{:.2}, {:.2}] (n={})",
         v.mean, v.ci_low, v.ci_high, v.seeds
@@ -74,7 +72,7 @@ fn show(v: &FinalValue) -> String {
 }
 
 /// `claim` holds when `holds(a, b)` for the final values of curves `a` and `b` of `panel`.
-fn compare(
+pub(crate) fn compare(
     table: &Table,
     claim: String,
     panel: &str,
@@ -91,7 +89,7 @@ fn compare(
 }
 
 /// `claim` holds when `holds(v)` for the final value of one curve.
-fn judge(
+pub(crate) fn judge(
     table: &Table,
     claim: String,
     panel: &str,
@@ -109,7 +107,7 @@ fn judge(
 
 /// LAT's final steps to goal (`lat`, a curve of `panel`) clearly below LA's (`la`): the top
 /// of LAT's interval at most `CLEARLY_BELOW` of the bottom of LA's.
-fn clearly_below(table: &Table, claim: String, panel: &str, (lat, la): (&str, &str)) -> Check {
+pub(crate) fn clearly_below(table: &Table, claim: String, panel: &str, (lat, la): (&str, &str)) -> Check {
     compare(table, claim, panel, (lat, la), |t, a| {
         (
             t.ci_high <= CLEARLY_BELOW * a.ci_low,
@@ -125,7 +123,7 @@ fn clearly_below(table: &Table, claim: String, panel: &str, (lat, la): (&str, &s
 
 /// Curves `a` and `b` of `panel` within a small margin: every value of either interval within
 /// `SMALL_MARGIN` of `b` (at least one step) of every value of the other.
-fn within_margin(table: &Table, claim: String, panel: &str, (a, b): (&str, &str)) -> Check {
+pub(crate) fn within_margin(table: &Table, claim: String, panel: &str, (a, b): (&str, &str)) -> Check {
     compare(table, claim, panel, (a, b), |x, y| {
         let margin = (SMALL_MARGIN * y.mean).max(1.0);
         (
@@ -140,7 +138,13 @@ fn within_margin(table: &Table, claim: String, panel: &str, (a, b): (&str, &str)
 }
 
 /// A curve of `panel` ends below the best blind tour of `level`: the top of its interval.
-fn below_blind_tour(table: &Table, claim: String, panel: &str, curve: &str, level: Level) -> Check {
+pub(crate) fn below_blind_tour(
+    table: &Table,
+    claim: String,
+    panel: &str,
+    curve: &str,
+    level: Level,
+) -> Check {
     let Some(tour) = reference(level).blind_tour else {
         return check(claim, format!("level {level} has no blind-tour reference"), false);
     };
@@ -155,39 +159,8 @@ fn below_blind_tour(table: &Table, claim: String, panel: &str, curve: &str, leve
     })
 }
 
-/// Global view, level 1 (figure 2): both panels.
-pub(super) fn global_view_checks(table: &Table) -> Vec<Check> {
-    let mut checks = Vec::new();
-    for panel in panels(table) {
-        let setting = format!("global view level 1, {panel}");
-        checks.push(clearly_below(
-            table,
-            format!("goal hidden, {setting}: with the teacher (LAT) clearly below alone (LA)"),
-            &panel,
-            ("LAT", "LA"),
-        ));
-        // The paper's eq. 1: the learner that sees the teacher beats every stationary blind policy.
-        checks.push(below_blind_tour(
-            table,
-            format!("goal hidden, {setting}: with the teacher (LAT) below the best blind tour"),
-            &panel,
-            "LAT",
-            Level::L1,
-        ));
-        checks.push(within_margin(
-            table,
-            format!(
-                "goal visible, {setting}: with and without the teacher (LAGT, LAG) within a small margin"
-            ),
-            &panel,
-            ("LAGT", "LAG"),
-        ));
-    }
-    checks
-}
-
 /// The panels of a table in their order.
-fn panels(table: &Table) -> Vec<String> {
+pub(crate) fn panels(table: &Table) -> Vec<String> {
     let mut out: Vec<String> = Vec::new();
     for r in &table.0 {
         if !out.contains(&r.panel) {
@@ -195,239 +168,6 @@ fn panels(table: &Table) -> Vec<String> {
         }
     }
     out
-}
-
-/// First x from which the curve's mean over seeds is at most `target` in that bin and the
-/// next (one lucky bin does not count).
-fn steps_to_reach(curve: &CurveSummary, target: f64) -> Option<f64> {
-    let p = &curve.points;
-    (0..p.len())
-        .find(|&i| p[i].1 <= target && p.get(i + 1).is_none_or(|next| next.1 <= target))
-        .map(|i| p[i].0)
-}
-
-/// Global curriculum (figure 3): LAT below LA on levels 2 and 3, and the curriculum reaching a
-/// fixed level of performance sooner than training from scratch.
-pub(super) fn curriculum_checks(table: &Table) -> Vec<Check> {
-    let mut checks = Vec::new();
-    for level in [Level::L2, Level::L3] {
-        let panel = format!("level {level}");
-        checks.push(clearly_below(
-            table,
-            format!("goal hidden, global curriculum level {level}: LAT clearly below LA"),
-            &panel,
-            ("LAT curriculum", "LA curriculum"),
-        ));
-        if level == Level::L3 {
-            checks.push(zero_shot(table, &panel));
-        }
-        let target = TARGET_OVER_ORACLE * reference(level).oracle;
-        // LA cannot reach twice the oracle on these levels (its best is the blind tour).
-        for channels in ["LAG", "LAT", "LAGT"] {
-            let claim = format!(
-                "curriculum, level {level}, {channels}: reaches {target:.1} steps to goal ({TARGET_OVER_ORACLE} x oracle) in fewer steps than from scratch"
-            );
-            let (with, without) = (
-                table.get(&panel, &format!("{channels} curriculum")),
-                table.get(&panel, &format!("{channels} scratch")),
-            );
-            let (Some(with), Some(without)) = (with, without) else {
-                checks.push(check(
-                    claim,
-                    format!("no {channels} curves in panel `{panel}`"),
-                    false,
-                ));
-                continue;
-            };
-            let show = |s: Option<f64>| s.map_or("never".to_owned(), |s| format!("after {s:.0} steps"));
-            let (a, b) = (steps_to_reach(with, target), steps_to_reach(without, target));
-            let pass = match (a, b) {
-                (Some(a), Some(b)) => a < b,
-                (Some(_), None) => true,
-                (None, _) => false,
-            };
-            checks.push(check(
-                claim,
-                format!("curriculum {}, from scratch {}", show(a), show(b)),
-                pass,
-            ));
-        }
-    }
-    checks
-}
-
-/// Global curriculum, level 3: LAT arrives from level 2 already following the teacher, so its
-/// first point on level 3 (its 95% interval over seeds) is below the blind tour.
-fn zero_shot(table: &Table, panel: &str) -> Check {
-    let claim = "goal hidden, global curriculum level 3: LAT near zero-shot (its first 1/40 of the level already below the blind tour)".to_owned();
-    let tour = reference(Level::L3).blind_tour.unwrap_or(f64::NAN);
-    match table.get(panel, "LAT curriculum").and_then(|c| c.points.first()) {
-        Some(&(x, mean, _, high)) => check(
-            claim,
-            format!(
-                "LAT over its first {x:.0} x 2 steps: {mean:.2} (95% interval up to {high:.2}); needs the interval below the blind tour {tour:.2}"
-            ),
-            high < tour,
-        ),
-        None => check(
-            claim,
-            format!("no LAT curriculum curve in panel `{panel}`"),
-            false,
-        ),
-    }
-}
-
-/// Local view curriculum (figure 4): on level 0 the teacher gives no benefit (a lone learner
-/// tours the four corners); on levels 1-3 with the teacher matches or beats alone.
-pub(super) fn local_view_checks(table: &Table) -> Vec<Check> {
-    let mut checks = vec![
-        within_margin(
-            table,
-            "local view level 0: the teacher gives no benefit (LAT within a small margin of LA)".into(),
-            "level 0",
-            ("LAT", "LA"),
-        ),
-        judge(
-            table,
-            "local view level 0: alone (LA) ends near the best blind tour".into(),
-            "level 0",
-            "LA",
-            |v| {
-                let tour = reference(Level::L0).blind_tour.unwrap_or(f64::NAN);
-                (
-                    v.ci_high <= NEAR_BLIND_TOUR * tour,
-                    format!(
-                        "LA {} steps; needs its upper bound <= {NEAR_BLIND_TOUR} x the blind tour {tour:.2} = {:.2}",
-                        show(v),
-                        NEAR_BLIND_TOUR * tour
-                    ),
-                )
-            },
-        ),
-    ];
-    for level in [Level::L1, Level::L2, Level::L3] {
-        let panel = format!("level {level}");
-        for (with, alone) in [("LAT", "LA"), ("LAGT", "LAG")] {
-            checks.push(compare(
-                table,
-                format!("local view level {level}: {with} matches or beats {alone}"),
-                &panel,
-                (with, alone),
-                |w, a| {
-                    (
-                        w.ci_high <= MATCHES * a.ci_low,
-                        format!(
-                            "{with} {} steps, {alone} {}; needs {with}'s upper bound <= {MATCHES} x {alone}'s lower bound = {:.2}",
-                            show(w),
-                            show(a),
-                            MATCHES * a.ci_low
-                        ),
-                    )
-                },
-            ));
-        }
-    }
-    checks
-}
-
-/// Zero-shot transfer to rooms9: high success with the teacher, much lower without; and
-/// without it the learner is lost, "not even attempting to leave the spawning room".
-pub(super) fn transfer_checks(table: &Table) -> Vec<Check> {
-    let lost = ["LAT", "LAGT"].iter().map(|channels| {
-        judge(
-            table,
-            format!("rooms9, {channels}, teacher hidden: lost, mostly not leaving the spawn room"),
-            TRANSFER_BEHAVIOUR,
-            &format!("{channels} teacher hidden: left spawn room"),
-            |v| {
-                (
-                    v.ci_high <= STAYS_IN_SPAWN_ROOM,
-                    format!(
-                        "left the spawn room in {} of the episodes; needs the upper bound <= {STAYS_IN_SPAWN_ROOM}",
-                        show(v)
-                    ),
-                )
-            },
-        )
-    });
-    ["LAT", "LAGT"]
-        .iter()
-        .map(|channels| {
-            compare(
-                table,
-                format!("rooms9, {channels}: high success with the teacher, much lower without"),
-                "rooms9",
-                (&format!("{channels} teacher shown"), &format!("{channels} teacher hidden")),
-                |shown, hidden| {
-                    (
-                        shown.ci_low >= HIGH_SUCCESS && hidden.ci_high <= MUCH_LOWER * shown.ci_low,
-                        format!(
-                            "success {} shown, {} hidden; needs shown's lower bound >= {HIGH_SUCCESS} and hidden's upper bound <= {MUCH_LOWER} x shown's lower bound = {:.2}",
-                            show(shown),
-                            show(hidden),
-                            MUCH_LOWER * shown.ci_low
-                        ),
-                    )
-                },
-            )
-        })
-        .chain(lost)
-        .collect()
-}
-
-/// Teacher masking: before it, the learner depends on the teacher (success with it hidden far
-/// below success with it shown, in the same evaluations); afterwards, success without the
-/// teacher close to success with it. Without the first, the second would not show masking did
-/// anything.
-pub(super) fn masking_checks(table: &Table) -> Vec<Check> {
-    vec![
-        compare(
-            table,
-            "before the masking stage: success with the teacher hidden much lower than with it shown".into(),
-            MASKING_BEFORE,
-            ("teacher masked", "teacher shown"),
-            |masked, shown| {
-                (
-                    masked.ci_high <= MUCH_LOWER * shown.ci_low,
-                    format!(
-                        "success {} masked, {} shown; needs masked's upper bound <= {MUCH_LOWER} x shown's lower bound = {:.2}",
-                        show(masked),
-                        show(shown),
-                        MUCH_LOWER * shown.ci_low
-                    ),
-                )
-            },
-        ),
-        compare(
-            table,
-            "after the masking curriculum: success without the teacher close to with it".into(),
-            MASKING_STAGE,
-            ("teacher masked", "teacher shown"),
-            |masked, shown| {
-                (
-                    masked.ci_low >= CLOSE_SUCCESS * shown.ci_high,
-                    format!(
-                        "success {} masked, {} shown; needs masked's lower bound >= {CLOSE_SUCCESS} x shown's upper bound = {:.2}",
-                        show(masked),
-                        show(shown),
-                        CLOSE_SUCCESS * shown.ci_high
-                    ),
-                )
-            },
-        ),
-    ]
-}
-
-/// The opposite-goal teacher (appendix): the learner reads the goal from where the teacher
-/// goes, so even a teacher heading elsewhere leaves it clearly below alone.
-pub(super) fn opposite_checks(table: &Table) -> Vec<Check> {
-    vec![clearly_below(
-        table,
-        "goal hidden, global view level 1: with the opposite-goal teacher (LAT) clearly below alone (LA)"
-            .into(),
-        "level 1",
-        ("LAT opposite teacher", "LA (alone)"),
-    )]
 }
 
 /// The checks of a figure's findings, from its table (`super::FIGURES`).
@@ -510,7 +250,7 @@ pub fn verify(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::report::FinalValue;
+    use crate::report::{FinalValue, MASKING_BEFORE, MASKING_STAGE, TRANSFER_BEHAVIOUR};
 
     fn curve(panel: &str, curve: &str, mean: f64, points: &[(f64, f64)]) -> CurveSummary {
         CurveSummary {
@@ -537,7 +277,7 @@ mod tests {
             curve("LSTM-32", "LAG", 8.0, &[]),
             curve("LSTM-32", "LAGT", 12.0, &[]),
         ]);
-        let checks = global_view_checks(&table);
+        let checks = crate::report::figures::global_view::checks(&table);
         use Outcome::{Fail, Pass};
         assert_eq!(outcomes(&checks), vec![Pass, Pass, Pass, Fail, Fail, Fail]);
         assert!(checks[3].evidence.contains("LAT 35.00") && checks[3].evidence.contains("30.00"));
@@ -575,13 +315,16 @@ mod tests {
             spread("level 0", "LA", vec![6.0, 9.0, 12.0]),
             spread("level 0", "LAT", vec![6.0, 9.0, 12.0]),
         ]);
-        assert_eq!(local_view_checks(&level_0)[1].outcome, Outcome::Fail);
+        assert_eq!(
+            crate::report::figures::local_view::checks(&level_0)[1].outcome,
+            Outcome::Fail
+        );
     }
 
     #[test]
     fn a_missing_curve_fails_and_says_which() {
         let table = Table(vec![curve("feed-forward", "LA", 40.0, &[])]);
-        let checks = global_view_checks(&table);
+        let checks = crate::report::figures::global_view::checks(&table);
         assert_eq!(checks[0].outcome, Outcome::Fail);
         assert!(checks[0].evidence.contains("LAT"), "{}", checks[0].evidence);
     }
@@ -608,7 +351,7 @@ mod tests {
             curve("level 2", "LAGT scratch", 10.0, &fast),
         ];
         rows.extend([curve("level 3", "LA curriculum", 40.0, &never)]);
-        let checks = curriculum_checks(&Table(rows));
+        let checks = crate::report::figures::curriculum::checks(&Table(rows));
         let level_2: Vec<_> = outcomes(&checks[..4]);
         assert_eq!(
             level_2,
@@ -644,7 +387,10 @@ mod tests {
             ),
         ]);
         use Outcome::{Fail, Pass};
-        assert_eq!(outcomes(&transfer_checks(&table)), vec![Pass, Fail, Pass, Fail]);
+        assert_eq!(
+            outcomes(&crate::report::figures::transfer::checks(&table)),
+            vec![Pass, Fail, Pass, Fail]
+        );
         let masking = |before, after| {
             Table(vec![
                 curve(MASKING_BEFORE, "teacher masked", before, &[]),
@@ -653,9 +399,18 @@ mod tests {
                 curve(MASKING_STAGE, "teacher shown", 0.9, &[]),
             ])
         };
-        assert_eq!(outcomes(&masking_checks(&masking(0.2, 0.85))), vec![Pass, Pass]);
-        assert_eq!(outcomes(&masking_checks(&masking(0.2, 0.5))), vec![Pass, Fail]);
+        assert_eq!(
+            outcomes(&crate::report::figures::masking::checks(&masking(0.2, 0.85))),
+            vec![Pass, Pass]
+        );
+        assert_eq!(
+            outcomes(&crate::report::figures::masking::checks(&masking(0.2, 0.5))),
+            vec![Pass, Fail]
+        );
         // Autonomous without the masking having mattered: the dependence check fails.
-        assert_eq!(outcomes(&masking_checks(&masking(0.85, 0.85))), vec![Fail, Pass]);
+        assert_eq!(
+            outcomes(&crate::report::figures::masking::checks(&masking(0.85, 0.85))),
+            vec![Fail, Pass]
+        );
     }
 }

@@ -7,6 +7,7 @@ use anyhow::Result;
 
 use super::Input;
 use crate::report::plot::{Content, PANEL_SIZE, save};
+use crate::report::verify::{CLOSE_SUCCESS, Check, MUCH_LOWER, compare, show};
 use crate::report::{
     FinalValue, GREEN, MASKING_BEFORE, MASKING_STAGE, RED, Samples, Table, column_strings, panel,
 };
@@ -129,4 +130,47 @@ pub fn table(input: &Input) -> Result<Table> {
         )?;
     }
     Ok(table)
+}
+
+/// Teacher masking: before it, the learner depends on the teacher (success with it hidden far
+/// below success with it shown, in the same evaluations); afterwards, success without the
+/// teacher close to success with it. Without the first, the second would not show masking did
+/// anything.
+pub fn checks(table: &Table) -> Vec<Check> {
+    vec![
+        compare(
+            table,
+            "before the masking stage: success with the teacher hidden much lower than with it shown".into(),
+            MASKING_BEFORE,
+            ("teacher masked", "teacher shown"),
+            |masked, shown| {
+                (
+                    masked.ci_high <= MUCH_LOWER * shown.ci_low,
+                    format!(
+                        "success {} masked, {} shown; needs masked's upper bound <= {MUCH_LOWER} x shown's lower bound = {:.2}",
+                        show(masked),
+                        show(shown),
+                        MUCH_LOWER * shown.ci_low
+                    ),
+                )
+            },
+        ),
+        compare(
+            table,
+            "after the masking curriculum: success without the teacher close to with it".into(),
+            MASKING_STAGE,
+            ("teacher masked", "teacher shown"),
+            |masked, shown| {
+                (
+                    masked.ci_low >= CLOSE_SUCCESS * shown.ci_high,
+                    format!(
+                        "success {} masked, {} shown; needs masked's lower bound >= {CLOSE_SUCCESS} x shown's upper bound = {:.2}",
+                        show(masked),
+                        show(shown),
+                        CLOSE_SUCCESS * shown.ci_high
+                    ),
+                )
+            },
+        ),
+    ]
 }

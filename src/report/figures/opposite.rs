@@ -4,6 +4,7 @@
 use anyhow::Result;
 
 use super::{Input, curve_figure};
+use crate::report::verify::{Check, clearly_below};
 use crate::report::{PURPLE, Table, column_strings, episode_panels, variant_style};
 use crate::world::Channels;
 
@@ -33,4 +34,16 @@ pub fn table(input: &Input) -> Result<Table> {
         };
         episode_panels(e, &panel_of, &curve, &style, table)
     })
+}
+
+/// The opposite-goal teacher (appendix): the learner reads the goal from where the teacher
+/// goes, so even a teacher heading elsewhere leaves it clearly below alone.
+pub fn checks(table: &Table) -> Vec<Check> {
+    vec![clearly_below(
+        table,
+        "goal hidden, global view level 1: with the opposite-goal teacher (LAT) clearly below alone (LA)"
+            .into(),
+        "level 1",
+        ("LAT opposite teacher", "LA (alone)"),
+    )]
 }

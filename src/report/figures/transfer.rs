@@ -7,6 +7,7 @@ use anyhow::{Result, bail};
 
 use super::Input;
 use crate::report::plot::{Bar, BarGroup, BarPanel, Content, PANEL_SIZE, save};
+use crate::report::verify::{Check, HIGH_SUCCESS, MUCH_LOWER, STAYS_IN_SPAWN_ROOM, compare, judge, show};
 use crate::report::{
     CHANCE_EPISODES, FinalValue, GREEN, RED, TRANSFER_BEHAVIOUR, Table, column_strings, in_paper_order,
     push_grouped,
@@ -109,4 +110,49 @@ pub fn table(input: &Input) -> Result<Table> {
         )?;
     }
     Ok(table)
+}
+
+/// Zero-shot transfer to rooms9: high success with the teacher, much lower without; and
+/// without it the learner is lost, "not even attempting to leave the spawning room".
+pub fn checks(table: &Table) -> Vec<Check> {
+    let lost = ["LAT", "LAGT"].iter().map(|channels| {
+        judge(
+            table,
+            format!("rooms9, {channels}, teacher hidden: lost, mostly not leaving the spawn room"),
+            TRANSFER_BEHAVIOUR,
+            &format!("{channels} teacher hidden: left spawn room"),
+            |v| {
+                (
+                    v.ci_high <= STAYS_IN_SPAWN_ROOM,
+                    format!(
+                        "left the spawn room in {} of the episodes; needs the upper bound <= {STAYS_IN_SPAWN_ROOM}",
+                        show(v)
+                    ),
+                )
+            },
+        )
+    });
+    ["LAT", "LAGT"]
+        .iter()
+        .map(|channels| {
+            compare(
+                table,
+                format!("rooms9, {channels}: high success with the teacher, much lower without"),
+                "rooms9",
+                (&format!("{channels} teacher shown"), &format!("{channels} teacher hidden")),
+                |shown, hidden| {
+                    (
+                        shown.ci_low >= HIGH_SUCCESS && hidden.ci_high <= MUCH_LOWER * shown.ci_low,
+                        format!(
+                            "success {} shown, {} hidden; needs shown's lower bound >= {HIGH_SUCCESS} and hidden's upper bound <= {MUCH_LOWER} x shown's lower bound = {:.2}",
+                            show(shown),
+                            show(hidden),
+                            MUCH_LOWER * shown.ci_low
+                        ),
+                    )
+                },
+            )
+        })
+        .chain(lost)
+        .collect()
 }
