@@ -164,14 +164,29 @@ pub fn pays(observations: &[f32], shape: &TrunkShape) -> bool {
     2 * bound <= shape.images * shape.positions()
 }
 
-/// `x . weight + bias` for rows `x [m, in]`, then ReLU.
+/// `x . weight + bias` for rows `x [m, in]`, then ReLU as flex computes it: zero where the
+/// value is at most zero, else the value, so a NaN (a diverged weight) stays NaN as it does on
+/// the dense path instead of `f32::max` turning it into 0.
 fn linear_relu(x: &[f32], [weight, bias]: [&[f32]; 2]) -> Vec<f32> {
     let out = bias.len();
     let inputs = weight.len() / out;
     let rows = x.len() / inputs;
     let mut y = affine(Mat::new(x, rows, inputs), Mat::new(weight, inputs, out), bias);
-    y.iter_mut().for_each(|v| *v = v.max(0.0));
+    y.iter_mut().for_each(|v| {
+        if *v <= 0.0 {
+            *v = 0.0;
+        }
+    });
     y
+}
+
+#[cfg(test)]
+#[test]
+fn the_sparse_relu_keeps_nan_as_the_dense_one_does() {
+    let y = linear_relu(&[1.0, 1.0, -2.0], [&[f32::NAN], &[0.0]]);
+    assert!(y.iter().all(|v| v.is_nan()), "{y:?}");
+    let y = linear_relu(&[1.0, -2.0, 0.0], [&[1.0], &[0.0]]);
+    assert_eq!(y, vec![1.0, 0.0, 0.0]);
 }
 
 /// Appends the patch row of `image`'s window centred on `[y, x]`.
