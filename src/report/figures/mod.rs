@@ -53,12 +53,13 @@ fn curve_figure(
     let panels = panels(e, &channels, &levels, &mut table)?;
     let seeds = table.0.iter().map(|r| r.value.seeds).max().unwrap_or(0);
     let caption = format!(
-        "{title}. x: {}. each point: mean steps to goal of the episodes ending in a window of 1/{BINS} of training; line: mean over seeds; band: 95% bootstrap interval over seeds ({seeds} seeds).",
+        "{title}. x: {}. each point: mean steps to goal of the episodes ending in a window of 1/{BINS} of training; line: mean over seeds; band: 95% bootstrap interval over seeds ({seeds} seed{}).",
         if within_level {
             "steps within the level"
         } else {
             "training steps"
-        }
+        },
+        if seeds == 1 { "" } else { "s" }
     );
     if let Some(stem) = input.stem {
         save(
