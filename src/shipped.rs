@@ -183,12 +183,18 @@ pub fn publish(
         .filter(|j| !not_done.contains(&j.index))
         .map(|j| j.id.clone())
         .collect();
-    let earlier = if manifest_path(results_dir, sweep).exists() {
-        let shipped = read(results_dir, &whole)
-            .context("the shipped results this publish would add to (remove them to publish afresh)")?;
+    // The shipped results matter only where this publish leaves jobs out; a publish of every
+    // job replaces them, whatever made them.
+    let leaves_out = whole.jobs.iter().any(|j| !done_here.contains(&j.id));
+    let earlier = if leaves_out && manifest_path(results_dir, sweep).exists() {
+        let shipped = read(results_dir, &whole).context(format!(
+            "the shipped results this publish would add to are not of the sweep as it expands now: publish every job of it afresh, or remove {}/{}.* first",
+            profile_dir(results_dir, sweep.profile.as_deref()).display(),
+            sweep.name
+        ))?;
         if shipped.manifest["numerics_version"] != json!([crate::learner::NUMERICS_VERSION]) {
             bail!(
-                "{}: made with numerics version {}, this build has {}: pieces of both cannot be joined; remove them to publish afresh",
+                "{}: made with numerics version {}, this build has {}: pieces of both cannot be joined; publish every job afresh, or remove them first",
                 manifest_path(results_dir, sweep).display(),
                 shipped.manifest["numerics_version"],
                 crate::learner::NUMERICS_VERSION
@@ -198,12 +204,29 @@ pub fn publish(
     } else {
         None
     };
-    // Each job's rows from here where it is done here (or shipped nowhere), else the shipped ones.
-    let shipped_ids = match &earlier {
-        Some(shipped) => job_ids_in(&shipped.evaluations)?,
-        None => BTreeSet::new(),
+    let (shipped_ids, shipped_done) = match &earlier {
+        Some(shipped) => {
+            let ids = job_ids_in(&shipped.evaluations)?;
+            // Manifests published before pieces existed had every job done or said how many.
+            let done = id_list(&shipped.manifest["jobs_done_ids"]).unwrap_or_else(|| {
+                if shipped.manifest["jobs_done"] == shipped.manifest["jobs"] {
+                    ids.clone()
+                } else {
+                    BTreeSet::new()
+                }
+            });
+            (ids, done)
+        }
+        None => (BTreeSet::new(), BTreeSet::new()),
     };
-    let from_shipped: BTreeSet<String> = shipped_ids.difference(&done_here).cloned().collect();
+    // Each job's rows from here where it is done here; else the shipped ones where the job is
+    // done there or has no rows here; else (part done on both sides) here's, the later run.
+    let here_ids = job_ids_in(&collected.evaluations)?;
+    let from_shipped: BTreeSet<String> = shipped_ids
+        .iter()
+        .filter(|id| !done_here.contains(*id) && (shipped_done.contains(*id) || !here_ids.contains(*id)))
+        .cloned()
+        .collect();
     let (mut curves, mut evaluations) = (Vec::new(), Vec::new());
     let mut brought = BTreeSet::new();
     for job in &whole.jobs {
@@ -212,11 +235,17 @@ pub fn publish(
             _ => (&collected.curves, &collected.evaluations),
         };
         let rows = rows_of(source_evaluations, &job.id)?;
-        if rows.height() > 0 && !from_shipped.contains(&job.id) {
+        if rows.height() == 0 {
+            continue;
+        }
+        if !from_shipped.contains(&job.id) {
             brought.insert(job.id.clone());
         }
         evaluations.push(rows);
-        curves.push(rows_of(source_curves, &job.id)?);
+        let job_curves = rows_of(source_curves, &job.id)?;
+        if job_curves.height() > 0 {
+            curves.push(job_curves);
+        }
     }
 
     let mut job_manifests = Vec::new();
@@ -231,7 +260,9 @@ pub fn publish(
     }
     let mut piece = piece_manifest(&job_manifests);
     piece["job_ids"] = json!(brought);
-    // The earlier pieces still shipped (a piece whose jobs all came again here is replaced).
+    // The earlier pieces, less the jobs this publish brings again: a piece all of whose jobs
+    // came again is replaced; one that lost only some keeps the rest, its steps and time then
+    // unknown (they were measured over all of its jobs).
     let mut pieces = Vec::new();
     let mut jobs_done: BTreeSet<String> = done_here;
     if let Some(shipped) = earlier.filter(|_| !from_shipped.is_empty()) {
@@ -244,23 +275,36 @@ pub fn publish(
                 vec![only]
             }
         };
-        for earlier_piece in earlier_pieces {
+        for mut earlier_piece in earlier_pieces {
             let ids = id_list(&earlier_piece["job_ids"]).unwrap_or_default();
-            if !ids.is_subset(&brought) {
-                pieces.push(earlier_piece);
+            let kept: BTreeSet<String> = ids.intersection(&from_shipped).cloned().collect();
+            if kept.is_empty() {
+                continue;
             }
+            if let Some(fields) = earlier_piece.as_object_mut() {
+                for key in SWEEP_KEYS {
+                    fields.remove(key);
+                }
+            }
+            if kept.len() < ids.len() {
+                earlier_piece["job_ids"] = json!(kept);
+                for key in [
+                    "training_steps",
+                    "wall_seconds",
+                    "machine_steps_per_second",
+                    "jobs_at_once",
+                ] {
+                    earlier_piece[key] = Value::Null;
+                }
+            }
+            pieces.push(earlier_piece);
         }
-        // Manifests published before pieces existed had every job done or said how many.
-        let earlier_done = id_list(&manifest["jobs_done_ids"]).unwrap_or_else(|| {
-            if manifest["jobs_done"] == manifest["jobs"] {
-                shipped_ids.clone()
-            } else {
-                BTreeSet::new()
-            }
-        });
-        jobs_done.extend(earlier_done.intersection(&from_shipped).cloned());
+        jobs_done.extend(shipped_done.intersection(&from_shipped).cloned());
     }
-    pieces.push(piece);
+    // A piece that brings no rows (a machine that has finished nothing yet) is no piece.
+    if !brought.is_empty() || pieces.is_empty() {
+        pieces.push(piece);
+    }
     let mut manifest = join_pieces(&pieces);
     let top = json!({
         "sweep": sweep.path.display().to_string(),
@@ -291,6 +335,17 @@ pub fn publish(
     fs::write(&manifest_file, bytes).with_context(|| format!("writing {}", manifest_file.display()))?;
     Ok(vec![paths.curves, paths.evaluations, manifest_file])
 }
+
+/// The keys of a manifest that describe the whole sweep, not a piece of it.
+const SWEEP_KEYS: [&str; 7] = [
+    "sweep",
+    "profile",
+    "jobs",
+    "jobs_done",
+    "jobs_done_ids",
+    "curve_bins_per_stage",
+    "pieces",
+];
 
 /// The keys of a manifest that hold the distinct values of a job-manifest key.
 const DISTINCT_KEYS: [&str; 10] = [

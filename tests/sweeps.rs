@@ -1392,4 +1392,77 @@ fn pieces_of_a_sweep_published_from_two_machines_add_up() {
     assert_eq!(manifest(&root)["pieces"].as_array().map(Vec::len), Some(2));
     let reread = read_parquet(&root.join("results/default/smoke.evaluations.parquet")).unwrap();
     assert!(reread.equals(&shipped));
+    // A piece with nothing done yet (another machine's, just started) changes nothing.
+    let empty = root.join("c");
+    let nothing = obslearn(&[
+        "collect",
+        "sweeps/smoke.yaml",
+        "--seeds",
+        "1",
+        "--runs-dir",
+        empty.to_str().unwrap(),
+        "--allow-incomplete",
+        "--publish",
+        "--results-dir",
+        results,
+    ]);
+    assert!(
+        nothing.status.success(),
+        "{}",
+        String::from_utf8_lossy(&nothing.stderr)
+    );
+    assert_eq!(manifest(&root)["pieces"].as_array().map(Vec::len), Some(2));
+    assert_eq!(manifest(&root)["jobs_done"].as_u64(), Some(4));
+    // Machine a runs seed 2 too and publishes every job: one piece, afresh. Then b's seed 2
+    // again: a's piece keeps its seed-1 jobs, its time now unknown (it was measured over all
+    // four), so the joined wall time is unknown too, and nothing counts twice.
+    let a = root.join("a");
+    let a = a.to_str().unwrap();
+    assert!(
+        obslearn(&["sweep", "sweeps/smoke.yaml", "--runs-dir", a])
+            .status
+            .success()
+    );
+    let whole = obslearn(&[
+        "collect",
+        "sweeps/smoke.yaml",
+        "--runs-dir",
+        a,
+        "--publish",
+        "--results-dir",
+        results,
+    ]);
+    assert!(
+        whole.status.success(),
+        "{}",
+        String::from_utf8_lossy(&whole.stderr)
+    );
+    assert!(manifest(&root)["pieces"].is_null(), "{}", manifest(&root));
+    let b_again = obslearn(&[
+        "collect",
+        "sweeps/smoke.yaml",
+        "--seeds",
+        "2",
+        "--runs-dir",
+        b.to_str().unwrap(),
+        "--publish",
+        "--results-dir",
+        results,
+    ]);
+    assert!(
+        b_again.status.success(),
+        "{}",
+        String::from_utf8_lossy(&b_again.stderr)
+    );
+    let joined = manifest(&root);
+    let pieces = joined["pieces"].as_array().expect("two pieces");
+    assert_eq!(pieces.len(), 2);
+    assert_eq!(pieces[0]["job_ids"].as_array().map(Vec::len), Some(2));
+    assert!(
+        pieces[0]["wall_seconds"].is_null() && joined["wall_seconds"].is_null(),
+        "{joined}"
+    );
+    assert_eq!(joined["jobs_done"].as_u64(), Some(4));
+    let rows = read_parquet(&root.join("results/default/smoke.evaluations.parquet")).unwrap();
+    assert_eq!(rows.height(), evaluation_rows);
 }

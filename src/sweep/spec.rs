@@ -112,7 +112,8 @@ impl Sweep {
             );
         }
         self.jobs.retain(|j| seeds.contains(&j.config.seed));
-        self.piece_seeds = seeds.to_vec();
+        // In the sweep's own order, once each: `--seeds 2,1,1` is the piece `--seeds 1,2` is.
+        self.piece_seeds = ours.into_iter().filter(|s| seeds.contains(s)).collect();
         Ok(())
     }
 
@@ -135,16 +136,21 @@ impl Sweep {
     /// The job with `index` (its index in the whole sweep, also in a `--seeds` piece).
     pub fn job(&self, index: usize) -> Result<&Job> {
         self.jobs.iter().find(|j| j.index == index).ok_or_else(|| {
-            let total = self.jobs.iter().map(|j| j.index + 1).max().unwrap_or(0);
-            anyhow!(
-                "{} has jobs 0..{total}{}; there is no job {index}",
-                self.path.display(),
-                if self.piece_seeds.is_empty() {
-                    ""
-                } else {
-                    " (of the seeds asked)"
-                }
-            )
+            if self.piece_seeds.is_empty() {
+                anyhow!(
+                    "{} has jobs 0..{}; there is no job {index}",
+                    self.path.display(),
+                    self.jobs.len()
+                )
+            } else {
+                let indices: Vec<String> = self.jobs.iter().map(|j| j.index.to_string()).collect();
+                anyhow!(
+                    "job {index} is not one of the jobs of seeds {:?} of {} (their indices: {})",
+                    self.piece_seeds,
+                    self.path.display(),
+                    indices.join(", ")
+                )
+            }
         })
     }
 
