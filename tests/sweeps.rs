@@ -1371,89 +1371,43 @@ fn pieces_of_a_sweep_published_from_two_machines_add_up() {
             v
         });
     assert_eq!(ids, sweep.jobs.iter().map(|j| j.id.clone()).collect::<Vec<_>>());
+    // `collect --publish` of `runs` (with `extra` flags) into the shared results, which succeeds.
+    let publish = |runs: &Path, extra: &[&str]| {
+        let runs = runs.to_str().unwrap();
+        let base = [
+            "collect",
+            "sweeps/smoke.yaml",
+            "--runs-dir",
+            runs,
+            "--publish",
+            "--results-dir",
+            results,
+        ];
+        let out = obslearn(&[&base[..], extra].concat());
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    };
     // Piece b published again: still two pieces, the same rows.
     let b = root.join("b");
-    let again = obslearn(&[
-        "collect",
-        "sweeps/smoke.yaml",
-        "--seeds",
-        "2",
-        "--runs-dir",
-        b.to_str().unwrap(),
-        "--publish",
-        "--results-dir",
-        results,
-    ]);
-    assert!(
-        again.status.success(),
-        "{}",
-        String::from_utf8_lossy(&again.stderr)
-    );
+    publish(&b, &["--seeds", "2"]);
     assert_eq!(manifest(&root)["pieces"].as_array().map(Vec::len), Some(2));
     let reread = read_parquet(&root.join("results/default/smoke.evaluations.parquet")).unwrap();
     assert!(reread.equals(&shipped));
     // A piece with nothing done yet (another machine's, just started) changes nothing.
-    let empty = root.join("c");
-    let nothing = obslearn(&[
-        "collect",
-        "sweeps/smoke.yaml",
-        "--seeds",
-        "1",
-        "--runs-dir",
-        empty.to_str().unwrap(),
-        "--allow-incomplete",
-        "--publish",
-        "--results-dir",
-        results,
-    ]);
-    assert!(
-        nothing.status.success(),
-        "{}",
-        String::from_utf8_lossy(&nothing.stderr)
-    );
+    publish(&root.join("c"), &["--seeds", "1", "--allow-incomplete"]);
     assert_eq!(manifest(&root)["pieces"].as_array().map(Vec::len), Some(2));
     assert_eq!(manifest(&root)["jobs_done"].as_u64(), Some(4));
     // Machine a runs seed 2 too and publishes every job: one piece, afresh. Then b's seed 2
     // again: a's piece keeps its seed-1 jobs, its time now unknown (it was measured over all
     // four), so the joined wall time is unknown too, and nothing counts twice.
     let a = root.join("a");
-    let a = a.to_str().unwrap();
     assert!(
-        obslearn(&["sweep", "sweeps/smoke.yaml", "--runs-dir", a])
+        obslearn(&["sweep", "sweeps/smoke.yaml", "--runs-dir", a.to_str().unwrap()])
             .status
             .success()
     );
-    let whole = obslearn(&[
-        "collect",
-        "sweeps/smoke.yaml",
-        "--runs-dir",
-        a,
-        "--publish",
-        "--results-dir",
-        results,
-    ]);
-    assert!(
-        whole.status.success(),
-        "{}",
-        String::from_utf8_lossy(&whole.stderr)
-    );
+    publish(&a, &[]);
     assert!(manifest(&root)["pieces"].is_null(), "{}", manifest(&root));
-    let b_again = obslearn(&[
-        "collect",
-        "sweeps/smoke.yaml",
-        "--seeds",
-        "2",
-        "--runs-dir",
-        b.to_str().unwrap(),
-        "--publish",
-        "--results-dir",
-        results,
-    ]);
-    assert!(
-        b_again.status.success(),
-        "{}",
-        String::from_utf8_lossy(&b_again.stderr)
-    );
+    publish(&b, &["--seeds", "2"]);
     let joined = manifest(&root);
     let pieces = joined["pieces"].as_array().expect("two pieces");
     assert_eq!(pieces.len(), 2);
