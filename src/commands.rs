@@ -74,6 +74,8 @@ pub struct TrainArgs {
     pub threads: usize,
     pub backend: crate::learner::Backend,
     pub save: Option<std::path::PathBuf>,
+    /// Episodes of the evaluation after training (the teacher shown); 0: none.
+    pub evaluation_episodes: usize,
 }
 
 /// The outcome of a training run, as the learning tests read it.
@@ -84,6 +86,8 @@ pub struct TrainSummary {
     pub success_rate: f64,
     pub steps_per_second: f64,
     pub episodes: usize,
+    /// Mean steps to goal and success rate of the evaluation after training, if one ran.
+    pub evaluation: Option<(f64, f64)>,
 }
 
 /// The bounds a sweep's experiment is held to, for `train`'s flags: a message names the flag
@@ -101,9 +105,11 @@ fn validate_train(args: &TrainArgs) -> Result<()> {
 }
 
 /// Trains one learner on one level and reports progress; the library side of `obslearn train`.
+/// The level is a one-stage curriculum run by the same stage runner as a sweep's jobs, with
+/// one evaluation at its end and nothing written (but `--save`'s checkpoint).
 pub fn train(args: &TrainArgs, show_progress: bool) -> Result<TrainSummary> {
-    use crate::learner::trainer::RecentEpisodes;
-    use crate::learner::{Agent, StageSpec, backend, train_stage};
+    use crate::learner::stage_runner::{EvaluationPlan, StageEnd, StagePlan, StageStart, run_stage};
+    use crate::learner::{Agent, StageSpec, backend};
 
     validate_train(args)?;
     backend::set_threads(args.threads)?;
@@ -115,57 +121,95 @@ pub fn train(args: &TrainArgs, show_progress: bool) -> Result<TrainSummary> {
         device,
         crate::world::Rng::derive(args.seed, "init", 0).next_u64(),
     );
-    let stage = StageSpec {
-        world: args.world.clone(),
-        steps: args.steps,
-        masking: Vec::new(),
-        seed: args.seed,
+    let plan = StagePlan {
+        index: 0,
+        spec: StageSpec {
+            world: args.world.clone(),
+            steps: args.steps,
+            masking: Vec::new(),
+            seed: args.seed,
+        },
+        learn: true,
+        evaluation: EvaluationPlan {
+            every: 0,
+            episodes: args.evaluation_episodes,
+            seed: args.seed,
+        },
     };
-    let bar = if show_progress {
-        indicatif::ProgressBar::new(args.steps)
-    } else {
-        indicatif::ProgressBar::hidden()
+    let mut watcher = TrainWatcher::new(args.steps, show_progress);
+    let rows = match run_stage(&mut agent, &plan, StageStart::beginning(&plan, 0), &mut watcher)? {
+        StageEnd::Finished(rows) => rows,
+        StageEnd::Stopped { .. } => unreachable!("the quick look never asks to stop"),
     };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} steps  {msg}  eta {eta}")
-            .expect("template"),
-    );
-    let mut recent = RecentEpisodes::new(500);
-    let (mut episodes, mut rate) = (0usize, 0.0);
-    // Without a terminal the bar is hidden: a line per tenth of the run instead.
-    let lines = show_progress && bar.is_hidden();
-    let mut next_line = args.steps / 10;
-    train_stage(&mut agent, &stage, None, &mut |p| {
-        for e in p.episodes {
-            recent.push(e);
-        }
-        episodes += p.episodes.len();
-        rate = p.steps_per_second;
-        bar.set_position(p.stage_step);
-        let message = format!(
-            "{rate:.0} steps/s, last {} episodes: {:.1} steps, {:.0}% success, entropy {:.2}",
-            recent.len(),
-            recent.mean_steps(),
-            100.0 * recent.success_rate(),
-            p.stats.entropy
-        );
-        if lines && p.stage_step >= next_line {
-            eprintln!("{}/{} steps: {message}", p.stage_step, args.steps);
-            next_line += args.steps / 10;
-        }
-        bar.set_message(message);
-        true
-    })?;
-    bar.finish();
+    watcher.bar.finish();
     if let Some(dir) = &args.save {
         crate::learner::checkpoint::save(&agent, dir)?;
     }
     Ok(TrainSummary {
-        mean_steps: recent.mean_steps(),
-        success_rate: recent.success_rate(),
-        steps_per_second: rate,
-        episodes,
+        mean_steps: watcher.recent.mean_steps(),
+        success_rate: watcher.recent.success_rate(),
+        steps_per_second: watcher.rate,
+        episodes: watcher.episodes,
+        evaluation: rows.evaluations.first().map(|e| (e.mean_steps, e.success_rate)),
     })
+}
+
+/// The quick look's progress: a bar on a terminal, else a line per tenth of the run.
+struct TrainWatcher {
+    bar: indicatif::ProgressBar,
+    lines: bool,
+    next_line: u64,
+    steps: u64,
+    recent: crate::learner::stage_runner::RecentEpisodes,
+    episodes: usize,
+    rate: f64,
+}
+
+impl TrainWatcher {
+    fn new(steps: u64, show_progress: bool) -> Self {
+        let bar = if show_progress {
+            indicatif::ProgressBar::new(steps)
+        } else {
+            indicatif::ProgressBar::hidden()
+        };
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} steps  {msg}  eta {eta}")
+                .expect("template"),
+        );
+        Self {
+            lines: show_progress && bar.is_hidden(),
+            bar,
+            next_line: steps / 10,
+            steps,
+            recent: crate::learner::stage_runner::RecentEpisodes::new(500),
+            episodes: 0,
+            rate: 0.0,
+        }
+    }
+}
+
+impl crate::learner::stage_runner::StageWatcher for TrainWatcher {
+    fn update(&mut self, p: &crate::learner::Progress, _: &crate::learner::stage_runner::RecentEpisodes) {
+        for e in p.episodes {
+            self.recent.push(e);
+        }
+        self.episodes += p.episodes.len();
+        self.rate = p.steps_per_second;
+        self.bar.set_position(p.stage_step);
+        let message = format!(
+            "{:.0} steps/s, last {} episodes: {:.1} steps, {:.0}% success, entropy {:.2}",
+            self.rate,
+            self.recent.len(),
+            self.recent.mean_steps(),
+            100.0 * self.recent.success_rate(),
+            p.stats.entropy
+        );
+        if self.lines && p.stage_step >= self.next_line {
+            eprintln!("{}/{} steps: {message}", p.stage_step, self.steps);
+            self.next_line += self.steps / 10;
+        }
+        self.bar.set_message(message);
+    }
 }
 
 /// `--print-config`: the resolved config of every job (or of job `index`) as YAML, each under

@@ -300,6 +300,10 @@ struct TrainFlags {
     /// Stride of the second conv layer.
     #[arg(long)]
     conv2_stride: Option<usize>,
+    /// Episodes of each evaluation, with the teacher shown (and hidden, where the variant shows
+    /// it); without an experiment file one evaluation after training, 0 for none [100].
+    #[arg(long)]
+    eval_episodes: Option<usize>,
     /// Without an experiment file: save a checkpoint (network and optimiser) into this folder at
     /// the end. (An experiment's job folder holds one per stage.)
     #[arg(long)]
@@ -339,6 +343,7 @@ impl TrainFlags {
             ("backend", self.backend.as_ref().map(yaml)),
             ("learner.learning_rate", self.learning_rate.as_ref().map(yaml)),
             ("learner.num_envs", self.num_envs.as_ref().map(yaml)),
+            ("evaluation.episodes", self.eval_episodes.as_ref().map(yaml)),
             ("learner.network.hidden", self.hidden.as_ref().map(yaml)),
             (
                 "learner.network.conv2_stride",
@@ -392,6 +397,7 @@ impl TrainFlags {
             threads: self.threads.unwrap_or(1),
             backend: self.backend.unwrap_or(Backend::Flex),
             save: self.save,
+            evaluation_episodes: self.eval_episodes.unwrap_or(100),
         })
     }
 }
@@ -568,6 +574,7 @@ fn main() -> ExitCode {
                 })
             }
             None => flags.quick_look().and_then(|args| {
+                let episodes = args.evaluation_episodes;
                 obslearn::commands::train(&args, true).map(|s| {
                     println!(
                         "{} episodes; last 500: {:.2} steps to goal, {:.1}% success; {:.0} env-steps/s",
@@ -576,6 +583,12 @@ fn main() -> ExitCode {
                         100.0 * s.success_rate,
                         s.steps_per_second
                     );
+                    if let Some((steps, success)) = s.evaluation {
+                        println!(
+                            "evaluation after training ({episodes} episodes, teacher shown): {steps:.2} steps to goal, {:.1}% success",
+                            100.0 * success
+                        );
+                    }
                 })
             }),
         },

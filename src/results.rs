@@ -6,33 +6,7 @@ use std::path::Path;
 use anyhow::{Context, Result, anyhow};
 use polars::prelude::*;
 
-/// One finished training episode.
-#[derive(Clone, Debug, PartialEq)]
-pub struct EpisodeRow {
-    pub stage: u32,
-    pub level: String,
-    pub global_step: u64,
-    /// Steps into this stage when the episode ended.
-    pub stage_step: u64,
-    pub episode: u64,
-    pub steps_to_goal: u32,
-    pub success: bool,
-    pub teacher_masked: bool,
-}
-
-/// One periodic evaluation: `episodes` fresh episodes under the current policy.
-#[derive(Clone, Debug, PartialEq)]
-pub struct EvaluationRow {
-    pub stage: u32,
-    pub level: String,
-    pub global_step: u64,
-    /// Whether the teacher's plane was shown (false: masked for every episode).
-    pub teacher_shown: bool,
-    pub episodes: u32,
-    pub mean_steps: f64,
-    pub success_rate: f64,
-    pub behaviour: crate::learner::evaluate::Behaviour,
-}
+use crate::learner::stage_runner::{EpisodeRow, EvaluationRow};
 
 /// Columns every job table starts with: the job id and its sweep labels (axes and seed).
 fn key_columns(job_id: &str, labels: &[(String, String)], height: usize) -> Vec<Column> {

@@ -28,6 +28,7 @@ fn run(channels: Channels, steps: u64, seed: u64, learner: LearnerConfig) -> Tra
         threads: 1,
         backend: Backend::Flex,
         save: None,
+        evaluation_episodes: 0,
     };
     let summary = train(&args, false).unwrap();
     eprintln!("{channels} {steps} steps, seed {seed}: {summary:?}");
@@ -84,6 +85,7 @@ fn asynchronous_workers_learn_too() {
         threads: 1,
         backend: Backend::Flex,
         save: None,
+        evaluation_episodes: 0,
     };
     let s = train(&args, false).unwrap();
     let oracle = reference(Level::L0).oracle;
@@ -114,6 +116,7 @@ fn lone_blind_learner_tours_the_corners() {
         threads: 1,
         backend: Backend::Flex,
         save: None,
+        evaluation_episodes: 0,
     };
     let s = train(&args, false).unwrap();
     eprintln!("LA LSTM-32 local level 0, 250k steps: {s:?}");

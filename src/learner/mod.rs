@@ -3,7 +3,8 @@
 //! Read top to bottom: `config` (hyper-parameters) -> `model` (network) -> `rollout` (acting)
 //! -> `losses` and `optimize` (the update) -> `stage` (what a stage is, what a loop reports) ->
 //! `a2c` / `a3c` (the loops) -> `trainer` (a stage with the configured loop), `resume` (a stage
-//! resumed part-way). The fast paths under the network: `host_kernels` (loops and gemm on
+//! resumed part-way) -> `stage_runner` (a curriculum stage whole: training, evaluations, resume
+//! points and its rows, for `obslearn train` and a sweep's jobs alike). The fast paths under the network: `host_kernels` (loops and gemm on
 //! slices) <- `sparse_trunk` (the trunk from where observations differ) <- `flex_ops` (both as
 //! burn operations with their backward); nothing imports in a circle.
 
@@ -24,6 +25,7 @@ pub mod rmsprop;
 pub mod rollout;
 pub mod sparse_trunk;
 pub mod stage;
+pub mod stage_runner;
 pub mod trainer;
 
 pub use agent::Agent;

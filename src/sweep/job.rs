@@ -19,14 +19,14 @@ use serde_json::json;
 use sha2::{Digest, Sha256};
 
 use super::spec::{Job, Sweep};
-use crate::learner::evaluate::evaluate;
 use crate::learner::resume::{self, StageResume};
-use crate::learner::trainer::RecentEpisodes;
-use crate::learner::{Agent, StageSpec, backend, checkpoint, train_stage};
-use crate::recording::{TrainingCurves, TrainingPoint};
-use crate::results::{
-    EpisodeRow, EvaluationRow, episodes_frame, evaluations_frame, read_parquet, relabel, write_parquet,
+use crate::learner::stage_runner::{
+    EvaluationPlan, EvaluationRow, RecentEpisodes, ResumePoint, StageEnd, StagePlan, StageRows, StageStart,
+    StageWatcher, run_stage,
 };
+use crate::learner::{Agent, Progress, StageSpec, backend, checkpoint};
+use crate::recording::{TrainingCurves, TrainingPoint};
+use crate::results::{episodes_frame, evaluations_frame, read_parquet, relabel, write_parquet};
 use crate::world::{BatchEnv, Rng};
 
 pub const EPISODES_FILE: &str = "episodes.parquet";
@@ -585,155 +585,65 @@ fn run_stages(
                 ..fresh
             };
         }
-        let level = stage.level.to_string();
-        let mut episodes: Vec<EpisodeRow> = Vec::new();
-        let mut evaluations: Vec<EvaluationRow> = Vec::new();
-        // Rows written before the stage was resumed part-way, and where it stood.
-        let (before, mut next_eval, resume) = match mid {
-            Some(m) => {
-                episode_count += m.episodes.height() as u64;
-                (Some((m.episodes, m.evaluations)), m.next_eval, Some(m.resume))
-            }
-            None => (None, config.evaluation.every, None),
-        };
-        let stage_frames =
-            |episodes: &[EpisodeRow], evaluations: &[EvaluationRow]| -> Result<(DataFrame, DataFrame)> {
-                let mut new = (
-                    episodes_frame(&job.id, &job.labels, episodes)?,
-                    evaluations_frame(&job.id, &job.labels, evaluations)?,
-                );
-                if let Some((e, v)) = &before {
-                    new = (e.vstack(&new.0)?, v.vstack(&new.1)?);
-                }
-                Ok(new)
-            };
-        let evaluate_now = |model: &crate::learner::model::ActorCritic,
-                            global_step: u64,
-                            index: u64,
-                            rows: &mut Vec<EvaluationRow>| {
-            let acting = burn::module::Module::valid(model);
-            let mut shown = vec![true];
-            if config.channels.shows_teacher() {
-                shown.push(false);
-            }
-            for teacher_shown in shown {
-                let seed = Rng::derive(config.seed, "eval", (k as u64) << 32 | index).next_u64();
-                let e = evaluate(
-                    &acting,
-                    &device,
-                    &world,
-                    config.evaluation.episodes,
-                    !teacher_shown,
-                    seed,
-                );
-                // The curves are for watching; a failure to log them never stops the job.
-                if let Some(curves) = &curves {
-                    let _ =
-                        curves.evaluation(global_step, &level, teacher_shown, (e.mean_steps, e.success_rate));
-                }
-                rows.push(EvaluationRow {
-                    stage: k as u32,
-                    level: level.clone(),
-                    global_step,
-                    teacher_shown,
-                    episodes: e.episodes as u32,
-                    mean_steps: e.mean_steps,
-                    success_rate: e.success_rate,
-                    behaviour: e.behaviour,
-                });
-            }
-        };
-        if stage.learn {
-            let spec = StageSpec {
+        let plan = StagePlan {
+            index: k,
+            spec: StageSpec {
                 world: world.clone(),
                 steps: stage.steps,
                 masking: stage.masking.clone(),
                 seed: Rng::derive(config.seed, "stage", k as u64).next_u64(),
-            };
-            let mut recent = RecentEpisodes::new(100);
-            let stage_start = agent.global_step - resume.as_ref().map_or(0, |r| r.stage_step);
-            let mut last_report = Instant::now() - Duration::from_secs(1);
-            train_stage(&mut agent, &spec, resume, &mut |p| {
-                for e in p.episodes {
-                    recent.push(e);
-                    episodes.push(EpisodeRow {
-                        stage: k as u32,
-                        level: level.clone(),
-                        global_step: e.global_step,
-                        stage_step: e.global_step - stage_start,
-                        episode: episode_count,
-                        steps_to_goal: e.result.steps,
-                        success: e.result.success,
-                        teacher_masked: e.result.teacher_masked,
-                    });
-                    episode_count += 1;
+            },
+            learn: stage.learn,
+            evaluation: EvaluationPlan {
+                every: config.evaluation.every,
+                episodes: config.evaluation.episodes,
+                seed: config.seed,
+            },
+        };
+        // Rows written before the stage was resumed part-way, and where it stood.
+        let (earlier_rows, start) = match mid {
+            Some(m) => {
+                let first_episode = episode_count + m.episodes.height() as u64;
+                let start = StageStart {
+                    resume: Some(m.resume),
+                    next_evaluation: m.next_eval,
+                    first_episode,
+                };
+                (Some((m.episodes, m.evaluations)), start)
+            }
+            None => (None, StageStart::beginning(&plan, episode_count)),
+        };
+        let mut watcher = JobWatcher {
+            dir,
+            job,
+            curves: curves.as_ref(),
+            report: &mut *report,
+            say: &mut *say,
+            earlier_rows,
+            stage: k,
+            stages: config.curriculum.len(),
+            steps_before,
+            total,
+            last_report: Instant::now() - Duration::from_secs(1),
+        };
+        let rows = match run_stage(&mut agent, &plan, start, &mut watcher)? {
+            StageEnd::Finished(rows) => rows,
+            StageEnd::Stopped { stage_step, saved } => {
+                let signal = preempted_by().unwrap_or(0);
+                match saved {
+                    Ok(()) => watcher.say(format!(
+                        "signal {signal}: saved a resume point at step {stage_step} of stage {k}; stopping"
+                    )),
+                    Err(e) => watcher.say(format!("signal {signal}: no resume point ({e:#}); stopping")),
                 }
-                if p.stage_step >= next_eval && p.stage_step < stage.steps {
-                    evaluate_now(
-                        p.model,
-                        p.global_step,
-                        next_eval / config.evaluation.every,
-                        &mut evaluations,
-                    );
-                    next_eval += config.evaluation.every;
-                    if let Some(save) = p.save_resume {
-                        let saved = stage_frames(&episodes, &evaluations).and_then(|frames| {
-                            save_mid_stage(dir, (k, p.stage_step), next_eval, save, frames)
-                        });
-                        if let Err(e) = saved {
-                            say(format!(
-                                "could not save a resume point (the stage goes on): {e:#}"
-                            ));
-                        }
-                    }
-                }
-                // After the evaluation due at this update, so that a resumed run evaluates
-                // where an uninterrupted one does.
-                if let Some(signal) = preempted_by() {
-                    let saved = match p.save_resume {
-                        Some(save) => stage_frames(&episodes, &evaluations).and_then(|frames| {
-                            save_mid_stage(dir, (k, p.stage_step), next_eval, save, frames)
-                        }),
-                        None => Err(anyhow!("this learner resumes from finished stages only")),
-                    };
-                    match saved {
-                        Ok(()) => say(format!(
-                            "signal {signal}: saved a resume point at step {} of stage {k}; stopping",
-                            p.stage_step
-                        )),
-                        Err(e) => say(format!("signal {signal}: no resume point ({e:#}); stopping")),
-                    }
-                    return false;
-                }
-                if let Some(curves) = &curves {
-                    let _ = curves.update(&TrainingPoint {
-                        global_step: p.global_step,
-                        recent_steps: recent.mean_steps(),
-                        recent_success: recent.success_rate(),
-                        steps_per_second: p.steps_per_second,
-                        stats: p.stats,
-                    });
-                }
-                if last_report.elapsed() > Duration::from_millis(250) {
-                    last_report = Instant::now();
-                    report(&JobProgress {
-                        stage: k,
-                        stages: config.curriculum.len(),
-                        step: steps_before + p.stage_step,
-                        total,
-                        steps_per_second: p.steps_per_second,
-                        recent_steps: recent.mean_steps(),
-                    });
-                }
-                true
-            })?;
-            if let Some(signal) = preempted_by() {
                 bail!("stopped by signal {signal} during stage {k}; running the job again resumes it");
             }
+        };
+        if stage.learn {
             steps_before += stage.steps;
         }
-        evaluate_now(&agent.model, agent.global_step, u64::MAX >> 32, &mut evaluations);
-        let (mut episodes, mut evaluations) = stage_frames(&episodes, &evaluations)?;
+        let (mut episodes, mut evaluations) = watcher.frames(&rows)?;
+        episode_count += episodes.height() as u64;
         write_parquet(&mut episodes, &out.join(EPISODES_FILE))?;
         write_parquet(&mut evaluations, &out.join(EVALUATIONS_FILE))?;
         checkpoint::save(&agent, &out.join("checkpoint"))?;
@@ -792,6 +702,95 @@ fn run_stages(
     }
     write_atomic(&dir.join("DONE"), b"done\n")?;
     Ok(())
+}
+
+/// A job's side of a stage: its training curves, the launcher's progress line, resume points
+/// in the job folder, and the preemption signals.
+struct JobWatcher<'a> {
+    dir: &'a Path,
+    job: &'a Job,
+    curves: Option<&'a TrainingCurves>,
+    report: &'a mut dyn FnMut(&JobProgress),
+    say: &'a mut dyn FnMut(String),
+    /// The episodes and evaluations the stage wrote before it was resumed part-way.
+    earlier_rows: Option<(DataFrame, DataFrame)>,
+    stage: usize,
+    stages: usize,
+    /// Training steps of the job's stages before this one, and of all of them.
+    steps_before: u64,
+    total: u64,
+    last_report: Instant,
+}
+
+impl JobWatcher<'_> {
+    /// The stage's tables: the rows written before a resume, then this run's.
+    fn frames(&self, rows: &StageRows) -> Result<(DataFrame, DataFrame)> {
+        let (job_id, labels) = (&self.job.id, &self.job.labels);
+        let mut new = (
+            episodes_frame(job_id, labels, &rows.episodes)?,
+            evaluations_frame(job_id, labels, &rows.evaluations)?,
+        );
+        if let Some((e, v)) = &self.earlier_rows {
+            new = (e.vstack(&new.0)?, v.vstack(&new.1)?);
+        }
+        Ok(new)
+    }
+}
+
+impl StageWatcher for JobWatcher<'_> {
+    fn update(&mut self, p: &Progress, recent: &RecentEpisodes) {
+        // The curves are for watching; a failure to log them never stops the job.
+        if let Some(curves) = self.curves {
+            let _ = curves.update(&TrainingPoint {
+                global_step: p.global_step,
+                recent_steps: recent.mean_steps(),
+                recent_success: recent.success_rate(),
+                steps_per_second: p.steps_per_second,
+                stats: p.stats,
+            });
+        }
+        if self.last_report.elapsed() > Duration::from_millis(250) {
+            self.last_report = Instant::now();
+            (self.report)(&JobProgress {
+                stage: self.stage,
+                stages: self.stages,
+                step: self.steps_before + p.stage_step,
+                total: self.total,
+                steps_per_second: p.steps_per_second,
+                recent_steps: recent.mean_steps(),
+            });
+        }
+    }
+
+    fn evaluated(&mut self, row: &EvaluationRow) {
+        if let Some(curves) = self.curves {
+            let _ = curves.evaluation(
+                row.global_step,
+                &row.level,
+                row.teacher_shown,
+                (row.mean_steps, row.success_rate),
+            );
+        }
+    }
+
+    fn save_resume_point(&mut self, point: &ResumePoint) -> Result<()> {
+        let frames = self.frames(point.rows)?;
+        save_mid_stage(
+            self.dir,
+            (point.stage, point.stage_step),
+            point.next_evaluation,
+            point.save,
+            frames,
+        )
+    }
+
+    fn stop_requested(&mut self) -> bool {
+        preempted_by().is_some()
+    }
+
+    fn say(&mut self, note: String) {
+        (self.say)(note)
+    }
 }
 
 const MID_STAGE: &str = "resume";
