@@ -78,7 +78,7 @@ pub fn bench_world(batch: usize, runs: usize) {
         (Level::L1, View::Global),
         (Level::L3, View::Global),
         (Level::L3, View::Local),
-        (Level::Rooms9, View::Local),
+        (Level::ROOMS9, View::Local),
     ] {
         let config = WorldConfig::new(level, view, Channels::LAGT);
         let rate = world_steps_per_second(&config, batch, 20_000, runs);
@@ -91,7 +91,7 @@ pub fn bench_world(batch: usize, runs: usize) {
         );
     }
     let defaults = crate::learner::LearnerConfig::default();
-    for level in [Level::L3, Level::Rooms9] {
+    for level in [Level::L3, Level::ROOMS9] {
         let config = WorldConfig::new(level, View::Local, Channels::LAGT);
         let (envs, t_max) = (defaults.num_envs, defaults.t_max);
         for steps in [t_max, 4 * t_max] {

@@ -187,7 +187,10 @@ fn checkpoint_round_trip_and_shape_mismatch() {
     };
     let summary = train(&args, false).unwrap();
     let (steps, success) = summary.evaluation.expect("an evaluation after training");
-    assert!((1.0..=100.0).contains(&steps) && (0.0..=1.0).contains(&success), "{summary:?}");
+    assert!(
+        (1.0..=100.0).contains(&steps) && (0.0..=1.0).contains(&success),
+        "{summary:?}"
+    );
     let device = burn::prelude::Device::flex();
     let loaded = checkpoint::load(&dir, tiny(0), [4, 13, 13], device.clone()).unwrap();
     assert_eq!(loaded.global_step, 400);

@@ -334,5 +334,5 @@ fn reference_grows_with_the_level() {
     for r in &refs {
         assert!(r.blind_tour.unwrap() > r.oracle);
     }
-    assert!(reference(Level::Rooms9).blind_tour.is_none());
+    assert!(reference(Level::ROOMS9).blind_tour.is_none());
 }

@@ -107,7 +107,10 @@ pub struct ResumePoint<'a> {
 pub enum StageEnd {
     Finished(StageRows),
     /// `StageWatcher::stop_requested` said so; `saved` is whether a resume point was written.
-    Stopped { stage_step: u64, saved: Result<()> },
+    Stopped {
+        stage_step: u64,
+        saved: Result<()>,
+    },
 }
 
 /// What the caller of `run_stage` hears and decides. Every method has a do-nothing default.
@@ -168,7 +171,9 @@ pub fn run_stage(
                 if let Some(save) = p.save_resume {
                     let point = resume_point(plan, p.stage_step, next_evaluation, save, &rows);
                     if let Err(e) = watcher.save_resume_point(&point) {
-                        watcher.say(format!("could not save a resume point (the stage goes on): {e:#}"));
+                        watcher.say(format!(
+                            "could not save a resume point (the stage goes on): {e:#}"
+                        ));
                     }
                 }
             }
@@ -176,9 +181,13 @@ pub fn run_stage(
             // an uninterrupted one does.
             if watcher.stop_requested() {
                 let saved = match p.save_resume {
-                    Some(save) => {
-                        watcher.save_resume_point(&resume_point(plan, p.stage_step, next_evaluation, save, &rows))
-                    }
+                    Some(save) => watcher.save_resume_point(&resume_point(
+                        plan,
+                        p.stage_step,
+                        next_evaluation,
+                        save,
+                        &rows,
+                    )),
                     None => Err(anyhow!("this learner resumes from finished stages only")),
                 };
                 stopped = Some((p.stage_step, saved));
@@ -191,7 +200,14 @@ pub fn run_stage(
     if let Some((stage_step, saved)) = stopped {
         return Ok(StageEnd::Stopped { stage_step, saved });
     }
-    evaluate_into(plan, (&agent.model, &device), agent.global_step, FINAL_EVALUATION, &mut rows, watcher);
+    evaluate_into(
+        plan,
+        (&agent.model, &device),
+        agent.global_step,
+        FINAL_EVALUATION,
+        &mut rows,
+        watcher,
+    );
     Ok(StageEnd::Finished(rows))
 }
 
@@ -231,7 +247,14 @@ fn evaluate_into(
     let hidden_too = world.channels.shows_teacher();
     for teacher_shown in [true, false].into_iter().take(1 + usize::from(hidden_too)) {
         let seed = Rng::derive(plan.evaluation.seed, "eval", (plan.index as u64) << 32 | index).next_u64();
-        let e: Evaluation = evaluate(&acting, device, world, plan.evaluation.episodes, !teacher_shown, seed);
+        let e: Evaluation = evaluate(
+            &acting,
+            device,
+            world,
+            plan.evaluation.episodes,
+            !teacher_shown,
+            seed,
+        );
         let row = EvaluationRow {
             stage: plan.index as u32,
             level: world.level.to_string(),

@@ -496,7 +496,7 @@ pub fn load(sweep_file: &Path, source: &Source, profile: Option<&str>) -> Result
     Ok(loaded)
 }
 
-const FIGURE_1_LEVELS: [Level; 5] = [Level::L0, Level::L1, Level::L2, Level::L3, Level::Rooms9];
+const FIGURE_1_LEVELS: [Level; 5] = [Level::L0, Level::L1, Level::L2, Level::L3, Level::ROOMS9];
 
 /// The strip under figure 1's levels that holds the key to its colours.
 const KEY_HEIGHT: u32 = 36;

@@ -3,6 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::layout::Level;
+use super::observation::{GOAL, PLANE_TABLE, TEACHER};
 
 /// Which observation planes the learner sees: L walls, A itself, T teacher, G goal.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]
@@ -16,18 +17,28 @@ pub enum Channels {
 impl Channels {
     pub const ALL: [Channels; 4] = [Channels::LA, Channels::LAG, Channels::LAT, Channels::LAGT];
 
+    /// The variant's name: the letters of the planes it shows (`observation::PLANE_TABLE`).
+    pub fn name(self) -> &'static str {
+        ["LA", "LAG", "LAT", "LAGT"][self as usize]
+    }
+
+    /// Whether the variant shows plane `plane` (an index of `observation::PLANE_TABLE`).
+    pub fn shows(self, plane: usize) -> bool {
+        self.name().contains(PLANE_TABLE[plane].letter)
+    }
+
     pub fn shows_goal(self) -> bool {
-        matches!(self, Channels::LAG | Channels::LAGT)
+        self.shows(GOAL)
     }
 
     pub fn shows_teacher(self) -> bool {
-        matches!(self, Channels::LAT | Channels::LAGT)
+        self.shows(TEACHER)
     }
 }
 
 impl std::fmt::Display for Channels {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        std::fmt::Debug::fmt(self, f)
+        f.write_str(self.name())
     }
 }
 

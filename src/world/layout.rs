@@ -13,61 +13,119 @@ pub const ACTIONS: usize = 4;
 const MOVES: [(isize, isize); ACTIONS] = [(-1, 0), (1, 0), (0, -1), (0, 1)];
 pub const ACTION_NAMES: [&str; ACTIONS] = ["up", "down", "left", "right"];
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub enum Level {
-    L0,
-    L1,
-    L2,
-    L3,
-    Rooms9,
+/// A level as data: its room grid and the rooms open in it. A new level is one entry of
+/// `LEVELS` (and its line in the tests below); everything else derives from it.
+struct LevelSpec {
+    /// As the experiment files and the command line spell it.
+    name: &'static str,
+    /// Rooms per side of the grid the canvas is drawn on: (rows, columns).
+    grid: (usize, usize),
+    /// Open rooms as (row, column) of the room grid, (0, 0) (the spawn room) first; neighbours
+    /// are joined by a door in the middle of their shared wall.
+    rooms: &'static [(usize, usize)],
+    /// Default episode step limit (DESIGN: 100 for levels 0-3, 300 for rooms9).
+    step_limit: u32,
 }
 
-impl Level {
-    pub const ALL: [Level; 5] = [Level::L0, Level::L1, Level::L2, Level::L3, Level::Rooms9];
+const LEVELS: [LevelSpec; 5] = [
+    LevelSpec {
+        name: "0",
+        grid: (2, 2),
+        rooms: &[(0, 0)],
+        step_limit: 100,
+    },
+    LevelSpec {
+        name: "1",
+        grid: (2, 2),
+        rooms: &[(0, 0), (0, 1)],
+        step_limit: 100,
+    },
+    LevelSpec {
+        name: "2",
+        grid: (2, 2),
+        rooms: &[(0, 0), (0, 1), (1, 0)],
+        step_limit: 100,
+    },
+    LevelSpec {
+        name: "3",
+        grid: (2, 2),
+        rooms: &[(0, 0), (0, 1), (1, 0), (1, 1)],
+        step_limit: 100,
+    },
+    LevelSpec {
+        name: "rooms9",
+        grid: (3, 3),
+        rooms: &[
+            (0, 0),
+            (0, 1),
+            (0, 2),
+            (1, 0),
+            (1, 1),
+            (1, 2),
+            (2, 0),
+            (2, 1),
+            (2, 2),
+        ],
+        step_limit: 300,
+    },
+];
 
-    /// Room grid size and the open rooms, in room-grid coordinates (row, col).
-    fn rooms(self) -> (usize, usize, Vec<(usize, usize)>) {
-        match self {
-            Level::L0 => (2, 2, vec![(0, 0)]),
-            Level::L1 => (2, 2, vec![(0, 0), (0, 1)]),
-            Level::L2 => (2, 2, vec![(0, 0), (0, 1), (1, 0)]),
-            Level::L3 => (2, 2, vec![(0, 0), (0, 1), (1, 0), (1, 1)]),
-            Level::Rooms9 => (3, 3, (0..3).flat_map(|r| (0..3).map(move |c| (r, c))).collect()),
+/// One of `LEVELS`, by its place there.
+#[derive(Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct Level(u8);
+
+impl Level {
+    pub const L0: Level = Level(0);
+    pub const L1: Level = Level(1);
+    pub const L2: Level = Level(2);
+    pub const L3: Level = Level(3);
+    pub const ROOMS9: Level = Level(4);
+    pub const ALL: [Level; LEVELS.len()] = {
+        let mut all = [Level(0); LEVELS.len()];
+        let mut i = 0;
+        while i < all.len() {
+            all[i] = Level(i as u8);
+            i += 1;
         }
+        all
+    };
+
+    fn spec(self) -> &'static LevelSpec {
+        &LEVELS[usize::from(self.0)]
     }
 
-    /// Default episode step limit (DESIGN: 100 for levels 0-3, 300 for rooms9).
+    /// Default episode step limit.
     pub fn default_step_limit(self) -> u32 {
-        match self {
-            Level::Rooms9 => 300,
-            _ => 100,
-        }
+        self.spec().step_limit
+    }
+
+    /// The levels' names, for messages: "0, 1, 2, 3 or rooms9".
+    fn names() -> String {
+        let names: Vec<&str> = LEVELS.iter().map(|l| l.name).collect();
+        let (last, rest) = names.split_last().expect("levels");
+        format!("{} or {last}", rest.join(", "))
     }
 }
 
 impl fmt::Display for Level {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self {
-            Level::L0 => "0",
-            Level::L1 => "1",
-            Level::L2 => "2",
-            Level::L3 => "3",
-            Level::Rooms9 => "rooms9",
-        })
+        f.write_str(self.spec().name)
+    }
+}
+
+impl fmt::Debug for Level {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "Level({})", self.spec().name)
     }
 }
 
 impl FromStr for Level {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "0" => Ok(Level::L0),
-            "1" => Ok(Level::L1),
-            "2" => Ok(Level::L2),
-            "3" => Ok(Level::L3),
-            "rooms9" => Ok(Level::Rooms9),
-            _ => Err(format!("unknown level `{s}` (expected 0, 1, 2, 3 or rooms9)")),
-        }
+        Level::ALL
+            .into_iter()
+            .find(|l| l.spec().name == s)
+            .ok_or_else(|| format!("unknown level `{s}` (expected {})", Level::names()))
     }
 }
 
@@ -88,7 +146,7 @@ impl<'de> serde::Deserialize<'de> for Level {
         impl serde::de::Visitor<'_> for V {
             type Value = Level;
             fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
-                f.write_str("a level: 0, 1, 2, 3 or rooms9")
+                write!(f, "a level: {}", Level::names())
             }
             fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<Level, E> {
                 self.visit_str(&v.to_string())
@@ -126,12 +184,16 @@ pub const UNREACHABLE: u16 = u16::MAX;
 
 impl Layout {
     pub fn new(level: Level) -> Self {
-        let (grid_rows, grid_cols, rooms) = level.rooms();
+        let LevelSpec {
+            grid: (grid_rows, grid_cols),
+            rooms,
+            ..
+        } = level.spec();
         let (height, width) = (PITCH * grid_rows + 1, PITCH * grid_cols + 1);
         let mut wall = vec![true; height * width];
         let cell = |r: usize, c: usize| r * width + c;
         let mut goal_sites = Vec::new();
-        for &(rr, rc) in &rooms {
+        for &(rr, rc) in rooms.iter() {
             let (top, left) = (PITCH * rr + 1, PITCH * rc + 1);
             for r in top..top + ROOM {
                 for c in left..left + ROOM {
@@ -147,7 +209,7 @@ impl Layout {
             ]);
         }
         let mut doors = Vec::new();
-        for &(rr, rc) in &rooms {
+        for &(rr, rc) in rooms.iter() {
             if rooms.contains(&(rr, rc + 1)) {
                 doors.push(cell(PITCH * rr + 1 + ROOM / 2, PITCH * (rc + 1)));
             }
@@ -261,7 +323,7 @@ mod tests {
             (Level::L1, 8, 1, 13),
             (Level::L2, 12, 2, 13),
             (Level::L3, 16, 4, 13),
-            (Level::Rooms9, 36, 12, 19),
+            (Level::ROOMS9, 36, 12, 19),
         ] {
             let l = Layout::new(level);
             assert_eq!((l.height, l.width), (size, size), "{level}");
@@ -271,6 +333,25 @@ mod tests {
             let free = l.wall.iter().filter(|w| !**w).count();
             assert_eq!(free, 25 * sites / 4 + doors, "{level}");
         }
+    }
+
+    #[test]
+    fn every_level_of_the_table_is_well_formed() {
+        for level in Level::ALL {
+            let spec = level.spec();
+            assert_eq!(level.to_string().parse::<Level>(), Ok(level));
+            assert_eq!(spec.rooms[0], (0, 0), "{level}: the spawn room comes first");
+            assert!(
+                spec.rooms
+                    .iter()
+                    .all(|&(r, c)| r < spec.grid.0 && c < spec.grid.1),
+                "{level}: a room outside its grid"
+            );
+        }
+        assert_eq!(
+            "4".parse::<Level>(),
+            Err("unknown level `4` (expected 0, 1, 2, 3 or rooms9)".to_owned())
+        );
     }
 
     #[test]

@@ -2,15 +2,41 @@
 //!
 //! A channel variant zeroes the planes it hides, so every variant has the same shape.
 
-use super::config::{Channels, View, WorldConfig};
+use super::config::{View, WorldConfig};
 use super::env::Env;
 use super::layout::Layout;
 
+/// One plane of an observation.
+pub struct Plane {
+    /// Its letter in a variant's name (`LAT` shows the L, A and T planes).
+    pub letter: &'static str,
+    pub name: &'static str,
+}
+
+/// The observation planes, in their order: the one table that the writer, the channel
+/// variants (`Channels::shows`), the text view and the recordings read.
+pub const PLANE_TABLE: [Plane; PLANES] = [
+    Plane {
+        letter: "L",
+        name: "walls",
+    },
+    Plane {
+        letter: "A",
+        name: "learner",
+    },
+    Plane {
+        letter: "T",
+        name: "teacher",
+    },
+    Plane {
+        letter: "G",
+        name: "goal",
+    },
+];
 pub const PLANES: usize = 4;
-const WALL: usize = 0;
-const LEARNER: usize = 1;
-const TEACHER: usize = 2;
-const GOAL: usize = 3;
+pub const LEARNER: usize = 1;
+pub const TEACHER: usize = 2;
+pub const GOAL: usize = 3;
 
 /// Shape `[planes, height, width]` of one observation.
 pub fn shape(config: &WorldConfig, layout: &Layout) -> [usize; 3] {
@@ -35,7 +61,8 @@ pub struct Shown {
 pub struct ObservationWriter {
     view: View,
     radius: usize,
-    channels: Channels,
+    /// `Channels::shows` of each plane, looked up once: read at every step.
+    shown_planes: [bool; PLANES],
     plane_len: usize,
 }
 
@@ -45,7 +72,7 @@ impl ObservationWriter {
         Self {
             view: config.view,
             radius: config.local_radius,
-            channels: config.channels,
+            shown_planes: std::array::from_fn(|plane| config.channels.shows(plane)),
             plane_len: h * w,
         }
     }
@@ -60,12 +87,12 @@ impl ObservationWriter {
 
     /// The cell each plane should show now (`None`: hidden by the variant or by masking).
     fn targets(&self, layout: &Layout, env: &Env) -> [Option<usize>; PLANES] {
-        let teacher_visible = self.channels.shows_teacher() && !env.teacher_masked;
+        let shown = &self.shown_planes;
         [
             None, // walls are written once, see `write_full`
             Some(env.learner),
-            teacher_visible.then_some(env.teacher),
-            self.channels.shows_goal().then(|| env.goal(layout)),
+            (shown[TEACHER] && !env.teacher_masked).then_some(env.teacher),
+            shown[GOAL].then(|| env.goal(layout)),
         ]
     }
 
@@ -135,17 +162,11 @@ impl ObservationWriter {
 
     /// An observation as text, one block per plane (for `obslearn world show`).
     pub fn to_text(&self, obs: &[f32], side_w: usize) -> String {
-        let names = ["L (walls)", "A (learner)", "T (teacher)", "G (goal)"];
         let mut out = String::new();
-        for (plane, name) in names.iter().enumerate() {
-            let hidden = match plane {
-                TEACHER => !self.channels.shows_teacher(),
-                GOAL => !self.channels.shows_goal(),
-                WALL | LEARNER => false,
-                _ => unreachable!(),
-            };
+        for (plane, Plane { letter, name }) in PLANE_TABLE.iter().enumerate() {
+            let hidden = !self.shown_planes[plane];
             out.push_str(&format!(
-                "plane {name}{}\n",
+                "plane {letter} ({name}){}\n",
                 if hidden { " — hidden by the variant" } else { "" }
             ));
             for row in obs[plane * self.plane_len..(plane + 1) * self.plane_len].chunks(side_w) {

@@ -85,7 +85,7 @@ pub fn table(input: &Input) -> Result<Table> {
         };
         push_grouped(&mut bar_groups, &key.0, bar);
     }
-    let chance = crate::world::reference::random_policy_success(Level::Rooms9, CHANCE_EPISODES);
+    let chance = crate::world::reference::random_policy_success(Level::ROOMS9, CHANCE_EPISODES);
     let seeds_per_bar = groups.values().map(BTreeMap::len).max().unwrap_or(0);
     let episodes = data
         .sweep
