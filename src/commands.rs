@@ -754,14 +754,17 @@ pub fn report(
     let mut missing = 0;
     for f in &figures {
         match crate::report::draw_figure(f, if all { None } else { sweep }, source, output_dir, profile) {
-            Ok(files) => println!(
-                "figure {f}: {}",
-                files
-                    .iter()
-                    .map(|p| p.display().to_string())
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            ),
+            Ok((files, notes)) => {
+                print_notes(&notes);
+                println!(
+                    "figure {f}: {}",
+                    files
+                        .iter()
+                        .map(|p| p.display().to_string())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )
+            }
             Err(e) if all => {
                 missing += 1;
                 println!("figure {f}: not drawn: {e:#}");
@@ -771,6 +774,27 @@ pub fn report(
     }
     if missing > 0 {
         anyhow::bail!("{missing} of {} figures could not be drawn", figures.len());
+    }
+    Ok(())
+}
+
+/// `obslearn sweep --launcher slurm`: submits the jobs not done as an array job (or, with
+/// `dry_run`, prints its script).
+pub fn submit_to_slurm(
+    sweep: &crate::sweep::Sweep,
+    runs_dir: &Path,
+    options: &crate::sweep::slurm::SlurmOptions,
+    dry_run: bool,
+) -> Result<()> {
+    use crate::sweep::slurm::{Submission, submit};
+    match submit(sweep, runs_dir, options, dry_run)? {
+        Submission::NothingToSubmit => println!("every job of {} is done; nothing to submit", sweep.name),
+        Submission::Script(script) => print!("{script}"),
+        Submission::Submitted { id, script } => println!(
+            "submitted Slurm array job {id} ({}); `{}` follows it",
+            script.display(),
+            sweep.command_line("status", runs_dir)
+        ),
     }
     Ok(())
 }
@@ -788,7 +812,8 @@ pub fn verify(
         sweeps_dir.display(),
         profile.unwrap_or("each sweep's default")
     );
-    let checks = crate::report::verify::verify(sweeps_dir, source, profile, allow_incomplete);
+    let (checks, notes) = crate::report::verify::verify(sweeps_dir, source, profile, allow_incomplete);
+    print_notes(&notes);
     if !print_checks(&checks) {
         anyhow::bail!("not every finding holds (or none could be checked); see the FAIL and NOT RUN lines");
     }
@@ -804,10 +829,18 @@ pub fn compare(runs_dir: &Path, results_dir: &Path, sweeps_dir: &Path, profile: 
         sweeps_dir,
         profile,
     );
+    print_notes(&report.notes);
     if !print_comparison(&report) {
         anyhow::bail!("your runs do not match the shipped results (or nothing could be compared)");
     }
     Ok(())
+}
+
+/// Notes on the data a figure, check or comparison was drawn from, on stderr.
+fn print_notes(notes: &[String]) {
+    for note in notes {
+        eprintln!("note: {note}");
+    }
 }
 
 /// Prints the checks; true when at least one ran and none failed.

@@ -615,7 +615,7 @@ fn main() -> ExitCode {
                     cpus_per_task,
                     max_parallel,
                 };
-                obslearn::sweep::slurm::submit(&sweep, runs_dir, &options, dry_run).map(|_| ())
+                obslearn::commands::submit_to_slurm(&sweep, runs_dir, &options, dry_run)
             } else if dry_run {
                 obslearn::commands::print_job_table(&sweep, runs_dir);
                 Ok(())

@@ -32,6 +32,8 @@ pub struct Shipped {
     /// Jobs of the sweep that were done when the results were published.
     pub jobs_done: usize,
     pub manifest: Value,
+    /// What a reader of these results should know (e.g. an older numerics version).
+    pub notes: Vec<String>,
 }
 
 /// The shipped manifest of `sweep` (under its profile).
@@ -66,12 +68,13 @@ pub fn read(results_dir: &Path, sweep: &Sweep) -> Result<Shipped> {
             manifest_path(results_dir, sweep).display()
         ),
     };
+    let mut notes = Vec::new();
     if numerics != crate::learner::NUMERICS_VERSION {
-        eprintln!(
-            "note: the shipped results of {} were made with numerics version {numerics}, this build has {}: a rerun matches them statistically, not to the digit",
+        notes.push(format!(
+            "the shipped results of {} were made with numerics version {numerics}, this build has {}: a rerun matches them statistically, not to the digit",
             sweep.name,
             crate::learner::NUMERICS_VERSION
-        );
+        ));
     }
     let ours: BTreeSet<String> = sweep.jobs.iter().map(|j| job_id(&j.config, numerics)).collect();
     for (table, path) in [(&curves, &paths.curves), (&evaluations, &paths.evaluations)] {
@@ -96,6 +99,7 @@ pub fn read(results_dir: &Path, sweep: &Sweep) -> Result<Shipped> {
         evaluations,
         jobs_done,
         manifest,
+        notes,
     })
 }
 

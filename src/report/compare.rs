@@ -32,10 +32,12 @@ impl Comparison {
     }
 }
 
-/// What `compare` found: the comparisons, and the figures that could not be compared (why).
+/// What `compare` found: the comparisons, the figures that could not be compared (why), and
+/// the notes on the data compared.
 pub struct Report {
     pub comparisons: Vec<Comparison>,
     pub skipped: Vec<(String, String)>,
+    pub notes: Vec<String>,
 }
 
 /// Every figure's curves from `shipped` against `yours`, the sweep files from `sweeps_dir`.
@@ -43,6 +45,7 @@ pub fn compare(shipped: &Source, yours: &Source, sweeps_dir: &Path, profile: Opt
     let mut report = Report {
         comparisons: Vec::new(),
         skipped: Vec::new(),
+        notes: Vec::new(),
     };
     for figure in figure_ids() {
         let Some(file) = default_sweep(figure).and_then(|s| Path::new(s).file_name()) else {
@@ -51,7 +54,12 @@ pub fn compare(shipped: &Source, yours: &Source, sweeps_dir: &Path, profile: Opt
         let sweep_file = sweeps_dir.join(file);
         let sweep = Some(sweep_file.as_path());
         let theirs = match figure_table(figure, sweep, shipped, profile, None) {
-            Ok(table) => table,
+            Ok((table, notes)) => {
+                report
+                    .notes
+                    .extend(notes.into_iter().map(|n| format!("shipped: {n}")));
+                table
+            }
             Err(e) => {
                 report
                     .skipped
@@ -60,7 +68,12 @@ pub fn compare(shipped: &Source, yours: &Source, sweeps_dir: &Path, profile: Opt
             }
         };
         let ours = match figure_table(figure, sweep, yours, profile, None) {
-            Ok(table) => Some(table),
+            Ok((table, notes)) => {
+                report
+                    .notes
+                    .extend(notes.into_iter().map(|n| format!("yours: {n}")));
+                Some(table)
+            }
             Err(e) => {
                 report.skipped.push((figure.to_owned(), format!("yours: {e:#}")));
                 None

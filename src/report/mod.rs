@@ -444,6 +444,9 @@ pub struct Loaded {
     pub jobs_done: usize,
     /// The sweep's resolved jobs (their stages and evaluation settings).
     pub sweep: Sweep,
+    /// What a reader of the figure should know about its data (jobs not done, another
+    /// numerics version), for the command to print.
+    pub notes: Vec<String>,
 }
 
 /// The tables of `sweep_file` under `profile`, from `source`.
@@ -454,7 +457,7 @@ pub fn load(sweep_file: &Path, source: &Source, profile: Option<&str>) -> Result
         .as_deref()
         .map(|p| format!(" --profile {p}"))
         .unwrap_or_default();
-    let loaded = match source {
+    let mut loaded = match source {
         Source::Runs(runs_dir) => {
             let collected = gather(&sweep, runs_dir)?;
             Loaded {
@@ -463,6 +466,7 @@ pub fn load(sweep_file: &Path, source: &Source, profile: Option<&str>) -> Result
                 jobs: sweep.jobs.len(),
                 jobs_done: sweep.jobs.len() - collected.incomplete.len(),
                 sweep,
+                notes: Vec::new(),
             }
         }
         Source::Shipped(dir) => {
@@ -473,6 +477,7 @@ pub fn load(sweep_file: &Path, source: &Source, profile: Option<&str>) -> Result
                 jobs: sweep.jobs.len(),
                 jobs_done: shipped.jobs_done,
                 sweep,
+                notes: shipped.notes,
             }
         }
     };
@@ -486,12 +491,12 @@ pub fn load(sweep_file: &Path, source: &Source, profile: Option<&str>) -> Result
         );
     }
     if loaded.jobs_done < loaded.jobs {
-        eprintln!(
-            "note: {} of {} jobs of {} are not done; drawing what there is",
+        loaded.notes.push(format!(
+            "{} of {} jobs of {} are not done; using what there is",
             loaded.jobs - loaded.jobs_done,
             loaded.jobs,
             loaded.sweep.name
-        );
+        ));
     }
     Ok(loaded)
 }
@@ -627,38 +632,40 @@ fn push_grouped(groups: &mut Vec<BarGroup>, group: &str, bar: Bar) {
     }
 }
 
-/// Draws one figure into `reports_dir`; returns the files written.
+/// Draws one figure into `reports_dir`; returns the files written and the notes on its data.
 pub fn draw_figure(
     figure: &str,
     sweep_file: Option<&Path>,
     source: &Source,
     reports_dir: &Path,
     profile: Option<&str>,
-) -> Result<Vec<PathBuf>> {
+) -> Result<(Vec<PathBuf>, Vec<String>)> {
     std::fs::create_dir_all(reports_dir).with_context(|| format!("creating {}", reports_dir.display()))?;
     let stem = reports_dir.join(format!("figure-{figure}"));
-    let csv = if figure == "1" {
-        figure_1(&stem)?
+    let (csv, notes) = if figure == "1" {
+        (figure_1(&stem)?, Vec::new())
     } else {
-        csv_text(figure_table(figure, sweep_file, source, profile, Some(&stem))?.to_frame()?)?
+        let (table, notes) = figure_table(figure, sweep_file, source, profile, Some(&stem))?;
+        (csv_text(table.to_frame()?)?, notes)
     };
     std::fs::write(stem.with_extension("csv"), csv)?;
-    Ok(["png", "svg", "csv"]
+    let files = ["png", "svg", "csv"]
         .iter()
         .map(|e| stem.with_extension(e))
-        .collect())
+        .collect();
+    Ok((files, notes))
 }
 
 /// The curves of a data figure (2, 3, 4, transfer, masking, opposite, behaviour) from the
 /// collected tables of `sweep_file` (the figure's own sweep if `None`); drawn to `stem`.png
-/// and .svg when a stem is given.
+/// and .svg when a stem is given. Also the notes on the data it was drawn from.
 pub fn figure_table(
     figure: &str,
     sweep_file: Option<&Path>,
     source: &Source,
     profile: Option<&str>,
     stem: Option<&Path>,
-) -> Result<Table> {
+) -> Result<(Table, Vec<String>)> {
     let Some(entry) = FIGURES.iter().find(|f| f.id == figure) else {
         bail!(
             "no figure `{figure}`; the figures are {}",
@@ -668,10 +675,13 @@ pub fn figure_table(
     let (Some(table), Some(own)) = (entry.table, entry.sweep) else {
         bail!("figure {figure} is drawn from the layouts, not from results");
     };
-    table(&figures::Input {
+    let input = figures::Input {
         sweep_file: sweep_file.unwrap_or(Path::new(own)),
         source,
         profile,
         stem,
-    })
+        notes: Default::default(),
+    };
+    let table = table(&input)?;
+    Ok((table, input.notes.into_inner()))
 }

@@ -192,14 +192,16 @@ fn jobs_not_done(file: &Path, source: &Source, profile: Option<&str>) -> Result<
 
 /// Every check, from the sweeps in `sweeps_dir` and their results in `source`. A sweep with
 /// jobs not done yet is not checked (a finding is judged on every seed and variant), unless
-/// `allow_incomplete`: then on the jobs done, each claim saying on how many.
+/// `allow_incomplete`: then on the jobs done, each claim saying on how many. Also the notes on
+/// the data checked (`Loaded::notes`), each once.
 pub fn verify(
     sweeps_dir: &Path,
     source: &Source,
     profile: Option<&str>,
     allow_incomplete: bool,
-) -> Vec<Check> {
+) -> (Vec<Check>, Vec<String>) {
     let mut checks = Vec::new();
+    let mut notes: Vec<String> = Vec::new();
     for (figure, file, checks_of) in super::FIGURES.iter().filter_map(|f| {
         let file = std::path::Path::new(f.sweep?).file_name()?;
         Some((f.id, file, f.checks?))
@@ -235,16 +237,24 @@ pub fn verify(
             }
         }
         match figure_table(figure, Some(&sweep), source, profile, None) {
-            Ok(table) => checks.extend(checks_of(&table).into_iter().map(|mut check| {
-                if let Some(note) = &partial {
-                    check.claim.push_str(note);
-                }
-                check
-            })),
+            Ok((table, new_notes)) => {
+                notes.extend(
+                    new_notes
+                        .into_iter()
+                        .filter(|n| !notes.contains(n))
+                        .collect::<Vec<_>>(),
+                );
+                checks.extend(checks_of(&table).into_iter().map(|mut check| {
+                    if let Some(note) = &partial {
+                        check.claim.push_str(note);
+                    }
+                    check
+                }))
+            }
             Err(e) => checks.push(not_run(format!("{e:#}"))),
         }
     }
-    checks
+    (checks, notes)
 }
 
 #[cfg(test)]

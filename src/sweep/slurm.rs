@@ -122,20 +122,23 @@ fn sbatch_quote(value: &str) -> String {
     }
 }
 
+/// What `submit` did.
+pub enum Submission {
+    /// Every job is done.
+    NothingToSubmit,
+    /// `dry_run`: the script that would be submitted.
+    Script(String),
+    /// Submitted as Slurm array job `id`, from the script at `script`.
+    Submitted { id: String, script: std::path::PathBuf },
+}
+
 /// Writes the script under `runs/<sweep>/slurm/`, submits it with sbatch, records the job id.
-pub fn submit(
-    sweep: &Sweep,
-    runs_dir: &Path,
-    options: &SlurmOptions,
-    dry_run: bool,
-) -> Result<Option<String>> {
+pub fn submit(sweep: &Sweep, runs_dir: &Path, options: &SlurmOptions, dry_run: bool) -> Result<Submission> {
     let Some(script) = sbatch_script(sweep, runs_dir, options)? else {
-        println!("every job of {} is done; nothing to submit", sweep.name);
-        return Ok(None);
+        return Ok(Submission::NothingToSubmit);
     };
     if dry_run {
-        print!("{script}");
-        return Ok(None);
+        return Ok(Submission::Script(script));
     }
     let dir = runs_dir.join(&sweep.name).join("slurm");
     fs::create_dir_all(&dir)?;
@@ -166,12 +169,7 @@ pub fn submit(
     let mut previous = fs::read_to_string(&record).unwrap_or_default();
     previous.push_str(&format!("{id} {}\n", path.display()));
     fs::write(&record, previous)?;
-    println!(
-        "submitted Slurm array job {id} ({}); `{}` follows it",
-        path.display(),
-        sweep.command_line("status", runs_dir)
-    );
-    Ok(Some(id))
+    Ok(Submission::Submitted { id, script: path })
 }
 
 /// Slurm job ids submitted for this sweep, oldest first.

@@ -25,11 +25,15 @@ pub struct Input<'a> {
     pub source: &'a Source,
     pub profile: Option<&'a str>,
     pub stem: Option<&'a Path>,
+    /// The notes of the data loaded (`Loaded::notes`), gathered for whoever draws the figure.
+    pub notes: std::cell::RefCell<Vec<String>>,
 }
 
 impl Input<'_> {
     fn load(&self) -> Result<Loaded> {
-        load(self.sweep_file, self.source, self.profile)
+        let mut loaded = load(self.sweep_file, self.source, self.profile)?;
+        self.notes.borrow_mut().append(&mut loaded.notes);
+        Ok(loaded)
     }
 }
 
