@@ -161,7 +161,7 @@ pub struct NetworkConfig {
     /// the global view); `off` always runs the dense reference trunk: to measure the framework
     /// alone, or to rule the fast path out. They agree within float rounding, not bit for bit.
     /// Left out of a config (and so of its job id) when `auto`.
-    #[serde(skip_serializing_if = "FastPath::is_auto")]
+    #[serde(skip_serializing_if = "left_out_at_default")]
     pub fast_path: FastPath,
 }
 
@@ -174,10 +174,24 @@ pub enum FastPath {
     Off,
 }
 
-impl FastPath {
-    fn is_auto(&self) -> bool {
-        *self == FastPath::Auto
-    }
+thread_local! {
+    static EVERY_KEY: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// For `#[serde(skip_serializing_if = "left_out_at_default")]`: a key added after job ids were
+/// first published is left out of a config's serialisation at its default, so that no earlier
+/// job's id changes. Inside `with_every_key` it is written like any other.
+pub fn left_out_at_default<T: Default + PartialEq>(value: &T) -> bool {
+    !EVERY_KEY.get() && *value == T::default()
+}
+
+/// `serialise()` with every key written, those `left_out_at_default` too: the keys the axes
+/// and `--set` may set.
+pub fn with_every_key<T>(serialise: impl FnOnce() -> T) -> T {
+    EVERY_KEY.set(true);
+    let out = serialise();
+    EVERY_KEY.set(false);
+    out
 }
 
 impl Default for NetworkConfig {

@@ -147,6 +147,15 @@ fn column_strings(df: &DataFrame, name: &str) -> Result<Vec<String>> {
         .collect())
 }
 
+/// The columns `names` of `df` as text, in that order.
+fn string_columns<const N: usize>(df: &DataFrame, names: [&str; N]) -> Result<[Vec<String>; N]> {
+    let mut columns = Vec::with_capacity(N);
+    for name in names {
+        columns.push(column_strings(df, name)?);
+    }
+    Ok(columns.try_into().expect("N columns"))
+}
+
 /// One curve's `(x, y, weight)` samples per seed.
 type PerSeed = BTreeMap<String, Vec<(f64, f64, f64)>>;
 

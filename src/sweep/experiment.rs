@@ -189,10 +189,8 @@ impl Experiment {
     /// The experiment as JSON with every key present, also those its serialisation (and so its
     /// job id) leaves out at their defaults: what the axes and `--set` may set.
     pub fn settable_json(&self) -> serde_json::Value {
-        let mut json = serde_json::to_value(self).expect("a serialisable experiment");
-        json["learner"]["network"]["fast_path"] =
-            serde_json::to_value(self.learner.network.fast_path).expect("a named value");
-        json
+        crate::learner::config::with_every_key(|| serde_json::to_value(self))
+            .expect("a serialisable experiment")
     }
 
     /// Refuses a run whose memory, estimated from its sizes, exceeds `MAX_JOB_BYTES`: keys each

@@ -8,7 +8,7 @@ use polars::prelude::DataFrame;
 
 use super::Input;
 use crate::report::plot::{Bar, BarGroup, BarPanel, Content, PANEL_SIZE, save};
-use crate::report::{FinalValue, Table, column_strings, in_paper_order, push_grouped, tint, variant_style};
+use crate::report::{FinalValue, Table, in_paper_order, push_grouped, string_columns, tint, variant_style};
 use crate::results::column_f64;
 
 pub fn table(input: &Input) -> Result<Table> {
@@ -30,12 +30,8 @@ pub fn table(input: &Input) -> Result<Table> {
 /// The behaviour figure: per variant and teacher shown / masked, the fractions of
 /// `BEHAVIOUR_FRACTIONS` at the last evaluation of the last stage of each job.
 fn behaviour_panels(v: &DataFrame, table: &mut Table) -> Result<Vec<BarPanel>> {
-    let (stages, channels, shown, seeds) = (
-        column_f64(v, "stage")?,
-        column_strings(v, "channels")?,
-        column_strings(v, "teacher_shown")?,
-        column_strings(v, "seed")?,
-    );
+    let stages = column_f64(v, "stage")?;
+    let [channels, shown, seeds] = string_columns(v, ["channels", "teacher_shown", "seed"])?;
     let steps = column_f64(v, "global_step")?;
     let last_stage = stages.iter().copied().fold(0.0, f64::max);
     let mut panels = Vec::new();

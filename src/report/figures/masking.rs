@@ -9,7 +9,7 @@ use super::Input;
 use crate::report::plot::{Content, PANEL_SIZE, save};
 use crate::report::verify::{CLOSE_SUCCESS, Check, MUCH_LOWER, compare, show};
 use crate::report::{
-    FinalValue, GREEN, MASKING_BEFORE, MASKING_STAGE, RED, Samples, Table, column_strings, panel,
+    FinalValue, GREEN, MASKING_BEFORE, MASKING_STAGE, RED, Samples, Table, panel, string_columns,
 };
 use crate::results::column_f64;
 
@@ -17,11 +17,7 @@ pub fn table(input: &Input) -> Result<Table> {
     let mut table = Table::default();
     let data = input.load()?;
     let v = &data.evaluations;
-    let (stages, shown, seeds) = (
-        column_strings(v, "stage")?,
-        column_strings(v, "teacher_shown")?,
-        column_strings(v, "seed")?,
-    );
+    let [stages, shown, seeds] = string_columns(v, ["stage", "teacher_shown", "seed"])?;
     let (xs, success) = (column_f64(v, "global_step")?, column_f64(v, "success_rate")?);
     let last = stages
         .iter()

@@ -9,8 +9,8 @@ use super::Input;
 use crate::report::plot::{Bar, BarGroup, BarPanel, Content, PANEL_SIZE, save};
 use crate::report::verify::{Check, HIGH_SUCCESS, MUCH_LOWER, STAYS_IN_SPAWN_ROOM, compare, judge, show};
 use crate::report::{
-    CHANCE_EPISODES, FinalValue, GREEN, RED, TRANSFER_BEHAVIOUR, Table, column_strings, in_paper_order,
-    push_grouped,
+    CHANCE_EPISODES, FinalValue, GREEN, RED, TRANSFER_BEHAVIOUR, Table, in_paper_order, push_grouped,
+    string_columns,
 };
 use crate::results::column_f64;
 use crate::world::Level;
@@ -19,12 +19,7 @@ pub fn table(input: &Input) -> Result<Table> {
     let mut table = Table::default();
     let data = input.load()?;
     let v = &data.evaluations;
-    let (levels, channels, shown, seeds) = (
-        column_strings(v, "level")?,
-        column_strings(v, "channels")?,
-        column_strings(v, "teacher_shown")?,
-        column_strings(v, "seed")?,
-    );
+    let [levels, channels, shown, seeds] = string_columns(v, ["level", "channels", "teacher_shown", "seed"])?;
     let success = column_f64(v, "success_rate")?;
     let left_spawn_room = column_f64(v, "left_spawn_room")?;
     let in_window = column_f64(v, "teacher_in_window")?;
