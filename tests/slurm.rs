@@ -181,7 +181,8 @@ fn a_requeued_task_resumes_mid_stage() {
     };
     let only_first = |f: DataFrame| {
         let first = sweep.jobs[0].id.clone();
-        f.lazy().filter(col("job_id").eq(lit(first))).collect().unwrap()
+        let mask = f.column("job_id").unwrap().str().unwrap().equal(first.as_str());
+        f.filter(&mask).unwrap()
     };
     let a = only_first(collect(&sweep, &local).unwrap().episodes);
     let b = only_first(collect(&sweep, &cluster).unwrap().episodes);

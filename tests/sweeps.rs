@@ -589,13 +589,14 @@ fn a_job_finished_in_another_sweep_is_copied_not_rerun() {
 
     let first = collect(&load_sweep(&first, None).unwrap(), &runs).unwrap();
     let second = collect(&load_sweep(&second, None).unwrap(), &runs).unwrap();
-    let copied = second
+    let lat = second
         .episodes
-        .clone()
-        .lazy()
-        .filter(col("channels").eq(lit("LAT")))
-        .collect()
-        .unwrap();
+        .column("channels")
+        .unwrap()
+        .str()
+        .unwrap()
+        .equal("LAT");
+    let copied = second.episodes.filter(&lat).unwrap();
     assert_eq!(copied.column("memory").unwrap().str().unwrap().get(0), Some("0"));
     let data = [
         "global_step",
