@@ -1,5 +1,6 @@
 //! `obslearn bench`: throughput figures, medians of repeated runs.
 
+use std::path::Path;
 use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
@@ -40,8 +41,31 @@ pub fn world_steps_per_second(config: &WorldConfig, batch: usize, steps: usize, 
 }
 
 /// Distinct wall planes (so at most the distinct learner cells) among the observations of each
-/// of `unrolls` unrolls of `envs` environments x `t_max` steps, random actions: how much a
-/// trunk computed once per learner cell could reuse in the local view (#23's hint).
+/// of `unrolls` unrolls of `t_max` steps of a batch of environments, `step` moving the batch
+/// on: how much a trunk computed once per learner cell could reuse in the local view (#23's
+/// hint).
+fn distinct_windows(
+    unrolls: usize,
+    t_max: usize,
+    mut env: impl FnMut() -> Vec<f32>,
+    image_len: usize,
+) -> Vec<usize> {
+    let plane_len = image_len / crate::world::observation::PLANES;
+    (0..unrolls)
+        .map(|_| {
+            let mut seen = std::collections::HashSet::new();
+            for _ in 0..t_max {
+                for image in env().chunks(image_len) {
+                    let walls: Vec<u8> = image[..plane_len].iter().map(|&x| x as u8).collect();
+                    seen.insert(walls);
+                }
+            }
+            seen.len()
+        })
+        .collect()
+}
+
+/// `distinct_windows` of `envs` environments under random actions.
 pub fn distinct_windows_per_unroll(
     config: &WorldConfig,
     envs: usize,
@@ -52,23 +76,66 @@ pub fn distinct_windows_per_unroll(
     let mut rng = Rng::new(4);
     let mut actions = vec![0usize; envs];
     let image_len: usize = env.obs_shape().iter().product();
-    let plane_len = image_len / crate::world::observation::PLANES;
-    (0..unrolls)
-        .map(|_| {
-            let mut seen = std::collections::HashSet::new();
-            for _ in 0..t_max {
-                for image in env.observations().chunks(image_len) {
-                    let walls: Vec<u8> = image[..plane_len].iter().map(|&x| x as u8).collect();
-                    seen.insert(walls);
-                }
-                for a in actions.iter_mut() {
-                    *a = (rng.next_u64() & 3) as usize;
-                }
-                env.step(&actions);
-            }
-            seen.len()
-        })
-        .collect()
+    let step = || {
+        let observations = env.observations().to_vec();
+        for a in actions.iter_mut() {
+            *a = (rng.next_u64() & 3) as usize;
+        }
+        env.step(&actions);
+        observations
+    };
+    distinct_windows(unrolls, t_max, step, image_len)
+}
+
+/// `distinct_windows` of `envs` environments acting with the policy of the checkpoint in
+/// `dir` (a trained learner moves on where a random one stays near its spawn), on `world`.
+pub fn distinct_windows_under_policy(
+    dir: &Path,
+    world: &WorldConfig,
+    (envs, t_max, unrolls): (usize, usize, usize),
+) -> anyhow::Result<Vec<usize>> {
+    let (config, obs_shape) = crate::learner::checkpoint::saved_learner(dir)?;
+    let device = burn::prelude::Device::flex();
+    let agent = crate::learner::checkpoint::load(dir, config, obs_shape, device.clone())?;
+    let model = agent.acting_model();
+    let mut actor = crate::learner::evaluate::evaluation_actor(&model, &device, world, envs, false, 5);
+    if actor.env.obs_shape() != obs_shape {
+        anyhow::bail!(
+            "{} holds a network for observations {obs_shape:?}; {} gives {:?}",
+            dir.display(),
+            world.level,
+            actor.env.obs_shape()
+        );
+    }
+    let image_len: usize = obs_shape.iter().product();
+    let step = || {
+        let observations = actor.env.observations().to_vec();
+        actor.act(&model);
+        observations
+    };
+    Ok(distinct_windows(unrolls, t_max, step, image_len))
+}
+
+/// `bench world --policy DIR`: distinct windows per unroll under a trained policy, beside
+/// random actions, at the default batch and at t_max and 4 x t_max.
+pub fn bench_windows(dir: &Path, world: &WorldConfig) -> anyhow::Result<()> {
+    let defaults = crate::learner::LearnerConfig::default();
+    let envs = defaults.num_envs;
+    for steps in [defaults.t_max, 4 * defaults.t_max] {
+        let trained = distinct_windows_under_policy(dir, world, (envs, steps, 200))?;
+        let random = distinct_windows_per_unroll(world, envs, steps, 200);
+        let m = |xs: Vec<usize>| median(xs.into_iter().map(|n| n as f64).collect());
+        println!(
+            "local view, level {}, {}: distinct learner windows per unroll of {envs} envs x {steps} steps (200 unrolls, medians): {:.0} of {} under the policy of {}, {:.0} under random actions",
+            world.level,
+            world.channels,
+            m(trained),
+            envs * steps,
+            dir.display(),
+            m(random),
+        );
+    }
+    Ok(())
 }
 
 pub fn bench_world(batch: usize, runs: usize) {

@@ -112,18 +112,8 @@ enum Command {
         /// Where the jobs run: this machine, or a Slurm job array (one task per job not done).
         #[arg(long, value_enum, default_value_t = Launcher::Local)]
         launcher: Launcher,
-        /// Slurm partition.
-        #[arg(long)]
-        partition: Option<String>,
-        /// Slurm wall-time limit per task, e.g. 04:00:00.
-        #[arg(long)]
-        time: Option<String>,
-        /// CPUs per Slurm task (match the experiment's `threads`).
-        #[arg(long, default_value_t = 1)]
-        cpus_per_task: usize,
-        /// At most this many array tasks at once (Slurm's %N).
-        #[arg(long)]
-        max_parallel: Option<usize>,
+        #[command(flatten)]
+        slurm: obslearn::sweep::slurm::SlurmOptions,
     },
     /// Show the state of every job of a sweep.
     Status {
@@ -480,6 +470,17 @@ enum BenchCommand {
         batch: usize,
         #[arg(long, default_value_t = 7, value_parser = at_least_one)]
         runs: usize,
+        /// Instead: count the distinct learner windows per unroll under the policy of this
+        /// checkpoint (a stage's `checkpoint/` or `train --save`'s folder), on the local view of
+        /// `--level` with `--channels`, beside random actions.
+        #[arg(long)]
+        policy: Option<PathBuf>,
+        /// With --policy.
+        #[arg(long, default_value = "3")]
+        level: Level,
+        /// With --policy.
+        #[arg(long, default_value = "LAT")]
+        channels: Channels,
     },
 }
 
@@ -600,22 +601,13 @@ fn main() -> ExitCode {
             print_config,
             viewer: _,
             launcher,
-            partition,
-            time,
-            cpus_per_task,
-            max_parallel,
+            slurm,
         } => selection.load().and_then(|sweep| {
             let runs_dir = &selection.runs_dir;
             if print_config {
                 obslearn::commands::print_configs(&sweep, None)
             } else if let Launcher::Slurm = launcher {
-                let options = obslearn::sweep::slurm::SlurmOptions {
-                    partition,
-                    time,
-                    cpus_per_task,
-                    max_parallel,
-                };
-                obslearn::commands::submit_to_slurm(&sweep, runs_dir, &options, dry_run)
+                obslearn::commands::submit_to_slurm(&sweep, runs_dir, &slurm, dry_run)
             } else if dry_run {
                 obslearn::commands::print_job_table(&sweep, runs_dir);
                 Ok(())
@@ -723,11 +715,21 @@ fn main() -> ExitCode {
             command: BenchCommand::Conv { runs },
         } => obslearn::bench::bench_conv(runs),
         Command::Bench {
-            command: BenchCommand::World { batch, runs },
-        } => {
-            obslearn::bench::bench_world(batch, runs);
-            Ok(())
-        }
+            command:
+                BenchCommand::World {
+                    batch,
+                    runs,
+                    policy,
+                    level,
+                    channels,
+                },
+        } => match policy {
+            Some(dir) => obslearn::bench::bench_windows(&dir, &WorldConfig::new(level, View::Local, channels)),
+            None => {
+                obslearn::bench::bench_world(batch, runs);
+                Ok(())
+            }
+        },
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -96,6 +96,21 @@ pub fn save(agent: &Agent, dir: &Path) -> Result<()> {
 
 /// Loads a checkpoint into a learner of `config` and `obs_shape`; a checkpoint of another
 /// network shape is refused with an error that says which.
+/// The learner config a checkpoint's network was built with (the defaults, with its memory
+/// and network), and its observation shape: enough to load it without knowing its run.
+pub fn saved_learner(dir: &Path) -> Result<(LearnerConfig, [usize; 3])> {
+    let meta_path = dir.join(META);
+    let text = fs::read_to_string(&meta_path).with_context(|| format!("reading {}", meta_path.display()))?;
+    let meta: Meta = serde_json::from_str(&text)
+        .with_context(|| format!("{} is not a checkpoint manifest", meta_path.display()))?;
+    let config = LearnerConfig {
+        memory: meta.memory,
+        network: meta.network,
+        ..LearnerConfig::default()
+    };
+    Ok((config, meta.obs_shape))
+}
+
 pub fn load(dir: &Path, config: LearnerConfig, obs_shape: [usize; 3], device: Device) -> Result<Agent> {
     let meta_path = dir.join(META);
     let text = fs::read_to_string(&meta_path).with_context(|| format!("reading {}", meta_path.display()))?;

@@ -10,13 +10,19 @@ use super::job::{JobState, job_dir, job_state};
 use super::launcher::run_job_args;
 use super::spec::Sweep;
 
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug, Default, clap::Args)]
 pub struct SlurmOptions {
+    /// Slurm partition.
+    #[arg(long)]
     pub partition: Option<String>,
-    /// Wall-time limit per task, in Slurm's format (e.g. 02:00:00).
+    /// Slurm wall-time limit per task, e.g. 04:00:00.
+    #[arg(long)]
     pub time: Option<String>,
+    /// CPUs per Slurm task (match the experiment's `threads`).
+    #[arg(long, default_value_t = 1)]
     pub cpus_per_task: usize,
-    /// At most this many tasks of the array at once (`%N`).
+    /// At most this many array tasks at once (Slurm's %N).
+    #[arg(long)]
     pub max_parallel: Option<usize>,
 }
 
