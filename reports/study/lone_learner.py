@@ -6,6 +6,14 @@ runs/lone_learner_study/study.curves.parquet):
     pip install polars
     python3 reports/study/lone_learner.py results/study/lone_learner_study.curves.parquet
 
+The global-view study (sweeps/global_lone_learner_study.yaml) takes its defaults from the
+shipped figure-2 jobs, which are the same jobs; name that table second, with KEY=VALUE for
+what the study's profile fixes, and its rows of the study's variants and seeds become the
+`defaults` setting:
+
+    python3 reports/study/lone_learner.py results/study/global_lone_learner_study.curves.parquet \
+        results/paper/global_view.curves.parquet memory=32
+
 Per job: the steps to goal at the start (the first 2.5% of the stage, a uniform policy), the
 break-out step (the first point from which the steps to goal, smoothed over 2.5% of the stage,
 stay below 75% of the start for the next 5% of it) and the final steps to goal (the last 10%
@@ -46,8 +54,22 @@ def per_job(curves: pl.DataFrame) -> list[dict]:
     return rows
 
 
-def main(path: str) -> None:
-    rows = per_job(pl.read_parquet(path))
+def with_defaults(study: pl.DataFrame, baseline: pl.DataFrame, fixed: list[str]) -> pl.DataFrame:
+    """The study's curves after the baseline's jobs of the same variants and seeds, and of the
+    `fixed` KEY=VALUE settings."""
+    keys = {k: study[k].unique().to_list() for k in ["channels", "seed"]}
+    keys.update({k: [v] for k, v in (f.split("=", 1) for f in fixed)})
+    for key, values in keys.items():
+        baseline = baseline.filter(pl.col(key).is_in(values))
+    baseline = baseline.with_columns(pl.lit("defaults").alias("setting")).select(study.columns)
+    return pl.concat([baseline, study])
+
+
+def main(path: str, baseline: str | None = None, *fixed: str) -> None:
+    curves = pl.read_parquet(path)
+    if baseline is not None:
+        curves = with_defaults(curves, pl.read_parquet(baseline), list(fixed))
+    rows = per_job(curves)
     table = pl.DataFrame(rows)
     print(table)
     print()
@@ -63,4 +85,4 @@ def main(path: str) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1])
+    main(*sys.argv[1:])
