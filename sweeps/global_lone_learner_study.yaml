@@ -16,6 +16,8 @@ axes:
       set: { learner.t_max: 20 }
     - label: conv2_stride_2
       set: { learner.network.conv2_stride: 2 }
+    - label: t_max_20_conv2_stride_2
+      set: { learner.t_max: 20, learner.network.conv2_stride: 2 }
   channels: [LA, LAGT]
 seeds: [1, 3]
 default_profile: study
