@@ -87,42 +87,42 @@ pub fn distinct_windows_per_unroll(
     distinct_windows(unrolls, t_max, step, image_len)
 }
 
-/// `distinct_windows` of `envs` environments acting with the policy of the checkpoint in
-/// `dir` (a trained learner moves on where a random one stays near its spawn), on `world`.
-pub fn distinct_windows_under_policy(
-    dir: &Path,
+/// `distinct_windows` of `envs` environments acting with `model`'s policy (a trained learner
+/// moves on where a random one stays near its spawn), on `world`.
+fn distinct_windows_under_policy(
+    model: &crate::learner::model::ActorCritic,
+    device: &burn::prelude::Device,
     world: &WorldConfig,
     (envs, t_max, unrolls): (usize, usize, usize),
-) -> anyhow::Result<Vec<usize>> {
-    let (config, obs_shape) = crate::learner::checkpoint::saved_learner(dir)?;
-    let device = burn::prelude::Device::flex();
-    let agent = crate::learner::checkpoint::load(dir, config, obs_shape, device.clone())?;
-    let model = agent.acting_model();
-    let mut actor = crate::learner::evaluate::evaluation_actor(&model, &device, world, envs, false, 5);
-    if actor.env.obs_shape() != obs_shape {
-        anyhow::bail!(
-            "{} holds a network for observations {obs_shape:?}; {} gives {:?}",
-            dir.display(),
-            world.level,
-            actor.env.obs_shape()
-        );
-    }
-    let image_len: usize = obs_shape.iter().product();
+) -> Vec<usize> {
+    let mut actor = crate::learner::evaluate::evaluation_actor(model, device, world, envs, false, 5);
+    let image_len: usize = actor.env.obs_shape().iter().product();
     let step = || {
         let observations = actor.env.observations().to_vec();
-        actor.act(&model);
+        actor.act(model);
         observations
     };
-    Ok(distinct_windows(unrolls, t_max, step, image_len))
+    distinct_windows(unrolls, t_max, step, image_len)
 }
 
-/// `bench world --policy DIR`: distinct windows per unroll under a trained policy, beside
-/// random actions, at the default batch and at t_max and 4 x t_max.
+/// `bench world --policy DIR`: distinct windows per unroll under the policy of the checkpoint
+/// in `dir`, beside random actions, at the default batch and at t_max and 4 x t_max.
 pub fn bench_windows(dir: &Path, world: &WorldConfig) -> anyhow::Result<()> {
+    let (config, obs_shape) = crate::learner::checkpoint::saved_learner(dir)?;
+    let world_shape = BatchEnv::new(world.clone(), 1, 0).obs_shape();
+    if world_shape != obs_shape {
+        anyhow::bail!(
+            "{} holds a network for observations {obs_shape:?}; level {} gives {world_shape:?}",
+            dir.display(),
+            world.level
+        );
+    }
+    let device = burn::prelude::Device::flex();
+    let model = crate::learner::checkpoint::load(dir, config, obs_shape, device.clone())?.acting_model();
     let defaults = crate::learner::LearnerConfig::default();
     let envs = defaults.num_envs;
     for steps in [defaults.t_max, 4 * defaults.t_max] {
-        let trained = distinct_windows_under_policy(dir, world, (envs, steps, 200))?;
+        let trained = distinct_windows_under_policy(&model, &device, world, (envs, steps, 200));
         let random = distinct_windows_per_unroll(world, envs, steps, 200);
         let m = |xs: Vec<usize>| median(xs.into_iter().map(|n| n as f64).collect());
         println!(

@@ -16,7 +16,7 @@ use rerun::{Image, LineStrips2D, Points2D, RecordingStream, RecordingStreamBuild
 use crate::learner::evaluate::evaluation_actor;
 use crate::learner::model::ActorCritic;
 use crate::world::layout::ACTION_NAMES;
-use crate::world::observation::PLANE_TABLE;
+use crate::world::observation::{PLANE_TABLE, Plane};
 use crate::world::{Layout, WorldConfig};
 
 /// The rerun crate version the files are written with; the viewer of this version (or the next)
@@ -110,13 +110,11 @@ fn episode_blueprint() -> rerun::blueprint::Blueprint {
     use rerun::blueprint::{
         Blueprint, ContainerLike, Horizontal, Spatial2DView, TextLogView, TimeSeriesView, Vertical,
     };
-    let planes = PLANE_TABLE
-        .map(|plane| plane.letter)
-        .map(|name| -> ContainerLike {
-            Spatial2DView::new(format!("sees {name}"))
-                .with_origin(format!("observation/{name}"))
-                .into()
-        });
+    let planes = PLANE_TABLE.map(|Plane { letter: name, .. }| -> ContainerLike {
+        Spatial2DView::new(format!("sees {name}"))
+            .with_origin(format!("observation/{name}"))
+            .into()
+    });
     Blueprint::new(
         Horizontal::new([
             Vertical::new([
@@ -206,7 +204,7 @@ pub fn record_episodes(
             logger.rec.set_time_sequence("step", step);
             logger.positions(&learner_path, &teacher_path, &visited, goal)?;
             let obs = actor.env.observations();
-            for (p, name) in PLANE_TABLE.iter().map(|plane| plane.letter).enumerate() {
+            for (p, Plane { letter: name, .. }) in PLANE_TABLE.iter().enumerate() {
                 let plane: Vec<u8> = obs[p * h * w..(p + 1) * h * w]
                     .iter()
                     .map(|&v| (v * 255.0) as u8)

@@ -99,10 +99,7 @@ pub fn save(agent: &Agent, dir: &Path) -> Result<()> {
 /// The learner config a checkpoint's network was built with (the defaults, with its memory
 /// and network), and its observation shape: enough to load it without knowing its run.
 pub fn saved_learner(dir: &Path) -> Result<(LearnerConfig, [usize; 3])> {
-    let meta_path = dir.join(META);
-    let text = fs::read_to_string(&meta_path).with_context(|| format!("reading {}", meta_path.display()))?;
-    let meta: Meta = serde_json::from_str(&text)
-        .with_context(|| format!("{} is not a checkpoint manifest", meta_path.display()))?;
+    let meta = read_meta(dir)?;
     let config = LearnerConfig {
         memory: meta.memory,
         network: meta.network,
@@ -111,11 +108,16 @@ pub fn saved_learner(dir: &Path) -> Result<(LearnerConfig, [usize; 3])> {
     Ok((config, meta.obs_shape))
 }
 
-pub fn load(dir: &Path, config: LearnerConfig, obs_shape: [usize; 3], device: Device) -> Result<Agent> {
+/// The manifest of the checkpoint in `dir`.
+fn read_meta(dir: &Path) -> Result<Meta> {
     let meta_path = dir.join(META);
     let text = fs::read_to_string(&meta_path).with_context(|| format!("reading {}", meta_path.display()))?;
-    let meta: Meta = serde_json::from_str(&text)
-        .with_context(|| format!("{} is not a checkpoint manifest", meta_path.display()))?;
+    serde_json::from_str(&text)
+        .with_context(|| format!("{} is not a checkpoint manifest", meta_path.display()))
+}
+
+pub fn load(dir: &Path, config: LearnerConfig, obs_shape: [usize; 3], device: Device) -> Result<Agent> {
+    let meta = read_meta(dir)?;
     if meta.parameter_layout != PARAMETER_LAYOUT {
         bail!(
             "checkpoint {} was written by an obslearn whose network stores its parameters differently (layout {}, this one reads {PARAMETER_LAYOUT}); run the job again from its start (delete its folder)",

@@ -188,10 +188,15 @@ pub fn left_out_at_default<T: Default + PartialEq>(value: &T) -> bool {
 /// `serialise()` with every key written, those `left_out_at_default` too: the keys the axes
 /// and `--set` may set.
 pub fn with_every_key<T>(serialise: impl FnOnce() -> T) -> T {
-    EVERY_KEY.set(true);
-    let out = serialise();
-    EVERY_KEY.set(false);
-    out
+    /// Puts the flag back however `serialise` ends, a panic included.
+    struct Restore(bool);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            EVERY_KEY.set(self.0);
+        }
+    }
+    let _restore = Restore(EVERY_KEY.replace(true));
+    serialise()
 }
 
 impl Default for NetworkConfig {
