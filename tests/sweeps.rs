@@ -360,15 +360,35 @@ fn kill_smoke_when(runs: &Path, now: impl Fn() -> bool) {
     }
     child.kill().unwrap();
     child.wait().unwrap();
-    // Its jobs notice the launcher is gone at their next progress line (a quarter of a second)
-    // and stop; wait for that, so that what the caller checks next no longer moves.
-    #[cfg(target_os = "linux")]
-    {
-        let deadline = Instant::now() + Duration::from_secs(30);
-        while run_job_pid(runs).is_some() && Instant::now() < deadline {
-            std::thread::sleep(Duration::from_millis(10));
+    // Its jobs die with it (or, failing that, at their next progress line); wait until no job
+    // process is left and no job folder is locked, so that what the caller checks next no
+    // longer moves and the next launcher finds no job "running elsewhere".
+    let busy = || {
+        #[cfg(target_os = "linux")]
+        if run_job_pid(runs).is_some() {
+            return true;
         }
+        held_job_locks(runs) > 0
+    };
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while busy() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(10));
     }
+    assert!(!busy(), "a job outlived its killed launcher by a minute");
+}
+
+/// How many job folders under `runs` (`runs/<sweep>/<job id>/lock`) a process holds now.
+fn held_job_locks(runs: &Path) -> usize {
+    let folders = |dir: &Path| -> Vec<std::path::PathBuf> {
+        fs::read_dir(dir)
+            .map(|entries| entries.flatten().map(|e| e.path()).collect())
+            .unwrap_or_default()
+    };
+    folders(runs)
+        .iter()
+        .flat_map(|sweep| folders(sweep))
+        .filter(|job| obslearn::sweep::job::is_running(job))
+        .count()
 }
 
 #[test]

@@ -56,11 +56,17 @@ fn spawn(sweep: &Sweep, index: usize, runs_dir: &Path, log: &Path) -> Result<Chi
         .stdout(Stdio::piped())
         .stderr(stderr);
     // A job dies with the launcher, so an interrupted sweep leaves no orphan writing results.
+    // A launcher killed between the fork and the prctl sends no signal: the child checks that
+    // its parent is still the launcher once the signal is armed.
     #[cfg(target_os = "linux")]
     unsafe {
         use std::os::unix::process::CommandExt;
-        command.pre_exec(|| {
+        let launcher = libc::getpid();
+        command.pre_exec(move || {
             libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
+            if libc::getppid() != launcher {
+                libc::_exit(3);
+            }
             Ok(())
         });
     }
