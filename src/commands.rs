@@ -799,10 +799,13 @@ pub fn submit_to_slurm(
     Ok(())
 }
 
-/// `obslearn verify`: the paper's findings as checks over the collected tables.
+/// `obslearn verify`: the paper's findings as checks over the collected tables. At any profile
+/// but paper, each check that the shipped paper-profile results (`results_dir`) judge
+/// otherwise says so: which findings need the paper profile.
 pub fn verify(
     sweeps_dir: &Path,
     source: &crate::report::Source,
+    results_dir: &Path,
     profile: Option<&str>,
     allow_incomplete: bool,
 ) -> Result<()> {
@@ -814,7 +817,13 @@ pub fn verify(
     );
     let (checks, notes) = crate::report::verify::verify(sweeps_dir, source, profile, allow_incomplete);
     print_notes(&notes);
-    if !print_checks(&checks) {
+    let paper_checks = if profile == Some("paper") {
+        Vec::new()
+    } else {
+        let shipped = crate::report::Source::Shipped(results_dir.to_owned());
+        crate::report::verify::verify(sweeps_dir, &shipped, Some("paper"), true).0
+    };
+    if !print_checks(&checks, &paper_checks) {
         anyhow::bail!("not every finding holds (or none could be checked); see the FAIL and NOT RUN lines");
     }
     Ok(())
@@ -843,9 +852,13 @@ fn print_notes(notes: &[String]) {
     }
 }
 
-/// Prints the checks; true when at least one ran and none failed.
-fn print_checks(checks: &[crate::report::verify::Check]) -> bool {
-    use crate::report::verify::Outcome;
+/// Prints the checks, each with what `paper_checks` say of it where they disagree; true when
+/// at least one ran and none failed.
+fn print_checks(
+    checks: &[crate::report::verify::Check],
+    paper_checks: &[crate::report::verify::Check],
+) -> bool {
+    use crate::report::verify::{Outcome, against_paper_scale};
     let (mut passed, mut failed, mut not_run) = (0, 0, 0);
     for c in checks {
         match &c.outcome {
@@ -866,6 +879,9 @@ fn print_checks(checks: &[crate::report::verify::Check]) -> bool {
                 }
             }
             _ => println!("         {}", c.evidence),
+        }
+        if let Some(note) = against_paper_scale(c, paper_checks) {
+            println!("         {note}");
         }
     }
     println!("{passed} passed, {failed} failed, {not_run} sweep(s) not run");

@@ -194,7 +194,9 @@ enum Command {
         output_dir: PathBuf,
     },
     /// Check the paper's findings against the collected results: each claim with its numbers
-    /// and PASS or FAIL (exit status 1 if any fails or none could be checked).
+    /// and PASS or FAIL (exit status 1 if any fails or none could be checked). At a profile
+    /// other than paper, a check that the shipped paper-profile results judge otherwise says
+    /// so ("this finding needs the paper profile").
     Verify {
         /// Profile of the sweeps (their default_profile if absent), e.g. quick or paper.
         #[arg(long)]
@@ -202,7 +204,8 @@ enum Command {
         /// Check your own runs in this folder instead of the shipped results.
         #[arg(long)]
         runs_dir: Option<PathBuf>,
-        /// The shipped results (the repository's `results/`), read when no --runs-dir is given.
+        /// The shipped results (the repository's `results/`), read when no --runs-dir is given,
+        /// and for the paper-profile judgement beside each check.
         #[arg(long, default_value = "results")]
         results_dir: PathBuf,
         /// Folder of the sweep files (global_view.yaml, curriculum.yaml, local_view.yaml,
@@ -678,6 +681,7 @@ fn main() -> ExitCode {
         } => obslearn::commands::verify(
             &sweeps_dir,
             &Source::new(runs_dir.as_deref(), &results_dir),
+            &results_dir,
             profile.as_deref(),
             allow_incomplete,
         ),

@@ -97,3 +97,37 @@ fn every_shipped_sweep_draws_its_figures_and_is_verified() {
     }
     let _ = std::fs::remove_dir_all(out);
 }
+
+/// `verify --profile quick` marks each check whose outcome the shipped paper-profile results
+/// reverse, and no other.
+#[test]
+fn quick_checks_say_where_the_paper_scale_disagrees() {
+    // claim (less any " [on N of its M jobs]") -> (PASS?, the lines printed under it)
+    let checks = |args: &[&str]| -> Vec<(String, bool, String)> {
+        let out = obslearn(args);
+        let text = String::from_utf8_lossy(&out.stdout).into_owned();
+        let mut checks: Vec<(String, bool, String)> = Vec::new();
+        for line in text.lines() {
+            if let Some(claim) = line.strip_prefix("PASS     ").or(line.strip_prefix("FAIL     ")) {
+                let bare = claim.split(" [on ").next().unwrap().to_owned();
+                checks.push((bare, line.starts_with("PASS"), String::new()));
+            } else if let (Some(last), true) = (checks.last_mut(), line.starts_with("         ")) {
+                last.2.push_str(line);
+            }
+        }
+        checks
+    };
+    let paper = checks(&["verify", "--profile", "paper", "--allow-incomplete"]);
+    let quick = checks(&["verify", "--profile", "quick"]);
+    assert!(!paper.is_empty() && !quick.is_empty());
+    for (claim, passes, below) in &quick {
+        let at_paper = paper.iter().find(|(c, _, _)| c == claim).map(|(_, p, _)| *p);
+        let marked =
+            below.contains("needs the paper profile") || below.contains("does not hold at the paper's scale");
+        let disagrees = at_paper.is_some_and(|p| p != *passes);
+        assert_eq!(
+            marked, disagrees,
+            "{claim}: quick {passes}, paper {at_paper:?}; {below}"
+        );
+    }
+}

@@ -170,6 +170,25 @@ pub(crate) fn panels(table: &Table) -> Vec<String> {
     out
 }
 
+/// What the paper-profile checks (`paper`, from the shipped results) say of `check`, made at
+/// another scale, where the two disagree: a finding that fails here and holds there needs the
+/// paper profile; one that passes here and fails there does not hold at the paper's scale.
+pub fn against_paper_scale(check: &Check, paper: &[Check]) -> Option<String> {
+    // A check on part of a sweep carries " [on N of its M jobs]" after its claim.
+    let bare = |claim: &str| claim.split(" [on ").next().unwrap_or(claim).to_owned();
+    let at_paper = paper.iter().find(|p| bare(&p.claim) == bare(&check.claim))?;
+    let on_part = at_paper.claim.strip_prefix(&bare(&at_paper.claim)).unwrap_or("");
+    match (&check.outcome, &at_paper.outcome) {
+        (Outcome::Fail, Outcome::Pass) => Some(format!(
+            "holds in the shipped paper-profile results{on_part}: this finding needs the paper profile"
+        )),
+        (Outcome::Pass, Outcome::Fail) => Some(format!(
+            "fails in the shipped paper-profile results{on_part}: it does not hold at the paper's scale"
+        )),
+        _ => None,
+    }
+}
+
 /// The checks of a figure's findings, from its table (`super::FIGURES`).
 pub type Checks = fn(&Table) -> Vec<Check>;
 
@@ -273,6 +292,26 @@ mod tests {
 
     fn outcomes(checks: &[Check]) -> Vec<Outcome> {
         checks.iter().map(|c| c.outcome.clone()).collect()
+    }
+
+    #[test]
+    fn quick_checks_are_marked_where_the_paper_scale_disagrees() {
+        let at = |claim: &str, pass| check(claim.into(), String::new(), pass);
+        let paper = vec![
+            at("LAT below LA [on 36 of its 60 jobs]", true),
+            at("LAGT matches LAG", false),
+            at("LA near the tour", true),
+        ];
+        let needs_paper = against_paper_scale(&at("LAT below LA", false), &paper).unwrap();
+        assert!(needs_paper.contains("needs the paper profile"), "{needs_paper}");
+        assert!(needs_paper.contains("[on 36 of its 60 jobs]"), "{needs_paper}");
+        let not_at_paper = against_paper_scale(&at("LAGT matches LAG", true), &paper).unwrap();
+        assert!(not_at_paper.contains("does not hold at the paper's scale"));
+        assert_eq!(against_paper_scale(&at("LA near the tour", true), &paper), None);
+        assert_eq!(
+            against_paper_scale(&at("a claim the paper has not", false), &paper),
+            None
+        );
     }
 
     #[test]
