@@ -130,6 +130,7 @@ pub fn train(args: &TrainArgs, show_progress: bool) -> Result<TrainSummary> {
             seed: args.seed,
         },
         learn: true,
+        recent_episodes: 500,
         evaluation: EvaluationPlan {
             every: 0,
             episodes: args.evaluation_episodes,
@@ -146,8 +147,8 @@ pub fn train(args: &TrainArgs, show_progress: bool) -> Result<TrainSummary> {
         crate::learner::checkpoint::save(&agent, dir)?;
     }
     Ok(TrainSummary {
-        mean_steps: watcher.recent.mean_steps(),
-        success_rate: watcher.recent.success_rate(),
+        mean_steps: watcher.recent.0,
+        success_rate: watcher.recent.1,
         steps_per_second: watcher.rate,
         episodes: watcher.episodes,
         evaluation: rows.evaluations.first().map(|e| (e.mean_steps, e.success_rate)),
@@ -160,7 +161,8 @@ struct TrainWatcher {
     lines: bool,
     next_line: u64,
     steps: u64,
-    recent: crate::learner::stage_runner::RecentEpisodes,
+    /// Mean steps to goal and success rate of the runner's recent episodes, at the last update.
+    recent: (f64, f64),
     episodes: usize,
     rate: f64,
 }
@@ -181,7 +183,7 @@ impl TrainWatcher {
             bar,
             next_line: steps / 10,
             steps,
-            recent: crate::learner::stage_runner::RecentEpisodes::new(500),
+            recent: (0.0, 0.0),
             episodes: 0,
             rate: 0.0,
         }
@@ -189,19 +191,21 @@ impl TrainWatcher {
 }
 
 impl crate::learner::stage_runner::StageWatcher for TrainWatcher {
-    fn update(&mut self, p: &crate::learner::Progress, _: &crate::learner::stage_runner::RecentEpisodes) {
-        for e in p.episodes {
-            self.recent.push(e);
-        }
+    fn update(
+        &mut self,
+        p: &crate::learner::Progress,
+        recent: &crate::learner::stage_runner::RecentEpisodes,
+    ) {
+        self.recent = (recent.mean_steps(), recent.success_rate());
         self.episodes += p.episodes.len();
         self.rate = p.steps_per_second;
         self.bar.set_position(p.stage_step);
         let message = format!(
             "{:.0} steps/s, last {} episodes: {:.1} steps, {:.0}% success, entropy {:.2}",
             self.rate,
-            self.recent.len(),
-            self.recent.mean_steps(),
-            100.0 * self.recent.success_rate(),
+            recent.len(),
+            self.recent.0,
+            100.0 * self.recent.1,
             p.stats.entropy
         );
         if self.lines && p.stage_step >= self.next_line {

@@ -25,6 +25,8 @@ pub struct StagePlan {
     pub spec: StageSpec,
     /// False: an evaluation-only stage (the learner as it came from the stage before).
     pub learn: bool,
+    /// How many of the last episodes the watcher's `RecentEpisodes` holds.
+    pub recent_episodes: usize,
     pub evaluation: EvaluationPlan,
 }
 
@@ -146,7 +148,7 @@ pub fn run_stage(
     let mut stopped = None;
     let device = agent.device.clone();
     if plan.learn {
-        let mut recent = RecentEpisodes::new(100);
+        let mut recent = RecentEpisodes::new(plan.recent_episodes);
         let stage_start = agent.global_step - start.resume.as_ref().map_or(0, |r| r.stage_step);
         train_stage(agent, &plan.spec, start.resume, &mut |p| {
             for e in p.episodes {

@@ -594,6 +594,7 @@ fn run_stages(
                 seed: Rng::derive(config.seed, "stage", k as u64).next_u64(),
             },
             learn: stage.learn,
+            recent_episodes: 100,
             evaluation: EvaluationPlan {
                 every: config.evaluation.every,
                 episodes: config.evaluation.episodes,

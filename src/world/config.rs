@@ -19,7 +19,12 @@ impl Channels {
 
     /// The variant's name: the letters of the planes it shows (`observation::PLANE_TABLE`).
     pub fn name(self) -> &'static str {
-        ["LA", "LAG", "LAT", "LAGT"][self as usize]
+        match self {
+            Channels::LA => "LA",
+            Channels::LAG => "LAG",
+            Channels::LAT => "LAT",
+            Channels::LAGT => "LAGT",
+        }
     }
 
     /// Whether the variant shows plane `plane` (an index of `observation::PLANE_TABLE`).
