@@ -372,10 +372,114 @@ fn ensure_writable(runs_dir: &Path) -> Result<()> {
         .map_err(|e| anyhow::anyhow!("--runs-dir {}: cannot write there: {e}", runs_dir.display()))
 }
 
+/// A sweep's live display on stderr: a bar per running job and one for the sweep on a
+/// terminal, else (in a log file, where indicatif hides the bars) a line per job that ends.
+struct SweepBars {
+    multi: indicatif::MultiProgress,
+    overall: indicatif::ProgressBar,
+    steps: std::sync::Mutex<SweepSteps>,
+}
+
+/// Training steps of the jobs ended, and each running job's bar and steps so far.
+#[derive(Default)]
+struct SweepSteps {
+    ended: u64,
+    running: std::collections::BTreeMap<usize, (indicatif::ProgressBar, u64)>,
+}
+
+impl SweepBars {
+    fn new() -> Self {
+        let multi = indicatif::MultiProgress::new();
+        let overall = multi.add(indicatif::ProgressBar::new(1));
+        overall.set_style(bar_style("sweep {prefix} [{bar:30}] {percent}% {msg} eta {eta}"));
+        Self {
+            multi,
+            overall,
+            steps: Default::default(),
+        }
+    }
+
+    fn show_overall(&self, steps: &SweepSteps) {
+        self.overall
+            .set_position(steps.ended + steps.running.values().map(|(_, s)| s).sum::<u64>());
+    }
+}
+
+fn bar_style(template: &str) -> indicatif::ProgressStyle {
+    indicatif::ProgressStyle::with_template(template)
+        .expect("valid template")
+        .progress_chars("=> ")
+}
+
+impl crate::sweep::launcher::SweepDisplay for SweepBars {
+    fn begin(&self, launch: &crate::sweep::launcher::Launch) {
+        self.overall.set_length(launch.steps.max(1));
+        self.overall.set_prefix(launch.sweep.name.clone());
+        if self.multi.is_hidden() {
+            self.say(format!(
+                "sweep {}: {} jobs to run, {} at a time, {} already done, {} copied from other sweeps",
+                launch.sweep.name, launch.to_run, launch.parallel, launch.skipped, launch.copied
+            ));
+        }
+    }
+
+    fn job_started(&self, job: &crate::sweep::Job) {
+        let bar = self
+            .multi
+            .add(indicatif::ProgressBar::new(job.config.total_steps().max(1)));
+        bar.set_style(bar_style("  job {prefix} [{bar:25}] {pos}/{len} {msg}"));
+        bar.set_prefix(format!(
+            "{:>3} {}",
+            job.index,
+            crate::sweep::launcher::labels_line(job)
+        ));
+        self.steps
+            .lock()
+            .expect("steps")
+            .running
+            .insert(job.index, (bar, 0));
+    }
+
+    fn job_progress(&self, job: &crate::sweep::Job, progress: &crate::sweep::job::JobProgress) {
+        let mut steps = self.steps.lock().expect("steps");
+        if let Some((bar, step)) = steps.running.get_mut(&job.index) {
+            bar.set_position(progress.step);
+            bar.set_message(progress.message());
+            *step = progress.step;
+        }
+        self.show_overall(&steps);
+    }
+
+    fn job_ended(&self, job: &crate::sweep::Job, line: String, counts: String) {
+        let mut steps = self.steps.lock().expect("steps");
+        if let Some((bar, _)) = steps.running.remove(&job.index) {
+            bar.finish_and_clear();
+        }
+        steps.ended += job.config.total_steps();
+        self.show_overall(&steps);
+        drop(steps);
+        self.say(format!("{line}; {counts}"));
+        self.overall.set_message(counts);
+    }
+
+    /// Above the bars on a terminal, alone in a log file.
+    fn say(&self, line: String) {
+        if self.multi.is_hidden() {
+            eprintln!("{line}");
+        } else {
+            let _ = self.multi.println(line);
+        }
+    }
+
+    fn end(&self) {
+        self.overall.finish_and_clear();
+    }
+}
+
 pub fn run_sweep(sweep: &crate::sweep::Sweep, runs_dir: &Path, parallel: usize) -> Result<()> {
     ensure_writable(runs_dir)?;
     let started = std::time::Instant::now();
-    let summary = crate::sweep::launcher::run_sweep(sweep, runs_dir, parallel)?;
+    let summary = crate::sweep::launcher::run_sweep(sweep, runs_dir, parallel, &SweepBars::new())?;
     println!(
         "sweep {}: {} done, {} skipped (already done), {} copied (done in another sweep), {} running elsewhere, {} failed, in {:.1} s",
         sweep.name,

@@ -302,8 +302,12 @@ impl RecentEpisodes {
         self.steps.is_empty()
     }
 
+    /// 0 when there are none (an empty f64 sum is -0.0).
     pub fn mean_steps(&self) -> f64 {
-        self.steps.iter().map(|&(s, _)| f64::from(s)).sum::<f64>() / self.steps.len().max(1) as f64
+        if self.steps.is_empty() {
+            return 0.0;
+        }
+        self.steps.iter().map(|&(s, _)| f64::from(s)).sum::<f64>() / self.steps.len() as f64
     }
 
     pub fn success_rate(&self) -> f64 {

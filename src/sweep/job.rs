@@ -245,19 +245,23 @@ pub struct JobProgress {
     pub step: u64,
     pub total: u64,
     pub steps_per_second: f64,
-    /// Mean steps to goal of the last 100 episodes.
+    /// Mean steps to goal of the stage's last 100 episodes; 0 before its first.
     pub recent_steps: f64,
 }
 
 impl JobProgress {
     /// The progress bar's message.
     pub fn message(&self) -> String {
+        let recent = if self.recent_steps > 0.0 {
+            format!("recent {:.1} steps to goal", self.recent_steps)
+        } else {
+            "no episode ended yet in this stage".to_owned()
+        };
         format!(
-            "stage {}/{} {:.0} steps/s, recent {:.1} steps to goal",
+            "stage {}/{} {:.0} steps/s, {recent}",
             self.stage + 1,
             self.stages,
             self.steps_per_second,
-            self.recent_steps
         )
     }
 }

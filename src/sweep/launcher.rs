@@ -1,15 +1,13 @@
 //! The local launcher: runs a sweep's jobs as child processes (`obslearn run-job`), at most N at
-//! a time, with one progress bar per running job and one for the whole sweep.
+//! a time, and tells a `SweepDisplay` (the command layer's bars and lines) how they go.
 
 use std::collections::VecDeque;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
-use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
 use super::job::{JobProgress, JobState, adopt_twin, is_running, job_dir, job_state, mark_failed};
 use super::spec::{Job, Sweep};
@@ -79,19 +77,45 @@ fn spawn(sweep: &Sweep, index: usize, runs_dir: &Path, log: &Path) -> Result<Chi
 }
 
 /// `channels=LA memory=0 seed=1`.
-fn labels_line(job: &Job) -> String {
+pub fn labels_line(job: &Job) -> String {
     let labels: Vec<String> = job.labels.iter().map(|(k, v)| format!("{k}={v}")).collect();
     labels.join(" ")
 }
 
-fn bar_style(template: &str) -> ProgressStyle {
-    ProgressStyle::with_template(template)
-        .expect("valid template")
-        .progress_chars("=> ")
+/// The jobs a launch runs, once they are known.
+pub struct Launch<'a> {
+    pub sweep: &'a Sweep,
+    /// Jobs to run here, and their training steps in all.
+    pub to_run: usize,
+    pub steps: u64,
+    pub parallel: usize,
+    pub skipped: usize,
+    pub copied: usize,
 }
 
-/// Runs every job of `sweep` not yet done, `parallel` at a time, with progress on stderr.
-pub fn run_sweep(sweep: &Sweep, runs_dir: &Path, parallel: usize) -> Result<Summary> {
+/// How a running sweep is shown; the launcher calls it from its own thread and from one reader
+/// thread per running job.
+pub trait SweepDisplay: Sync {
+    fn begin(&self, launch: &Launch);
+    /// Job `job`'s process started.
+    fn job_started(&self, job: &Job);
+    /// A progress line of a running job.
+    fn job_progress(&self, job: &Job, progress: &JobProgress);
+    /// A job ended (done, failed or left to another process): its training steps count as
+    /// finished. `line` says how it ended, `counts` how the sweep stands.
+    fn job_ended(&self, job: &Job, line: String, counts: String);
+    /// A line about one job or the sweep.
+    fn say(&self, line: String);
+    fn end(&self);
+}
+
+/// Runs every job of `sweep` not yet done, `parallel` at a time, shown on `display`.
+pub fn run_sweep(
+    sweep: &Sweep,
+    runs_dir: &Path,
+    parallel: usize,
+    display: &dyn SweepDisplay,
+) -> Result<Summary> {
     let mut summary = Summary::default();
     let mut queue = VecDeque::new();
     for job in &sweep.jobs {
@@ -108,126 +132,105 @@ pub fn run_sweep(sweep: &Sweep, runs_dir: &Path, parallel: usize) -> Result<Summ
             _ => queue.push_back(job),
         }
     }
-    // indicatif hides the bars when stderr is not a terminal.
-    let multi = MultiProgress::new();
-    let total_steps: u64 = queue.iter().map(|j| j.config.total_steps()).sum();
-    let overall = multi.add(ProgressBar::new(total_steps.max(1)));
-    overall.set_style(bar_style("sweep {prefix} [{bar:30}] {percent}% {msg} eta {eta}"));
-    overall.set_prefix(sweep.name.clone());
-    // A line per finished job: above the bars on a terminal, alone in a log file (bars hidden).
-    let say = |line: String| {
-        if multi.is_hidden() {
-            eprintln!("{line}");
-        } else {
-            let _ = multi.println(line);
-        }
-    };
-    if multi.is_hidden() {
-        say(format!(
-            "sweep {}: {} jobs to run, {} at a time, {} already done, {} copied from other sweeps",
-            sweep.name,
-            queue.len(),
-            parallel.max(1),
-            summary.skipped,
-            summary.copied
-        ));
-    }
-    let finished_steps = Arc::new(Mutex::new(0u64));
-    let mut running: Vec<(usize, Child, PathBuf, Instant, std::thread::JoinHandle<()>)> = Vec::new();
-    let mut pending = queue.len();
-    loop {
-        while running.len() < parallel.max(1) && !queue.is_empty() {
-            let job = queue.pop_front().expect("non-empty");
-            let dir = job_dir(runs_dir, sweep, job);
-            let log = dir.join("stderr.log");
-            if is_running(&dir) {
-                pending -= 1;
-                summary.elsewhere += 1;
-                say(format!(
-                    "job {} ({}): being run by another process; left to it",
-                    job.index,
-                    labels_line(job)
-                ));
-                continue;
-            }
-            // A job that cannot start (its folder not writable) fails alone; the others go on.
-            let started = std::fs::create_dir_all(&dir)
-                .with_context(|| format!("creating {}", dir.display()))
-                .and_then(|()| spawn(sweep, job.index, runs_dir, &log));
-            let mut child = match started {
-                Ok(child) => child,
-                Err(e) => {
+    display.begin(&Launch {
+        sweep,
+        to_run: queue.len(),
+        steps: queue.iter().map(|j| j.config.total_steps()).sum(),
+        parallel: parallel.max(1),
+        skipped: summary.skipped,
+        copied: summary.copied,
+    });
+    // Each running job's progress lines are read on a thread of this scope.
+    std::thread::scope(|scope| -> Result<()> {
+        let mut running: Vec<(&Job, Child, PathBuf, Instant, std::thread::ScopedJoinHandle<()>)> = Vec::new();
+        let mut pending = queue.len();
+        loop {
+            while running.len() < parallel.max(1) && !queue.is_empty() {
+                let job = queue.pop_front().expect("non-empty");
+                let dir = job_dir(runs_dir, sweep, job);
+                let log = dir.join("stderr.log");
+                if is_running(&dir) {
                     pending -= 1;
-                    let why = format!("{e:#}");
-                    say(format!(
-                        "job {} ({}): FAILED to start: {why}",
+                    summary.elsewhere += 1;
+                    display.say(format!(
+                        "job {} ({}): being run by another process; left to it",
                         job.index,
                         labels_line(job)
                     ));
-                    summary.failed.push((job.index, why));
                     continue;
                 }
-            };
-            let stdout = child.stdout.take().expect("piped stdout");
-            let bar = multi.add(ProgressBar::new(job.config.total_steps().max(1)));
-            bar.set_style(bar_style("  job {prefix} [{bar:25}] {pos}/{len} {msg}"));
-            bar.set_prefix(format!("{:>3} {}", job.index, labels_line(job)));
-            let (overall, finished_steps) = (overall.clone(), finished_steps.clone());
-            let reader = std::thread::spawn(move || {
-                for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-                    if let Ok(p) = serde_json::from_str::<JobProgress>(&line) {
-                        bar.set_position(p.step);
-                        bar.set_message(p.message());
-                        let done = *finished_steps.lock().expect("counter");
-                        overall.set_position(done + p.step);
+                // A job that cannot start (its folder not writable) fails alone; the others go on.
+                let started = std::fs::create_dir_all(&dir)
+                    .with_context(|| format!("creating {}", dir.display()))
+                    .and_then(|()| spawn(sweep, job.index, runs_dir, &log));
+                let mut child = match started {
+                    Ok(child) => child,
+                    Err(e) => {
+                        pending -= 1;
+                        let why = format!("{e:#}");
+                        display.say(format!(
+                            "job {} ({}): FAILED to start: {why}",
+                            job.index,
+                            labels_line(job)
+                        ));
+                        summary.failed.push((job.index, why));
+                        continue;
                     }
-                }
-                bar.finish_and_clear();
-            });
-            running.push((job.index, child, dir, Instant::now(), reader));
-        }
-        if running.is_empty() {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(100));
-        let mut still = Vec::new();
-        for (index, mut child, dir, started, reader) in running {
-            match child.try_wait()? {
-                None => still.push((index, child, dir, started, reader)),
-                Some(status) => {
-                    let _ = reader.join();
-                    pending -= 1;
-                    let job = sweep.job(index)?;
-                    *finished_steps.lock().expect("counter") += job.config.total_steps();
-                    let wall = started.elapsed().as_secs_f64();
-                    let outcome = if status.success() {
-                        summary.done += 1;
-                        format!("{} steps in {wall:.0} s", job.config.total_steps())
-                    } else if is_running(&dir) {
-                        // Another launcher took the job between our check and our start.
-                        summary.elsewhere += 1;
-                        "being run by another process; left to it".to_owned()
-                    } else {
-                        let why = failure_reason(&dir, status);
-                        if let Err(e) = mark_failed(&dir, &format!("{why}\n(full log in stderr.log)\n")) {
-                            say(format!("could not write FAILED for job {index}: {e:#}"));
+                };
+                let stdout = child.stdout.take().expect("piped stdout");
+                display.job_started(job);
+                let reader = scope.spawn(move || {
+                    for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                        if let Ok(p) = serde_json::from_str::<JobProgress>(&line) {
+                            display.job_progress(job, &p);
                         }
-                        summary.failed.push((index, why.clone()));
-                        format!("FAILED: {why}")
-                    };
-                    let counts = format!(
-                        "{} done, {} failed, {pending} to go",
-                        summary.done,
-                        summary.failed.len()
-                    );
-                    say(format!("job {index} ({}): {outcome}; {counts}", labels_line(job)));
-                    overall.set_message(counts);
-                }
+                    }
+                });
+                running.push((job, child, dir, Instant::now(), reader));
             }
+            if running.is_empty() {
+                return Ok(());
+            }
+            std::thread::sleep(Duration::from_millis(100));
+            let mut still = Vec::new();
+            for (job, mut child, dir, started, reader) in running {
+                let Some(status) = child.try_wait()? else {
+                    still.push((job, child, dir, started, reader));
+                    continue;
+                };
+                let _ = reader.join();
+                pending -= 1;
+                let wall = started.elapsed().as_secs_f64();
+                let outcome = if status.success() {
+                    summary.done += 1;
+                    format!("{} steps in {wall:.0} s", job.config.total_steps())
+                } else if is_running(&dir) {
+                    // Another launcher took the job between our check and our start.
+                    summary.elsewhere += 1;
+                    "being run by another process; left to it".to_owned()
+                } else {
+                    let why = failure_reason(&dir, status);
+                    if let Err(e) = mark_failed(&dir, &format!("{why}\n(full log in stderr.log)\n")) {
+                        display.say(format!("could not write FAILED for job {}: {e:#}", job.index));
+                    }
+                    summary.failed.push((job.index, why.clone()));
+                    format!("FAILED: {why}")
+                };
+                let counts = format!(
+                    "{} done, {} failed, {pending} to go",
+                    summary.done,
+                    summary.failed.len()
+                );
+                display.job_ended(
+                    job,
+                    format!("job {} ({}): {outcome}", job.index, labels_line(job)),
+                    counts,
+                );
+            }
+            running = still;
         }
-        running = still;
-    }
-    overall.finish_and_clear();
+    })?;
+    display.end();
     Ok(summary)
 }
 
