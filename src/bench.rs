@@ -50,7 +50,7 @@ fn distinct_windows(
     mut env: impl FnMut() -> Vec<f32>,
     image_len: usize,
 ) -> Vec<usize> {
-    let plane_len = image_len / crate::world::observation::PLANES;
+    let plane_len = image_len / crate::world::planes::PLANES;
     (0..unrolls)
         .map(|_| {
             let mut seen = std::collections::HashSet::new();

@@ -16,7 +16,7 @@ use rerun::{Image, LineStrips2D, Points2D, RecordingStream, RecordingStreamBuild
 use crate::learner::evaluate::evaluation_actor;
 use crate::learner::model::ActorCritic;
 use crate::world::layout::ACTION_NAMES;
-use crate::world::observation::{PLANE_TABLE, Plane};
+use crate::world::planes::{PLANE_TABLE, Plane};
 use crate::world::{Layout, WorldConfig};
 
 /// The rerun crate version the files are written with; the viewer of this version (or the next)

@@ -3,7 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::layout::Level;
-use super::observation::{GOAL, PLANE_TABLE, TEACHER};
+use super::planes::{GOAL, PLANE_TABLE, TEACHER};
 
 /// Which observation planes the learner sees: L walls, A itself, T teacher, G goal.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]
@@ -17,7 +17,7 @@ pub enum Channels {
 impl Channels {
     pub const ALL: [Channels; 4] = [Channels::LA, Channels::LAG, Channels::LAT, Channels::LAGT];
 
-    /// The variant's name: the letters of the planes it shows (`observation::PLANE_TABLE`).
+    /// The variant's name: the letters of the planes it shows (`planes::PLANE_TABLE`).
     pub fn name(self) -> &'static str {
         match self {
             Channels::LA => "LA",
@@ -27,7 +27,7 @@ impl Channels {
         }
     }
 
-    /// Whether the variant shows plane `plane` (an index of `observation::PLANE_TABLE`).
+    /// Whether the variant shows plane `plane` (an index of `planes::PLANE_TABLE`).
     pub fn shows(self, plane: usize) -> bool {
         self.name().contains(PLANE_TABLE[plane].letter)
     }

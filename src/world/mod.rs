@@ -6,6 +6,7 @@ pub mod config;
 pub mod env;
 pub mod layout;
 pub mod observation;
+pub mod planes;
 pub mod reference;
 pub mod render;
 pub mod rng;

@@ -5,38 +5,7 @@
 use super::config::{View, WorldConfig};
 use super::env::Env;
 use super::layout::Layout;
-
-/// One plane of an observation.
-pub struct Plane {
-    /// Its letter in a variant's name (`LAT` shows the L, A and T planes).
-    pub letter: &'static str,
-    pub name: &'static str,
-}
-
-/// The observation planes, in their order: the one table that the writer, the channel
-/// variants (`Channels::shows`), the text view and the recordings read.
-pub const PLANE_TABLE: [Plane; PLANES] = [
-    Plane {
-        letter: "L",
-        name: "walls",
-    },
-    Plane {
-        letter: "A",
-        name: "learner",
-    },
-    Plane {
-        letter: "T",
-        name: "teacher",
-    },
-    Plane {
-        letter: "G",
-        name: "goal",
-    },
-];
-pub const PLANES: usize = 4;
-pub const LEARNER: usize = 1;
-pub const TEACHER: usize = 2;
-pub const GOAL: usize = 3;
+use super::planes::{GOAL, LEARNER, PLANE_TABLE, PLANES, Plane, TEACHER};
 
 /// Shape `[planes, height, width]` of one observation.
 pub fn shape(config: &WorldConfig, layout: &Layout) -> [usize; 3] {
