@@ -1,4 +1,4 @@
-//! The results store: per-job parquet tables written atomically, and the collected sweep table.
+//! The results store: per-job parquet tables (written whole, `atomic`), and the collected sweep table.
 
 use std::fs::File;
 use std::path::Path;
@@ -169,58 +169,8 @@ pub fn curves_frame(episodes: &DataFrame, stage_steps: u64) -> Result<DataFrame>
 
 /// Writes `frame` to `path` through a temporary file and a rename, so a reader never sees a
 /// partly written table under the final name.
-/// Writes `path` whole or not at all: `write` fills a temporary file of a unique name beside
-/// it (two writers of one path never share one), which is synced and renamed over `path`, and
-/// the folder is synced so the rename survives a crash.
-pub fn replace_file(path: &Path, write: impl FnOnce(&mut File) -> Result<()>) -> Result<()> {
-    let dir = match path.parent() {
-        Some(dir) if !dir.as_os_str().is_empty() => dir,
-        _ => Path::new("."),
-    };
-    let mut tmp = tempfile::Builder::new()
-        .prefix(".obslearn-")
-        .suffix(".tmp")
-        .tempfile_in(dir)
-        .with_context(|| format!("creating a temporary file in {}", dir.display()))?;
-    write(tmp.as_file_mut()).with_context(|| format!("writing {}", path.display()))?;
-    // The temporary file is private (0600); the result is for everyone who reads the folder.
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        tmp.as_file()
-            .set_permissions(std::fs::Permissions::from_mode(0o644))?;
-    }
-    tmp.as_file().sync_all()?;
-    tmp.persist(path)
-        .map_err(|e| anyhow!("renaming into {}: {}", path.display(), e.error))?;
-    // Syncing a folder is how Linux makes a rename durable; elsewhere it may be refused.
-    let _ = File::open(dir).and_then(|d| d.sync_all());
-    Ok(())
-}
-
-/// Moves the finished folder `tmp` to `dir`, replacing what was there. The old folder is moved
-/// aside first and removed only once the new one is in place, so a crash at any point leaves
-/// the old or the new folder (the old one perhaps under `DIR.old`), never neither.
-pub fn replace_dir(tmp: &Path, dir: &Path) -> Result<()> {
-    let old = dir.with_extension("old");
-    if old.exists() {
-        std::fs::remove_dir_all(&old)?;
-    }
-    if dir.exists() {
-        std::fs::rename(dir, &old).with_context(|| format!("moving {} aside", dir.display()))?;
-    }
-    std::fs::rename(tmp, dir).with_context(|| format!("moving {} into {}", tmp.display(), dir.display()))?;
-    if let Some(parent) = dir.parent() {
-        let _ = File::open(parent).and_then(|d| d.sync_all());
-    }
-    if old.exists() {
-        std::fs::remove_dir_all(&old)?;
-    }
-    Ok(())
-}
-
 pub fn write_parquet(frame: &mut DataFrame, path: &Path) -> Result<()> {
-    replace_file(path, |file| {
+    crate::atomic::replace_file(path, |file| {
         ParquetWriter::new(file)
             .with_compression(ParquetCompression::Zstd(None))
             .finish(frame)

@@ -91,7 +91,7 @@ pub fn save(agent: &Agent, dir: &Path) -> Result<()> {
         ..meta_of(&agent.config, agent.obs_shape)
     };
     fs::write(tmp.join(META), serde_json::to_vec_pretty(&meta)?)?;
-    crate::results::replace_dir(&tmp, dir)
+    crate::atomic::replace_dir(&tmp, dir)
 }
 
 /// Loads a checkpoint into a learner of `config` and `obs_shape`; a checkpoint of another

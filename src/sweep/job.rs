@@ -162,7 +162,7 @@ fn read_progress(dir: &Path) -> Result<ProgressFile> {
 }
 
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    crate::results::replace_file(path, |file| Ok(std::io::Write::write_all(file, bytes)?))
+    crate::atomic::replace_file(path, |file| Ok(std::io::Write::write_all(file, bytes)?))
 }
 
 fn sha256_file(path: &Path) -> Result<String> {
@@ -835,7 +835,7 @@ pub fn resume_point(dir: &Path) -> Option<(usize, u64)> {
 }
 
 /// Writes the resume point of stage `stage` as a whole: a temporary folder, then moved into
-/// place (`results::replace_dir`).
+/// place (`atomic::replace_dir`).
 fn save_mid_stage(
     dir: &Path,
     (stage, stage_step): (usize, u64),
@@ -859,7 +859,7 @@ fn save_mid_stage(
             files: resume_hashes(&tmp)?,
         })?,
     )?;
-    crate::results::replace_dir(&tmp, &dir.join(MID_STAGE))
+    crate::atomic::replace_dir(&tmp, &dir.join(MID_STAGE))
 }
 
 /// The resume point of stage `stage`, if there is a good one; a stale or damaged one is removed
