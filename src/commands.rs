@@ -399,6 +399,13 @@ impl SweepBars {
         }
     }
 
+    /// The counts, also after a reader thread panicked holding them (they are only shown).
+    fn steps(&self) -> std::sync::MutexGuard<'_, SweepSteps> {
+        self.steps
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
     fn show_overall(&self, steps: &SweepSteps) {
         self.overall
             .set_position(steps.ended + steps.running.values().map(|(_, s)| s).sum::<u64>());
@@ -433,15 +440,11 @@ impl crate::sweep::launcher::SweepDisplay for SweepBars {
             job.index,
             crate::sweep::launcher::labels_line(job)
         ));
-        self.steps
-            .lock()
-            .expect("steps")
-            .running
-            .insert(job.index, (bar, 0));
+        self.steps().running.insert(job.index, (bar, 0));
     }
 
     fn job_progress(&self, job: &crate::sweep::Job, progress: &crate::sweep::job::JobProgress) {
-        let mut steps = self.steps.lock().expect("steps");
+        let mut steps = self.steps();
         if let Some((bar, step)) = steps.running.get_mut(&job.index) {
             bar.set_position(progress.step);
             bar.set_message(progress.message());
@@ -451,7 +454,7 @@ impl crate::sweep::launcher::SweepDisplay for SweepBars {
     }
 
     fn job_ended(&self, job: &crate::sweep::Job, line: String, counts: String) {
-        let mut steps = self.steps.lock().expect("steps");
+        let mut steps = self.steps();
         if let Some((bar, _)) = steps.running.remove(&job.index) {
             bar.finish_and_clear();
         }

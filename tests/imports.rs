@@ -30,22 +30,44 @@ fn rust_files(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
     }
 }
 
-/// The module paths after each `prefix` in `code` (`crate::sweep::job::X` gives `sweep::job::X`).
-fn paths_after<'a>(code: &'a str, prefix: &str) -> Vec<Vec<&'a str>> {
-    code.match_indices(prefix)
-        .filter(|(at, _)| !code[..*at].ends_with(|c: char| c.is_alphanumeric() || c == '_'))
-        .map(|(at, _)| {
-            let rest = &code[at + prefix.len()..];
-            let end = rest
-                .find(|c: char| !(c.is_alphanumeric() || c == '_' || c == ':'))
-                .unwrap_or(rest.len());
-            rest[..end].split("::").filter(|s| !s.is_empty()).collect()
-        })
-        .collect()
+/// The module paths after each `prefix` in `code` (`crate::sweep::job::X` gives `sweep::job::X`;
+/// `super::{a2c, a3c}` gives `a2c` and `a3c`).
+fn paths_after(code: &str, prefix: &str) -> Vec<Vec<String>> {
+    let is_path = |c: char| c.is_alphanumeric() || c == '_' || c == ':';
+    let mut out = Vec::new();
+    for (at, _) in code.match_indices(prefix) {
+        if code[..at].ends_with(|c: char| c.is_alphanumeric() || c == '_') {
+            continue;
+        }
+        let rest = &code[at + prefix.len()..];
+        let end = rest.find(|c: char| !is_path(c)).unwrap_or(rest.len());
+        let head: Vec<String> = rest[..end]
+            .split("::")
+            .filter(|s| !s.is_empty())
+            .map(str::to_owned)
+            .collect();
+        let group = rest[end..]
+            .strip_prefix('{')
+            .and_then(|g| g.find('}').map(|close| &g[..close]));
+        match group {
+            // One level of braces: each item's leading path (an inner brace keeps its head).
+            Some(items) => {
+                for item in items.split(',') {
+                    let item = item.trim();
+                    let tail = &item[..item.find(|c: char| !is_path(c)).unwrap_or(item.len())];
+                    let mut path = head.clone();
+                    path.extend(tail.split("::").filter(|s| !s.is_empty()).map(str::to_owned));
+                    out.push(path);
+                }
+            }
+            None => out.push(head),
+        }
+    }
+    out
 }
 
 /// The longest prefix of `path` that is a module of the crate.
-fn module_named(path: &[&str], modules: &BTreeSet<String>) -> Option<String> {
+fn module_named(path: &[String], modules: &BTreeSet<String>) -> Option<String> {
     (1..=path.len())
         .rev()
         .map(|n| path[..n].join("::"))
@@ -65,9 +87,20 @@ fn no_module_imports_itself_through_others() {
         let code = text.split("#[cfg(test)]").next().unwrap();
         let parent: Vec<&str> = module.split("::").collect();
         let parent = &parent[..parent.len().saturating_sub(1)];
-        let mut named: Vec<Vec<&str>> = paths_after(code, "crate::");
+        let mut named: Vec<Vec<String>> = paths_after(code, "crate::");
         for path in paths_after(code, "super::") {
-            named.push(parent.iter().copied().chain(path).collect());
+            named.push(parent.iter().map(|s| s.to_string()).chain(path).collect());
+        }
+        // A re-export (`pub use agent::Agent;` in learner/mod.rs) is an edge from the module to
+        // its child, so a circle through a re-exported name shows too.
+        for path in paths_after(code, "pub use ") {
+            let mut child: Vec<String> = module
+                .split("::")
+                .filter(|s| !s.is_empty())
+                .map(str::to_owned)
+                .collect();
+            child.extend(path);
+            named.push(child);
         }
         let edges = imports.entry(module.clone()).or_default();
         for path in named {

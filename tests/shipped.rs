@@ -111,6 +111,8 @@ fn quick_checks_say_where_the_paper_scale_disagrees() {
             if let Some(claim) = line.strip_prefix("PASS     ").or(line.strip_prefix("FAIL     ")) {
                 let bare = claim.split(" [on ").next().unwrap().to_owned();
                 checks.push((bare, line.starts_with("PASS"), String::new()));
+            } else if line.starts_with("NOT RUN") {
+                checks.push((line.to_owned(), false, String::new()));
             } else if let (Some(last), true) = (checks.last_mut(), line.starts_with("         ")) {
                 last.2.push_str(line);
             }
@@ -119,7 +121,12 @@ fn quick_checks_say_where_the_paper_scale_disagrees() {
     };
     let paper = checks(&["verify", "--profile", "paper", "--allow-incomplete"]);
     let quick = checks(&["verify", "--profile", "quick"]);
-    assert!(!paper.is_empty() && !quick.is_empty());
+    // The two profiles state the same claims, so the marks can be matched at all.
+    let shared = quick
+        .iter()
+        .filter(|(c, _, _)| paper.iter().any(|(p, _, _)| p == c))
+        .count();
+    assert!(shared >= 20, "{shared} claims in common: {quick:?} {paper:?}");
     for (claim, passes, below) in &quick {
         let at_paper = paper.iter().find(|(c, _, _)| c == claim).map(|(_, p, _)| *p);
         let marked =

@@ -117,7 +117,7 @@ pub enum StageEnd {
 
 /// What the caller of `run_stage` hears and decides. Every method has a do-nothing default.
 pub trait StageWatcher {
-    /// After every update, with the last 100 training episodes.
+    /// After every update, with the stage's last `StagePlan::recent_episodes` training episodes.
     fn update(&mut self, _progress: &Progress, _recent: &RecentEpisodes) {}
     /// After each evaluation.
     fn evaluated(&mut self, _row: &EvaluationRow) {}

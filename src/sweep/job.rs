@@ -245,7 +245,8 @@ pub struct JobProgress {
     pub step: u64,
     pub total: u64,
     pub steps_per_second: f64,
-    /// Mean steps to goal of the stage's last 100 episodes; 0 before its first.
+    /// Mean steps to goal of the last 100 episodes since the stage started or resumed; 0
+    /// before the first.
     pub recent_steps: f64,
 }
 
@@ -255,7 +256,7 @@ impl JobProgress {
         let recent = if self.recent_steps > 0.0 {
             format!("recent {:.1} steps to goal", self.recent_steps)
         } else {
-            "no episode ended yet in this stage".to_owned()
+            "no episode ended yet since the stage (re)started".to_owned()
         };
         format!(
             "stage {}/{} {:.0} steps/s, {recent}",

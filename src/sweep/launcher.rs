@@ -194,27 +194,46 @@ pub fn run_sweep(
             std::thread::sleep(Duration::from_millis(100));
             let mut still = Vec::new();
             for (job, mut child, dir, started, reader) in running {
-                let Some(status) = child.try_wait()? else {
-                    still.push((job, child, dir, started, reader));
-                    continue;
+                let status = match child.try_wait() {
+                    Ok(Some(status)) => Ok(status),
+                    Ok(None) => {
+                        still.push((job, child, dir, started, reader));
+                        continue;
+                    }
+                    // Its state cannot be read: stop it rather than leave it unwatched (and the
+                    // scope waiting on its reader); it resumes at the next launch.
+                    Err(e) => {
+                        let _ = child.kill();
+                        let _ = child.wait();
+                        Err(e)
+                    }
                 };
                 let _ = reader.join();
                 pending -= 1;
                 let wall = started.elapsed().as_secs_f64();
-                let outcome = if status.success() {
-                    summary.done += 1;
-                    format!("{} steps in {wall:.0} s", job.config.total_steps())
-                } else if is_running(&dir) {
-                    // Another launcher took the job between our check and our start.
-                    summary.elsewhere += 1;
-                    "being run by another process; left to it".to_owned()
-                } else {
-                    let why = failure_reason(&dir, status);
-                    if let Err(e) = mark_failed(&dir, &format!("{why}\n(full log in stderr.log)\n")) {
-                        display.say(format!("could not write FAILED for job {}: {e:#}", job.index));
+                let outcome = match status {
+                    Err(e) => {
+                        let why = format!("its state could not be read ({e}); it was stopped");
+                        summary.failed.push((job.index, why.clone()));
+                        format!("FAILED: {why}")
                     }
-                    summary.failed.push((job.index, why.clone()));
-                    format!("FAILED: {why}")
+                    Ok(status) if status.success() => {
+                        summary.done += 1;
+                        format!("{} steps in {wall:.0} s", job.config.total_steps())
+                    }
+                    // Another launcher took the job between our check and our start.
+                    Ok(_) if is_running(&dir) => {
+                        summary.elsewhere += 1;
+                        "being run by another process; left to it".to_owned()
+                    }
+                    Ok(status) => {
+                        let why = failure_reason(&dir, status);
+                        if let Err(e) = mark_failed(&dir, &format!("{why}\n(full log in stderr.log)\n")) {
+                            display.say(format!("could not write FAILED for job {}: {e:#}", job.index));
+                        }
+                        summary.failed.push((job.index, why.clone()));
+                        format!("FAILED: {why}")
+                    }
                 };
                 let counts = format!(
                     "{} done, {} failed, {pending} to go",
