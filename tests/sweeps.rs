@@ -1441,3 +1441,42 @@ fn pieces_of_a_sweep_published_from_two_machines_add_up() {
     let rows = read_parquet(&root.join("results/default/smoke.evaluations.parquet")).unwrap();
     assert_eq!(rows.height(), evaluation_rows);
 }
+
+/// A sweep file that gains an axis after its jobs ran (a study growing a new dimension) keeps
+/// those jobs: the same configs have the same ids, and `collect` labels their tables as the
+/// file now does.
+#[test]
+fn an_axis_added_after_the_jobs_ran_relabels_them() {
+    let dir = scratch("axis-added");
+    let runs = dir.join("runs");
+    let file = dir.join("growing.yaml");
+    let experiment = repo().join("experiments/smoke.yaml");
+    let experiment = experiment.to_str().unwrap();
+    fs::write(
+        &file,
+        format!("experiment: {experiment}\naxes:\n  channels: [LA]\nseeds: [1]\n"),
+    )
+    .unwrap();
+    let before = load_sweep(&file, None).unwrap();
+    let file_arg = file.to_str().unwrap();
+    let runs_arg = runs.to_str().unwrap();
+    let out = obslearn(&["sweep", file_arg, "--runs-dir", runs_arg]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // The new axis's one value sets t_max to what the experiment has: the config is unchanged.
+    fs::write(
+        &file,
+        format!(
+            "experiment: {experiment}\naxes:\n  setting:\n    - label: smoke_t_max\n      set: {{ learner.t_max: 10 }}\n  channels: [LA]\nseeds: [1]\n"
+        ),
+    )
+    .unwrap();
+    let after = load_sweep(&file, None).unwrap();
+    assert_eq!(after.jobs[0].id, before.jobs[0].id);
+    let out = obslearn(&["collect", file_arg, "--runs-dir", runs_arg]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let collected = collect(&after, &runs).unwrap();
+    for table in [&collected.episodes, &collected.evaluations] {
+        let setting = table.column("setting").unwrap().str().unwrap();
+        assert!(table.height() > 0 && (0..setting.len()).all(|i| setting.get(i) == Some("smoke_t_max")));
+    }
+}

@@ -5,9 +5,9 @@ use std::path::{Path, PathBuf};
 use anyhow::Result;
 use polars::prelude::DataFrame;
 
-use super::job::{EPISODES_FILE, EVALUATIONS_FILE, JobState, job_dir, job_state, stage_dir};
+use super::job::{EPISODES_FILE, EVALUATIONS_FILE, JobState, job_dir, job_state, stage_dir, stored_labels};
 use super::spec::Sweep;
-use crate::results::{concat, curves_frame, read_parquet, write_parquet};
+use crate::results::{concat, curves_frame, read_parquet, relabel, write_parquet};
 
 pub struct Collected {
     pub episodes: DataFrame,
@@ -81,13 +81,28 @@ pub fn gather(sweep: &Sweep, runs_dir: &Path) -> Result<Collected> {
         if state != JobState::Done {
             incomplete.push((job.index, state));
         }
+        if stages_done == 0 {
+            continue;
+        }
+        // A job run before an axis was added to the sweep file carries the labels it had then
+        // (an unreadable config.json is damage that job_state reports; its tables are read as
+        // they are).
+        let stored = stored_labels(&dir).unwrap_or_else(|_| job.labels.clone());
+        let read = |path: &Path| -> Result<DataFrame> {
+            let table = read_parquet(path)?;
+            if stored == job.labels {
+                return Ok(table);
+            }
+            let old: Vec<String> = stored.iter().map(|(axis, _)| axis.clone()).collect();
+            relabel(&table, &old, &job.id, &job.labels)
+        };
         for (k, stage) in job.config.curriculum.iter().enumerate().take(stages_done) {
-            let stage_episodes = read_parquet(&stage_dir(&dir, k).join(EPISODES_FILE))?;
+            let stage_episodes = read(&stage_dir(&dir, k).join(EPISODES_FILE))?;
             if stage.learn && stage_episodes.height() > 0 {
                 curves.push(curves_frame(&stage_episodes, stage.steps)?);
             }
             episodes.push(stage_episodes);
-            evaluations.push(read_parquet(&stage_dir(&dir, k).join(EVALUATIONS_FILE))?);
+            evaluations.push(read(&stage_dir(&dir, k).join(EVALUATIONS_FILE))?);
         }
     }
     Ok(Collected {

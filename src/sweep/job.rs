@@ -110,6 +110,18 @@ fn stored_config(sweep: &Sweep, job: &Job) -> serde_json::Value {
     json!({ "sweep": sweep.name, "profile": sweep.profile, "index": job.index, "id": job.id, "labels": job.labels, "config": job.config })
 }
 
+/// The labels a job folder's tables carry: those of the sweep that ran it, as its
+/// `config.json` stores them. Another sweep with the same config, or the same sweep file with
+/// an axis added since, labels the job otherwise (`results::relabel`).
+pub fn stored_labels(dir: &Path) -> Result<Vec<(String, String)>> {
+    let path = dir.join("config.json");
+    let stored: serde_json::Value = serde_json::from_str(
+        &fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?,
+    )
+    .with_context(|| format!("{} is corrupted", path.display()))?;
+    serde_json::from_value(stored["labels"].clone()).with_context(|| format!("{}: no labels", path.display()))
+}
+
 fn config_matches(dir: &Path, job: &Job) -> Result<bool> {
     let text = fs::read_to_string(dir.join("config.json"))?;
     let stored: serde_json::Value =
@@ -312,13 +324,7 @@ pub fn adopt_twin(runs_dir: &Path, sweep: &Sweep, job: &Job) -> Result<Option<Pa
         &dir.join("config.json"),
         &serde_json::to_vec_pretty(&stored_config(sweep, job))?,
     )?;
-    let twin_config: serde_json::Value =
-        serde_json::from_str(&fs::read_to_string(twin.join("config.json"))?)?;
-    let twin_labels: Vec<String> =
-        serde_json::from_value::<Vec<(String, String)>>(twin_config["labels"].clone())?
-            .into_iter()
-            .map(|(axis, _)| axis)
-            .collect();
+    let twin_labels: Vec<String> = stored_labels(&twin)?.into_iter().map(|(axis, _)| axis).collect();
     let mut progress = ProgressFile::default();
     for k in 0..job.config.curriculum.len() {
         let (from, to) = (stage_dir(&twin, k), stage_dir(&dir, k));
