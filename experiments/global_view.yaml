@@ -15,4 +15,9 @@ learner:
   beta: 0.001
   max_grad_norm: 0.5
   memory: 0
+  # conv2 stride 2 (the fully connected layer sees 7x7 positions, not 13x13): the global
+  # lone-learner study (sweeps/global_stride_study.yaml, five seeds, reports/README.md). With
+  # stride 1 LSTM-32's LAT and LAGT never started in one seed of five; with stride 2 every
+  # seed of both learns, feed-forward is unchanged, and a job runs 2-3x faster.
+  network: { conv2_stride: 2 }
 evaluation: { every: 100000, episodes: 100 }

@@ -5,7 +5,9 @@
 # view's lone learner learns. Which one change lets it start? Each setting changes one thing
 # from the defaults (t_max 5, learning rate 7e-4, beta 0.001, conv2 stride 1). Seeds 1 and 3:
 # LAGT learns in seed 1 and not in seed 3 with the defaults. The defaults' own jobs are those
-# of sweeps/global_view.yaml (memory 32, the same ids), shipped in results/paper/global_view.*.
+# of sweeps/global_view.yaml as it was then (memory 32, conv2 stride 1, the same ids), shipped
+# in results/study/global_view_stride1.*. The study's settings are changes from stride 1, so its
+# profile pins stride 1, which figure 2's experiment no longer has.
 # Results: reports/README.md, "The lone-learner study on the global view".
 experiment: ../experiments/global_view.yaml
 axes:
@@ -22,4 +24,4 @@ axes:
 seeds: [1, 3]
 default_profile: study
 profiles:
-  study: { steps_scale: 1.0, set: { learner.memory: 32 } }
+  study: { steps_scale: 1.0, set: { learner.memory: 32, learner.network.conv2_stride: 1 } }

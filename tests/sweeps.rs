@@ -88,6 +88,9 @@ fn every_shipped_sweep_expands() {
         ("opposite_teacher", 12, 20),
         ("smoke", 4, 0),
         ("lone_learner_study", 32, 0),
+        ("global_lone_learner_study", 16, 0),
+        ("global_stride_study", 40, 0),
+        ("global_view_stride1", 40, 0),
     ] {
         for (profile, jobs) in [(None, quick), (Some("paper"), paper)] {
             if jobs == 0 {

@@ -7,12 +7,19 @@ runs/lone_learner_study/study.curves.parquet):
     python3 reports/study/lone_learner.py results/study/lone_learner_study.curves.parquet
 
 The global-view study (sweeps/global_lone_learner_study.yaml) takes its defaults from the
-shipped figure-2 jobs, which are the same jobs; name that table second, with KEY=VALUE for
+figure-2 jobs of stride 1, which are the same jobs (results/study/global_view_stride1.*);
+name that table second, with KEY=VALUE for
 what the study's profile fixes, and its rows of the study's variants and seeds become the
 `defaults` setting:
 
     python3 reports/study/lone_learner.py results/study/global_lone_learner_study.curves.parquet \
-        results/paper/global_view.curves.parquet memory=32
+        results/study/global_view_stride1.curves.parquet memory=32
+
+Where the study has the key as an axis of its own (sweeps/global_stride_study.yaml runs
+memory 0 and 32), KEY=VALUE also selects the study's jobs:
+
+    python3 reports/study/lone_learner.py results/study/global_stride_study.curves.parquet \
+        results/study/global_view_stride1.curves.parquet memory=0
 
 Per job: the steps to goal at the start (the first 2.5% of the stage, a uniform policy), the
 break-out step (the first point from which the steps to goal, smoothed over 2.5% of the stage,
@@ -67,6 +74,10 @@ def with_defaults(study: pl.DataFrame, baseline: pl.DataFrame, fixed: list[str])
 
 def main(path: str, baseline: str | None = None, *fixed: str) -> None:
     curves = pl.read_parquet(path)
+    # A study with the fixed key as an axis of its own (memory 0 and 32) is read at that value.
+    for key, value in (f.split("=", 1) for f in fixed):
+        if key in curves.columns:
+            curves = curves.filter(pl.col(key) == value)
     if baseline is not None:
         curves = with_defaults(curves, pl.read_parquet(baseline), list(fixed))
     rows = per_job(curves)
