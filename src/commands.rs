@@ -380,11 +380,11 @@ struct SweepBars {
     steps: std::sync::Mutex<SweepSteps>,
 }
 
-/// Training steps of the jobs ended, and each running job's bar and steps so far.
+/// Training steps of the jobs ended, and each running job's bar (its position: its steps).
 #[derive(Default)]
 struct SweepSteps {
     ended: u64,
-    running: std::collections::BTreeMap<usize, (indicatif::ProgressBar, u64)>,
+    running: std::collections::BTreeMap<usize, indicatif::ProgressBar>,
 }
 
 impl SweepBars {
@@ -408,7 +408,7 @@ impl SweepBars {
 
     fn show_overall(&self, steps: &SweepSteps) {
         self.overall
-            .set_position(steps.ended + steps.running.values().map(|(_, s)| s).sum::<u64>());
+            .set_position(steps.ended + steps.running.values().map(|bar| bar.position()).sum::<u64>());
     }
 }
 
@@ -440,22 +440,21 @@ impl crate::sweep::launcher::SweepDisplay for SweepBars {
             job.index,
             crate::sweep::launcher::labels_line(job)
         ));
-        self.steps().running.insert(job.index, (bar, 0));
+        self.steps().running.insert(job.index, bar);
     }
 
     fn job_progress(&self, job: &crate::sweep::Job, progress: &crate::sweep::job::JobProgress) {
-        let mut steps = self.steps();
-        if let Some((bar, step)) = steps.running.get_mut(&job.index) {
+        let steps = self.steps();
+        if let Some(bar) = steps.running.get(&job.index) {
             bar.set_position(progress.step);
             bar.set_message(progress.message());
-            *step = progress.step;
         }
         self.show_overall(&steps);
     }
 
     fn job_ended(&self, job: &crate::sweep::Job, line: String, counts: String) {
         let mut steps = self.steps();
-        if let Some((bar, _)) = steps.running.remove(&job.index) {
+        if let Some(bar) = steps.running.remove(&job.index) {
             bar.finish_and_clear();
         }
         steps.ended += job.config.total_steps();
