@@ -70,7 +70,14 @@ fn every_shipped_sweep_draws_its_figures_and_is_verified() {
     for profile in profiles {
         let verify = obslearn(&["verify", "--profile", profile]);
         let text = String::from_utf8_lossy(&verify.stdout);
-        for (_, sweep) in shipped.iter().filter(|(p, _)| p == profile) {
+        // verify judges the figures' sweeps; a study's (results/study/) has no findings.
+        let judged = |sweep: &str| {
+            FIGURES.iter().any(|f| {
+                f.sweep
+                    .is_some_and(|s| Path::new(s).file_stem().unwrap() == sweep)
+            })
+        };
+        for (_, sweep) in shipped.iter().filter(|(p, s)| p == profile && judged(s)) {
             // A sweep published part-way is NOT RUN by design (judged on every seed or none).
             let manifest: serde_json::Value = serde_json::from_str(
                 &std::fs::read_to_string(repo().join(format!("results/{profile}/{sweep}.manifest.json")))
