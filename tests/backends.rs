@@ -138,9 +138,10 @@ fn a_seed_draws_weights_of_the_same_distribution_on_wgpu() {
     assert_eq!(flex.len(), wgpu.len());
     for (i, (&(size, f), &(_, w))) in flex.iter().zip(&wgpu).enumerate() {
         eprintln!("parameter {i} ({size} values): mean |w| flex {f}, wgpu {w}");
-        // A mean over n uniform draws varies by about 0.6 / sqrt(n) of itself: the small
-        // biases are left to chance.
-        if size >= 100 {
+        // A mean over n uniform draws varies by about 0.6 / sqrt(n) of itself, so tensors of
+        // 4,096 values or more are compared (within 1%, by chance): the heads and biases are
+        // drawn by the same code, and their few values would make the test a coin toss.
+        if size >= 4096 {
             assert!(
                 (f - w).abs() <= 0.1 * f,
                 "parameter {i} ({size} values): mean |w| flex {f}, wgpu {w}"
