@@ -41,7 +41,7 @@ fn close(what: &str, update: usize, flex: f32, wgpu: f32, tolerance: f32) {
     let relative = (flex - wgpu).abs() / flex.abs().max(1e-3);
     eprintln!("update {update}, {what}: flex {flex}, wgpu {wgpu}, relative difference {relative:.1e}");
     assert!(
-        (flex - wgpu).abs() <= tolerance * flex.abs().max(1e-3),
+        relative <= tolerance,
         "update {update}, {what}: flex {flex}, wgpu {wgpu} (relative tolerance {tolerance})"
     );
 }
@@ -112,7 +112,7 @@ struct MeanAbs(Vec<(usize, f32)>);
 
 impl ModuleVisitor for MeanAbs {
     fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-        let values = param.val().into_data().to_vec::<f32>().unwrap();
+        let values = param.val().into_data().try_to_vec::<f32>().unwrap();
         let mean = values.iter().map(|v| v.abs()).sum::<f32>() / values.len() as f32;
         self.0.push((values.len(), mean));
     }
