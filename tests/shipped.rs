@@ -28,6 +28,18 @@ fn shipped() -> Vec<(String, String)> {
     out
 }
 
+/// The ids of the figures drawn from the sweep named `sweep`.
+fn figures_of(sweep: &str) -> Vec<&'static str> {
+    FIGURES
+        .iter()
+        .filter(|f| {
+            f.sweep
+                .is_some_and(|s| Path::new(s).file_stem().unwrap() == sweep)
+        })
+        .map(|f| f.id)
+        .collect()
+}
+
 #[test]
 fn every_shipped_sweep_draws_its_figures_and_is_verified() {
     let shipped = shipped();
@@ -35,15 +47,7 @@ fn every_shipped_sweep_draws_its_figures_and_is_verified() {
     let out = scratch("shipped");
     let mut drawn = 0;
     for (profile, sweep) in &shipped {
-        let figures: Vec<&str> = FIGURES
-            .iter()
-            .filter(|f| {
-                f.sweep
-                    .is_some_and(|s| Path::new(s).file_stem().unwrap() == sweep.as_str())
-            })
-            .map(|f| f.id)
-            .collect();
-        for figure in figures {
+        for figure in figures_of(sweep) {
             let report = obslearn(&[
                 "report",
                 "--figure",
@@ -71,13 +75,10 @@ fn every_shipped_sweep_draws_its_figures_and_is_verified() {
         let verify = obslearn(&["verify", "--profile", profile]);
         let text = String::from_utf8_lossy(&verify.stdout);
         // verify judges the figures' sweeps; a study's (results/study/) has no findings.
-        let judged = |sweep: &str| {
-            FIGURES.iter().any(|f| {
-                f.sweep
-                    .is_some_and(|s| Path::new(s).file_stem().unwrap() == sweep)
-            })
-        };
-        for (_, sweep) in shipped.iter().filter(|(p, s)| p == profile && judged(s)) {
+        for (_, sweep) in shipped
+            .iter()
+            .filter(|(p, s)| p == profile && !figures_of(s).is_empty())
+        {
             // A sweep published part-way is NOT RUN by design (judged on every seed or none).
             let manifest: serde_json::Value = serde_json::from_str(
                 &std::fs::read_to_string(repo().join(format!("results/{profile}/{sweep}.manifest.json")))
