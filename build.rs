@@ -3,6 +3,18 @@
 
 use std::process::Command;
 
+/// What is compiled into the binary: this crate's sources and the core crate's (the world and
+/// the learner, crates/obslearn-core), their manifests and the lock. Only these count: results,
+/// reports, docs and tests do not change the numbers.
+const SOURCES: [&str; 6] = [
+    "src",
+    "crates/obslearn-core/src",
+    "crates/obslearn-core/Cargo.toml",
+    "Cargo.toml",
+    "Cargo.lock",
+    "build.rs",
+];
+
 fn git(args: &[&str]) -> Option<String> {
     let out = Command::new("git").args(args).output().ok()?;
     out.status
@@ -14,14 +26,18 @@ fn git(args: &[&str]) -> Option<String> {
 /// of every untracked source file (which the dirty flag counts and the diff leaves out).
 fn diff_hash() -> Option<String> {
     use std::io::Write;
-    const SOURCES: [&str; 4] = ["src", "Cargo.toml", "Cargo.lock", "build.rs"];
     let mut diff = Command::new("git")
         .args(["diff", "HEAD", "--"])
         .args(SOURCES)
         .output()
         .ok()?
         .stdout;
-    let untracked = git(&["ls-files", "--others", "--exclude-standard", "--", "src"]).unwrap_or_default();
+    let untracked = git(&[
+        &["ls-files", "--others", "--exclude-standard", "--"],
+        &SOURCES[..],
+    ]
+    .concat())
+    .unwrap_or_default();
     for path in untracked.lines() {
         diff.extend_from_slice(path.as_bytes());
         diff.extend(std::fs::read(path).unwrap_or_default());
@@ -40,28 +56,12 @@ fn diff_hash() -> Option<String> {
 }
 
 fn main() {
-    for path in [
-        "src",
-        "Cargo.toml",
-        "Cargo.lock",
-        "build.rs",
-        ".git/HEAD",
-        ".git/index",
-    ] {
+    for path in SOURCES.iter().chain(&[".git/HEAD", ".git/index"]) {
         println!("cargo:rerun-if-changed={path}");
     }
     let commit = git(&["rev-parse", "HEAD"]).unwrap_or_else(|| "unknown".into());
-    // Only what is compiled counts: results, reports and docs do not change the numbers.
-    let dirty = git(&[
-        "status",
-        "--porcelain",
-        "--",
-        "src",
-        "Cargo.toml",
-        "Cargo.lock",
-        "build.rs",
-    ])
-    .map_or("unknown".to_owned(), |s| (!s.is_empty()).to_string());
+    let dirty = git(&[&["status", "--porcelain", "--"], &SOURCES[..]].concat())
+        .map_or("unknown".to_owned(), |s| (!s.is_empty()).to_string());
     println!("cargo:rustc-env=OBSLEARN_COMMIT={commit}");
     println!("cargo:rustc-env=OBSLEARN_DIRTY={dirty}");
     // git's hash of the dependency lock, and of the compiled sources' diff against the commit

@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
 """PyTorch baseline for `obslearn bench train --vs-pytorch`: the project's network and A2C update.
 
-The same network as `src/learner/model.rs` (conv 3x3 4->16 pad 1, conv 3x3 16->32 pad 1, fc 256,
-optional LSTM cell, policy and value heads), the same update as `src/learner/optimize.rs`
-(n-step returns over T steps x B envs, policy + 0.5 value - 0.01 entropy, global gradient-norm
+The same network as `crates/obslearn-core/src/learner/model.rs` (conv 3x3 4->16 pad 1, conv
+3x3 16->32 pad 1, fc 256, optional LSTM cell, policy and value heads), the same update as
+`crates/obslearn-core/src/learner/optimize.rs` (n-step returns over T steps x B envs, policy + 0.5 value - 0.01 entropy, global gradient-norm
 clip 0.5, RMSProp lr 7e-4 alpha 0.99 eps 1e-5 without momentum) and the same acting loop (one
 forward per step on the batch, actions sampled from the softmax, a bootstrap forward, the LSTM
 state carried and reset at episode ends).

@@ -4,9 +4,9 @@ use std::path::Path;
 
 use anyhow::{Result, bail};
 
+use crate::report::layout_figure::render_layout;
 use crate::world::observation::ObservationWriter;
 use crate::world::reference::reference;
-use crate::world::render::render_layout;
 use crate::world::{BatchEnv, Channels, Layout, Level, View, WorldConfig};
 
 /// Prints a level's layout and one sample observation as text.

@@ -19,7 +19,7 @@ pub const DIFF_HASH: &str = env!("OBSLEARN_DIFF_HASH");
 /// Cargo features of this build that change what runs.
 pub fn features() -> Vec<&'static str> {
     let mut out = Vec::new();
-    if cfg!(feature = "wgpu") {
+    if crate::learner::backend::WGPU_BUILT {
         out.push("wgpu");
     }
     out

@@ -1,12 +1,12 @@
 //! The crate's modules import each other without a circle: every `crate::` and `super::` path
-//! in `src/` (tests excluded) is an edge from its file's module to the module it names, and the
-//! graph has no cycle. A circle makes two modules one in all but name: change one, and the
-//! other moves.
+//! in `src/` and `crates/obslearn-core/src/` (tests excluded) is an edge from its file's module
+//! to the module it names, and the graph has no cycle. A circle makes two modules one in all
+//! but name: change one, and the other moves.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 
-/// `world::observation` for `src/world/observation.rs`, `world` for `src/world/mod.rs`.
+/// `world::observation` for `<src>/world/observation.rs`, `world` for `<src>/world/mod.rs`.
 fn module_of(path: &Path, src: &Path) -> String {
     let relative = path.strip_prefix(src).unwrap().with_extension("");
     let mut parts: Vec<String> = relative
@@ -76,13 +76,19 @@ fn module_named(path: &[String], modules: &BTreeSet<String>) -> Option<String> {
 
 #[test]
 fn no_module_imports_itself_through_others() {
-    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    // The harness and the core it re-exports (`crate::world` in the harness is the core's
+    // `world`), read as one module tree.
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let mut files = Vec::new();
-    rust_files(&src, &mut files);
-    let modules: BTreeSet<String> = files.iter().map(|f| module_of(f, &src)).collect();
+    for src in [root.join("src"), root.join("crates/obslearn-core/src")] {
+        let mut found = Vec::new();
+        rust_files(&src, &mut found);
+        files.extend(found.into_iter().map(|file| (module_of(&file, &src), file)));
+    }
+    let modules: BTreeSet<String> = files.iter().map(|(module, _)| module.clone()).collect();
     let mut imports: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
-    for file in &files {
-        let module = module_of(file, &src);
+    for (module, file) in &files {
+        let module = module.clone();
         let text = std::fs::read_to_string(file).unwrap();
         let code = text.split("#[cfg(test)]").next().unwrap();
         let parent: Vec<&str> = module.split("::").collect();

@@ -8,6 +8,7 @@
 pub mod compare;
 pub mod diff;
 pub mod figures;
+pub mod layout_figure;
 pub mod plot;
 pub mod verify;
 
@@ -23,8 +24,8 @@ use crate::sweep::collect::gather;
 use crate::sweep::load_sweep;
 use crate::sweep::spec::Sweep;
 use crate::world::reference::reference;
-use crate::world::render::{draw_key, draw_layout};
 use crate::world::{Channels, Layout, Level};
+use layout_figure::{draw_key, draw_layout};
 use plot::{Bar, BarGroup, Curve, Panel};
 
 /// Simulated episodes of the random policy behind a success-rate figure's chance line.

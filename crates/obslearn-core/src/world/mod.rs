@@ -8,7 +8,6 @@ pub mod layout;
 pub mod observation;
 pub mod planes;
 pub mod reference;
-pub mod render;
 pub mod rng;
 
 pub use batch::{BatchEnv, EpisodeResult};

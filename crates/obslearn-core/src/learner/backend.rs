@@ -13,6 +13,10 @@ pub enum Backend {
     Wgpu,
 }
 
+/// Whether this build has the wgpu backend (the core's `wgpu` feature, which the harness's
+/// forwards to).
+pub const WGPU_BUILT: bool = cfg!(feature = "wgpu");
+
 /// The plain device of `backend`; the learner derives its autodiff device from it.
 pub fn device(backend: Backend) -> Result<Device> {
     match backend {

@@ -4,21 +4,33 @@
 //! the fused RMSProp; on wgpu burn's own operations run (the dense trunk, burn's RMSProp), so
 //! this is the only test of the model's non-flex paths in training.
 //!
-//! Built only with `--features wgpu`; it needs a Vulkan device, which CI provides without a GPU
-//! through lavapipe (`apt-get install mesa-vulkan-drivers`, see `.ci/run`).
+//! Built only with `--features wgpu`, and for the core alone (`cargo test --release -p
+//! obslearn-core --features wgpu --test backends`), so polars and rerun are not built again. It
+//! needs a Vulkan device, which CI provides without a GPU through lavapipe (`apt-get install
+//! mesa-vulkan-drivers`, see `.ci/run`).
 #![cfg(feature = "wgpu")]
 
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::prelude::Tensor;
-use obslearn::learner::backend::device;
-use obslearn::learner::optimize::UpdateStats;
-use obslearn::learner::{Agent, Backend, LearnerConfig, StageSpec, checkpoint, train_stage};
-use obslearn::world::{BatchEnv, Channels, Level, View, WorldConfig};
-
-mod common;
-use common::{scratch, tiny_network};
+use obslearn_core::learner::backend::device;
+use obslearn_core::learner::optimize::UpdateStats;
+use obslearn_core::learner::{
+    Agent, Backend, LearnerConfig, NetworkConfig, StageSpec, checkpoint, train_stage,
+};
+use obslearn_core::world::{BatchEnv, Channels, Level, View, WorldConfig};
 
 const UPDATES: usize = 4;
+
+/// A network small enough for lavapipe, on the shipped networks' conv2 stride.
+fn tiny_network() -> NetworkConfig {
+    NetworkConfig {
+        conv1_channels: 4,
+        conv2_channels: 4,
+        conv2_stride: 2,
+        hidden: 16,
+        ..NetworkConfig::default()
+    }
+}
 
 /// The stats of the first `UPDATES` updates of `agent` on `world`.
 fn first_updates(agent: &mut Agent, world: &WorldConfig) -> Vec<UpdateStats> {
@@ -69,10 +81,15 @@ fn wgpu_trains_as_flex_does_from_the_same_weights() {
                 world.view == View::Global
             );
             // The same initial weights on wgpu: through a checkpoint, as a user would move a run.
-            let dir = scratch(&format!("backends-{memory}"));
-            checkpoint::save(&on_flex, &dir.join("start")).unwrap();
-            let mut on_wgpu =
-                checkpoint::load(&dir.join("start"), config, shape, device(Backend::Wgpu).unwrap()).unwrap();
+            let dir = tempfile::tempdir().unwrap();
+            checkpoint::save(&on_flex, &dir.path().join("start")).unwrap();
+            let mut on_wgpu = checkpoint::load(
+                &dir.path().join("start"),
+                config,
+                shape,
+                device(Backend::Wgpu).unwrap(),
+            )
+            .unwrap();
             let (flex, wgpu) = (
                 first_updates(&mut on_flex, world),
                 first_updates(&mut on_wgpu, world),

@@ -6,7 +6,7 @@ use anyhow::{Context, Result, bail};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use super::layout::Layout;
+use crate::world::Layout;
 
 const CELL_PX: u32 = 24;
 
