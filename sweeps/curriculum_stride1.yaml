@@ -1,6 +1,6 @@
-# Figure 3's sweep as it ran until session 15, with conv2 stride 1 (it moved to stride 2, the
+# Figure 3's sweep as it ran until session 14, with conv2 stride 1 (it moved to stride 2, the
 # network of figure 2; reports/README.md). Its 60 jobs are those shipped as
-# results/paper/curriculum.* until session 15, now results/study/curriculum_stride1.* (the
+# results/paper/curriculum.* until session 14, now results/study/curriculum_stride1.* (the
 # same ids).
 experiment: ../experiments/curriculum.yaml
 axes:
