@@ -2,8 +2,8 @@
 
 use std::collections::{HashSet, VecDeque};
 
-use obslearn::world::reference::reference;
-use obslearn::world::{BatchEnv, Channels, Layout, Level, Rng, View, WorldConfig};
+use obslearn_core::world::reference::reference;
+use obslearn_core::world::{BatchEnv, Channels, Layout, Level, Rng, View, WorldConfig};
 
 fn plane(obs: &[f32], shape: [usize; 3], env: usize, plane: usize) -> &[f32] {
     let len = shape[1] * shape[2];
