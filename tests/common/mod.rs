@@ -1,11 +1,9 @@
 //! Helpers shared by the integration tests (each test file uses a subset).
-#![allow(dead_code)]
+#![allow(dead_code, unused_imports)]
 
 use std::fs;
 use std::path::PathBuf;
 use std::process::Command;
-
-use obslearn::learner::NetworkConfig;
 
 pub fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -28,13 +26,7 @@ pub fn obslearn(args: &[&str]) -> std::process::Output {
         .unwrap()
 }
 
-/// A network far smaller than the paper's, for tests of plumbing rather than learning.
-pub fn tiny_network() -> NetworkConfig {
-    NetworkConfig {
-        conv1_channels: 4,
-        conv2_channels: 4,
-        conv2_stride: 2,
-        hidden: 16,
-        ..NetworkConfig::default()
-    }
-}
+// The core's test helpers (one copy for both crates' tests).
+#[path = "../../crates/obslearn-core/tests/common/mod.rs"]
+mod core_common;
+pub use core_common::tiny_network;

@@ -14,23 +14,13 @@ use burn::module::{Module, ModuleVisitor, Param};
 use burn::prelude::Tensor;
 use obslearn_core::learner::backend::device;
 use obslearn_core::learner::optimize::UpdateStats;
-use obslearn_core::learner::{
-    Agent, Backend, LearnerConfig, NetworkConfig, StageSpec, checkpoint, train_stage,
-};
+use obslearn_core::learner::{Agent, Backend, LearnerConfig, StageSpec, checkpoint, train_stage};
 use obslearn_core::world::{BatchEnv, Channels, Level, View, WorldConfig};
 
-const UPDATES: usize = 4;
+mod common;
+use common::tiny_network;
 
-/// A network small enough for lavapipe, on the shipped networks' conv2 stride.
-fn tiny_network() -> NetworkConfig {
-    NetworkConfig {
-        conv1_channels: 4,
-        conv2_channels: 4,
-        conv2_stride: 2,
-        hidden: 16,
-        ..NetworkConfig::default()
-    }
-}
+const UPDATES: usize = 4;
 
 /// The stats of the first `UPDATES` updates of `agent` on `world`.
 fn first_updates(agent: &mut Agent, world: &WorldConfig) -> Vec<UpdateStats> {
@@ -119,7 +109,6 @@ fn wgpu_trains_as_flex_does_from_the_same_weights() {
                     tolerance,
                 );
             }
-            let _ = std::fs::remove_dir_all(dir);
         }
     }
 }
