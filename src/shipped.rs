@@ -378,11 +378,14 @@ fn piece_manifest(job_manifests: &[Value]) -> Value {
         }
         piece[key] = json!(values);
     }
-    // Only jobs that ran in one go: a resumed job's manifest covers its last run only.
+    // Only jobs that ran in one go: a resumed job's manifest covers its last run only. A job
+    // whose first stages were copied from another's folder ran in one go from there.
     let in_one_go = |m: &&Value| {
+        let copied = m.get("stages_copied").and_then(Value::as_u64).unwrap_or(0);
+        let resumed_after = m.get("resumed_after_stage").and_then(Value::as_u64);
         m.get("copied_from").is_none()
             && m.get("resumed_at").is_none_or(Value::is_null)
-            && m.get("resumed_after_stage").is_none_or(Value::is_null)
+            && resumed_after.map_or(copied == 0, |stage| stage + 1 == copied)
     };
     let intervals: Vec<(u64, u64)> = job_manifests
         .iter()
@@ -392,7 +395,13 @@ fn piece_manifest(job_manifests: &[Value]) -> Value {
     let steps: u64 = job_manifests
         .iter()
         .filter(|m| m.get("copied_from").is_none())
-        .filter_map(|m| m.get("training_steps")?.as_u64())
+        .filter_map(|m| {
+            let copied = m
+                .get("training_steps_copied")
+                .and_then(Value::as_u64)
+                .unwrap_or(0);
+            Some(m.get("training_steps")?.as_u64()? - copied)
+        })
         .sum();
     // The time some job was running (the union of the jobs' intervals, so gaps between
     // launches do not count), where every job ran in one go.
@@ -402,6 +411,12 @@ fn piece_manifest(job_manifests: &[Value]) -> Value {
         job_manifests
             .iter()
             .filter(|m| m.get("copied_from").is_some())
+            .count()
+    );
+    piece["jobs_with_stages_copied"] = json!(
+        job_manifests
+            .iter()
+            .filter(|m| m.get("stages_copied").and_then(Value::as_u64).unwrap_or(0) > 0)
             .count()
     );
     piece["jobs_at_once"] = json!(wall.map(|_| peak_overlap(&intervals)));
@@ -441,6 +456,7 @@ fn join_pieces(pieces: &[Value]) -> Value {
     joined["machine_steps_per_second"] = json!(wall.map(|w| steps as f64 / w.max(1) as f64));
     joined["jobs_at_once"] = json!(all("jobs_at_once").and_then(|n| n.into_iter().max()));
     joined["jobs_copied_from_other_sweeps"] = json!(sum("jobs_copied_from_other_sweeps"));
+    joined["jobs_with_stages_copied"] = json!(sum("jobs_with_stages_copied"));
     joined["jobs_resumed_or_copied"] = json!(sum("jobs_resumed_or_copied"));
     joined["first_start"] = json!(pieces.iter().filter_map(|p| p["first_start"].as_u64()).min());
     joined["last_end"] = json!(pieces.iter().filter_map(|p| p["last_end"].as_u64()).max());

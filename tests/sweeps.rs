@@ -638,6 +638,61 @@ fn a_job_finished_in_another_sweep_is_copied_not_rerun() {
     assert!(sweep(&dir.join("second.yaml")).contains("0 done, 2 skipped"));
 }
 
+/// A job whose first stages another job of the runs folder has finished (the same config up to
+/// there) copies them and trains only the rest, and its tables are those of a job that trained
+/// every stage itself.
+#[test]
+fn finished_first_stages_of_another_job_are_copied_and_the_rest_trained() {
+    let dir = scratch("prefix");
+    // The smoke experiment's two stages, and a sweep of its first stage alone.
+    let whole = write_sweep(&dir, "whole", "  channels: [LAT]\n");
+    let first = write_sweep(
+        &dir,
+        "first",
+        "  schedule:\n    - label: level0\n      set: { curriculum: [{ level: 0, steps: 12800 }] }\n",
+    );
+    let sweep_into = |runs: &Path, path: &Path| {
+        let out = obslearn(&[
+            "sweep",
+            path.to_str().unwrap(),
+            "--runs-dir",
+            runs.to_str().unwrap(),
+        ]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    };
+    let alone = dir.join("alone");
+    sweep_into(&alone, &whole);
+    let shared = dir.join("shared");
+    sweep_into(&shared, &first);
+    sweep_into(&shared, &whole);
+
+    let whole_sweep = load_sweep(&whole, None).unwrap();
+    let job = &whole_sweep.jobs[0];
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&fs::read(job_dir(&shared, &whole_sweep, job).join("manifest.json")).unwrap())
+            .unwrap();
+    assert_eq!(manifest["stages_copied"], 1, "{manifest}");
+    assert_eq!(manifest["training_steps_copied"], 12800, "{manifest}");
+    assert_eq!(manifest["resumed_after_stage"], 0, "{manifest}");
+    let trained = collect(&whole_sweep, &alone).unwrap();
+    let copied = collect(&whole_sweep, &shared).unwrap();
+    assert!(sorted_episodes(copied.episodes).equals(&sorted_episodes(trained.episodes)));
+    assert!(sorted_evaluations(copied.evaluations).equals(&sorted_evaluations(trained.evaluations)));
+    // The job whose stages were copied is untouched, and a finished copy is not copied again.
+    let first_sweep = load_sweep(&first, None).unwrap();
+    assert_eq!(
+        job_state(
+            &job_dir(&shared, &first_sweep, &first_sweep.jobs[0]),
+            &first_sweep.jobs[0]
+        ),
+        JobState::Done
+    );
+    assert_eq!(
+        job_state(&job_dir(&shared, &whole_sweep, job), job),
+        JobState::Done
+    );
+}
+
 #[test]
 fn a_sweep_survives_its_binary_being_replaced() {
     let dir = scratch("rebuilt");

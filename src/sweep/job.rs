@@ -18,6 +18,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 use sha2::{Digest, Sha256};
 
+use super::reuse::{self, CopiedStages};
 use super::spec::{Job, Sweep};
 use crate::learner::resume::{self, StageResume};
 use crate::learner::stage_runner::{
@@ -26,7 +27,7 @@ use crate::learner::stage_runner::{
 };
 use crate::learner::{Agent, Progress, StageSpec, backend, checkpoint};
 use crate::recording::{TrainingCurves, TrainingPoint};
-use crate::results::{episodes_frame, evaluations_frame, read_parquet, relabel, write_parquet};
+use crate::results::{episodes_frame, evaluations_frame, read_parquet, write_parquet};
 use crate::world::{BatchEnv, Rng};
 
 pub const EPISODES_FILE: &str = "episodes.parquet";
@@ -41,10 +42,13 @@ pub fn stage_dir(dir: &Path, stage: usize) -> PathBuf {
     dir.join(format!("stage-{stage}"))
 }
 
+/// A finished stage's files (relative to its folder) with their SHA-256.
+pub(super) type StageFiles = Vec<(String, String)>;
+
 #[derive(Serialize, Deserialize, Default, Debug)]
-struct ProgressFile {
+pub(super) struct ProgressFile {
     /// Finished stages in order, each with its files and their SHA-256.
-    stages: Vec<Vec<(String, String)>>,
+    pub(super) stages: Vec<StageFiles>,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -106,7 +110,7 @@ pub fn is_running(dir: &Path) -> bool {
     }
 }
 
-fn stored_config(sweep: &Sweep, job: &Job) -> serde_json::Value {
+pub(super) fn stored_config(sweep: &Sweep, job: &Job) -> serde_json::Value {
     json!({ "sweep": sweep.name, "profile": sweep.profile, "index": job.index, "id": job.id, "labels": job.labels, "config": job.config })
 }
 
@@ -122,7 +126,7 @@ pub fn stored_labels(dir: &Path) -> Result<Vec<(String, String)>> {
     serde_json::from_value(stored["labels"].clone()).with_context(|| format!("{}: no labels", path.display()))
 }
 
-fn config_matches(dir: &Path, job: &Job) -> Result<bool> {
+pub(super) fn config_matches(dir: &Path, job: &Job) -> Result<bool> {
     let text = fs::read_to_string(dir.join("config.json"))?;
     let stored: serde_json::Value =
         serde_json::from_str(&text).with_context(|| format!("{}/config.json is corrupted", dir.display()))?;
@@ -164,7 +168,7 @@ pub fn job_state(dir: &Path, job: &Job) -> JobState {
     }
 }
 
-fn read_progress(dir: &Path) -> Result<ProgressFile> {
+pub(super) fn read_progress(dir: &Path) -> Result<ProgressFile> {
     let path = dir.join("progress.json");
     if !path.exists() {
         return Ok(ProgressFile::default());
@@ -173,11 +177,11 @@ fn read_progress(dir: &Path) -> Result<ProgressFile> {
         .with_context(|| format!("{} is corrupted", path.display()))
 }
 
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+pub(super) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     crate::atomic::replace_file(path, |file| Ok(std::io::Write::write_all(file, bytes)?))
 }
 
-fn sha256_file(path: &Path) -> Result<String> {
+pub(super) fn sha256_file(path: &Path) -> Result<String> {
     let bytes = fs::read(path).with_context(|| format!("reading {}", path.display()))?;
     Ok(Sha256::digest(&bytes)
         .iter()
@@ -186,7 +190,7 @@ fn sha256_file(path: &Path) -> Result<String> {
 }
 
 /// Every file under `dir`, relative, sorted.
-fn files_under(dir: &Path) -> Result<Vec<PathBuf>> {
+pub(super) fn files_under(dir: &Path) -> Result<Vec<PathBuf>> {
     let mut out = Vec::new();
     for entry in fs::read_dir(dir)? {
         let path = entry?.path();
@@ -206,7 +210,7 @@ fn files_under(dir: &Path) -> Result<Vec<PathBuf>> {
 
 /// Stages whose files are all intact, from the first; a damaged stage and those after it are
 /// removed so the job goes back to its last good state.
-fn verified_stages(dir: &Path, say: &mut dyn FnMut(String)) -> Result<ProgressFile> {
+pub(super) fn verified_stages(dir: &Path, say: &mut dyn FnMut(String)) -> Result<ProgressFile> {
     let mut progress = read_progress(dir).unwrap_or_else(|e| {
         say(format!("{e:#}; starting the job over"));
         ProgressFile::default()
@@ -232,7 +236,7 @@ fn verified_stages(dir: &Path, say: &mut dyn FnMut(String)) -> Result<ProgressFi
 }
 
 /// Takes the job folder's lock, waiting a little for a process that is just dying.
-fn lock(dir: &Path) -> Result<File> {
+pub(super) fn lock(dir: &Path) -> Result<File> {
     let file = File::options()
         .create(true)
         .truncate(false)
@@ -286,75 +290,6 @@ fn unix_seconds() -> u64 {
         .map_or(0, |d| d.as_secs())
 }
 
-/// A finished job with `job`'s config (so the same id) in another sweep's folder under `runs_dir`.
-fn finished_twin(runs_dir: &Path, sweep: &Sweep, job: &Job) -> Option<PathBuf> {
-    let mut sweeps: Vec<PathBuf> = fs::read_dir(runs_dir)
-        .ok()?
-        .filter_map(|e| Some(e.ok()?.path()))
-        .collect();
-    sweeps.sort();
-    sweeps
-        .into_iter()
-        .filter(|s| s.file_name() != Some(sweep.name.as_ref()))
-        .map(|s| s.join(&job.id))
-        .find(|twin| job_state(twin, job) == JobState::Done)
-}
-
-/// Copies a finished twin of `job` from another sweep (`finished_twin`) into `job`'s folder, its
-/// tables relabelled with this sweep's labels, and marks the job done. Training is deterministic
-/// given the config, so this is what running the job would write. Returns the twin, or `None`
-/// when there is none or the job has already started here.
-pub fn adopt_twin(runs_dir: &Path, sweep: &Sweep, job: &Job) -> Result<Option<PathBuf>> {
-    let Some(twin) = finished_twin(runs_dir, sweep, job) else {
-        return Ok(None);
-    };
-    let dir = job_dir(runs_dir, sweep, job);
-    fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let _lock = lock(&dir)?;
-    // An unreadable config.json is left to `run_job`, which writes it again.
-    if dir.join("config.json").exists()
-        && (!config_matches(&dir, job).unwrap_or(false) || dir.join("DONE").exists())
-    {
-        return Ok(None);
-    }
-    if !read_progress(&dir).is_ok_and(|p| p.stages.is_empty()) {
-        return Ok(None);
-    }
-    write_atomic(
-        &dir.join("config.json"),
-        &serde_json::to_vec_pretty(&stored_config(sweep, job))?,
-    )?;
-    let twin_labels: Vec<String> = stored_labels(&twin)?.into_iter().map(|(axis, _)| axis).collect();
-    let mut progress = ProgressFile::default();
-    for k in 0..job.config.curriculum.len() {
-        let (from, to) = (stage_dir(&twin, k), stage_dir(&dir, k));
-        fs::create_dir_all(&to)?;
-        let mut files = Vec::new();
-        for name in files_under(&from)? {
-            let target = to.join(&name);
-            if let Some(parent) = target.parent() {
-                fs::create_dir_all(parent)?;
-            }
-            if name == Path::new(EPISODES_FILE) || name == Path::new(EVALUATIONS_FILE) {
-                let table = read_parquet(&from.join(&name))?;
-                write_parquet(&mut relabel(&table, &twin_labels, &job.id, &job.labels)?, &target)?;
-            } else {
-                fs::copy(from.join(&name), &target)
-                    .with_context(|| format!("copying into {}", target.display()))?;
-            }
-            files.push((name.to_string_lossy().into_owned(), sha256_file(&target)?));
-        }
-        progress.stages.push(files);
-    }
-    write_atomic(&dir.join("progress.json"), &serde_json::to_vec_pretty(&progress)?)?;
-    let mut manifest: serde_json::Value =
-        serde_json::from_str(&fs::read_to_string(twin.join("manifest.json"))?)?;
-    manifest["copied_from"] = json!(twin.display().to_string());
-    write_atomic(&dir.join("manifest.json"), &serde_json::to_vec_pretty(&manifest)?)?;
-    write_atomic(&dir.join("DONE"), b"done\n")?;
-    Ok(Some(twin))
-}
-
 /// Runs (or resumes) `job`; `report` hears progress. Finished jobs return at once, and a job
 /// finished in another sweep of `runs_dir` is copied from there (`adopt_twin`).
 pub fn run_job(
@@ -364,7 +299,7 @@ pub fn run_job(
     report: &mut dyn FnMut(&JobProgress),
     say: &mut dyn FnMut(String),
 ) -> Result<()> {
-    if let Some(twin) = adopt_twin(runs_dir, sweep, job)? {
+    if let Some(twin) = reuse::adopt_twin(runs_dir, sweep, job)? {
         say(format!("copied the same job, finished in {}", twin.display()));
         return Ok(());
     }
@@ -407,6 +342,21 @@ pub fn run_job(
         )?;
     }
     let _ = fs::remove_file(dir.join("FAILED"));
+    if read_progress(&dir).is_ok_and(|p| p.stages.is_empty()) && !dir.join(MID_STAGE).exists() {
+        let _ = fs::remove_file(dir.join(reuse::COPIED_STAGES_FILE));
+        match reuse::adopt_prefix(runs_dir, job, &dir) {
+            Ok(Some(copied)) => say(format!(
+                "copied its first {} stage(s) from {} (the same config up to there); training from stage {}",
+                copied.stages,
+                copied.from.display(),
+                copied.stages
+            )),
+            Ok(None) => {}
+            Err(e) => say(format!(
+                "could not copy finished stages from another job (training them here): {e:#}"
+            )),
+        }
+    }
     remember_panic_places();
     // A panic is a failure of this job like any other: caught here, it writes FAILED also when
     // `run-job` runs alone (a Slurm task), where no launcher watches the process.
@@ -559,6 +509,12 @@ fn run_stages(
             (agent, None)
         }
     };
+    let copied = CopiedStages::of(dir);
+    let copied_steps: u64 = config.curriculum[..copied.as_ref().map_or(0, |c| c.stages)]
+        .iter()
+        .filter(|s| s.learn)
+        .map(|s| s.steps)
+        .sum();
     let resumed_at = mid_stage
         .as_ref()
         .map(|m| json!({ "stage": resume_from, "stage_step": m.resume.stage_step }));
@@ -701,6 +657,10 @@ fn run_stages(
             "wall_seconds_this_run": wall,
             "resumed_after_stage": resume_from.checked_sub(1),
             "resumed_at": resumed_at,
+            // Stages copied from another job's folder (`sweep::reuse`) before this run trained.
+            "stages_copied": copied.as_ref().map_or(0, |c| c.stages),
+            "stages_copied_from": copied.as_ref().map(|c| c.from.display().to_string()),
+            "training_steps_copied": copied_steps,
             "training_steps": total,
             "steps_per_second_this_run": (total - steps_done_before) as f64 / wall,
         })

@@ -9,7 +9,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 
-use super::job::{JobProgress, JobState, adopt_twin, is_running, job_dir, job_state, mark_failed};
+use super::job::{JobProgress, JobState, is_running, job_dir, job_state, mark_failed};
+use super::reuse::adopt_twin;
 use super::spec::{Job, Sweep};
 
 #[derive(Debug, Default, Clone, PartialEq)]

@@ -5,6 +5,7 @@ pub mod collect;
 pub mod experiment;
 pub mod job;
 pub mod launcher;
+pub mod reuse;
 pub mod slurm;
 pub mod spec;
 
