@@ -940,13 +940,20 @@ pub fn verify(
 }
 
 /// `obslearn compare`: your runs' final values beside the shipped ones.
-pub fn compare(runs_dir: &Path, results_dir: &Path, sweeps_dir: &Path, profile: Option<&str>) -> Result<()> {
+pub fn compare(
+    runs_dir: &Path,
+    results_dir: &Path,
+    sweeps_dir: &Path,
+    profile: Option<&str>,
+    seeds: &[u64],
+) -> Result<()> {
     use crate::report::{Source, compare};
     let report = compare::compare(
         &Source::Shipped(results_dir.to_owned()),
         &Source::Runs(runs_dir.to_owned()),
         sweeps_dir,
         profile,
+        seeds,
     );
     print_notes(&report.notes);
     if !print_comparison(&report) {

@@ -232,6 +232,11 @@ enum Command {
         /// Folder of the sweep files (global_view.yaml, ...).
         #[arg(long, default_value = "sweeps")]
         sweeps_dir: PathBuf,
+        /// Only these seeds, on both sides: your runs are a piece of the sweeps (`sweep
+        /// --seeds`), compared with the shipped runs of the same seeds. On a CPU with the same
+        /// gemm kernels they match to the digit; with one seed there is no spread to allow for.
+        #[arg(long, value_delimiter = ',', value_name = "SEED,...")]
+        seeds: Vec<u64>,
     },
     /// What differs between two job folders (runs/<sweep>/<id>) or two sweeps' runs folders
     /// (runs/<sweep>): only the config keys that differ, then the final evaluations side by
@@ -690,7 +695,8 @@ fn main() -> ExitCode {
             runs_dir,
             results_dir,
             sweeps_dir,
-        } => obslearn::commands::compare(&runs_dir, &results_dir, &sweeps_dir, profile.as_deref()),
+            seeds,
+        } => obslearn::commands::compare(&runs_dir, &results_dir, &sweeps_dir, profile.as_deref(), &seeds),
         Command::Reference { json } => obslearn::commands::print_reference(json),
         Command::Bench {
             command:

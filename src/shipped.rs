@@ -400,13 +400,18 @@ fn piece_manifest(job_manifests: &[Value]) -> Value {
                 .get("training_steps_copied")
                 .and_then(Value::as_u64)
                 .unwrap_or(0);
-            Some(m.get("training_steps")?.as_u64()? - copied)
+            Some(m.get("training_steps")?.as_u64()?.saturating_sub(copied))
         })
         .sum();
     // The time some job was running (the union of the jobs' intervals, so gaps between
-    // launches do not count), where every job ran in one go.
-    let wall =
-        (intervals.len() == job_manifests.len() && !intervals.is_empty()).then(|| busy_seconds(&intervals));
+    // launches do not count), where every job trained here ran in one go (a twin copied from
+    // another sweep took no training time).
+    let twins = job_manifests
+        .iter()
+        .filter(|m| m.get("copied_from").is_some())
+        .count();
+    let wall = (intervals.len() + twins == job_manifests.len() && !intervals.is_empty())
+        .then(|| busy_seconds(&intervals));
     piece["jobs_copied_from_other_sweeps"] = json!(
         job_manifests
             .iter()
@@ -416,12 +421,13 @@ fn piece_manifest(job_manifests: &[Value]) -> Value {
     piece["jobs_with_stages_copied"] = json!(
         job_manifests
             .iter()
+            .filter(|m| m.get("copied_from").is_none())
             .filter(|m| m.get("stages_copied").and_then(Value::as_u64).unwrap_or(0) > 0)
             .count()
     );
     piece["jobs_at_once"] = json!(wall.map(|_| peak_overlap(&intervals)));
     piece["training_steps"] = json!(steps);
-    // Only where every job ran in one go (none resumed or copied): else it is not one run's.
+    // Only where every job trained here ran in one go (none resumed part-way): else it is not one run's.
     piece["wall_seconds"] = json!(wall);
     piece["jobs_resumed_or_copied"] = json!(job_manifests.len() - intervals.len());
     piece["machine_steps_per_second"] = json!(wall.map(|w| steps as f64 / w.max(1) as f64));

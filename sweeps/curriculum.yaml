@@ -12,5 +12,6 @@ axes:
 seeds: [1, 2, 3]
 default_profile: quick
 profiles:
-  quick: { steps_scale: 0.3 }
+  # global_view's scale: the curriculum jobs then copy its finished level 1 (sweep::reuse).
+  quick: { steps_scale: 0.25 }
   paper: { steps_scale: 1.0, seeds: [1, 2, 3, 4, 5] }

@@ -5,5 +5,6 @@ axes:
 seeds: [1, 2, 3]
 default_profile: quick
 profiles:
-  quick: { steps_scale: 0.3 }
+  # local_view's scale: these jobs then copy its four finished levels (sweep::reuse).
+  quick: { steps_scale: 0.25 }
   paper: { steps_scale: 1.0, seeds: [1, 2, 3, 4, 5] }

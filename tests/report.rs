@@ -270,15 +270,20 @@ fn every_figure_is_drawn_with_its_table() {
     }
     // Your runs against the published ones: the same runs, so every curve of the figures of
     // the three published sweeps (local_view's two) is compared and none differs.
-    let compare = obslearn(&[
-        "compare",
-        "--runs-dir",
-        runs.to_str().unwrap(),
-        "--results-dir",
-        results.to_str().unwrap(),
-        "--sweeps-dir",
-        "tests/fixtures",
-    ]);
+    let compare_with = |seeds: &[&str]| {
+        let mut args = vec![
+            "compare",
+            "--runs-dir",
+            runs.to_str().unwrap(),
+            "--results-dir",
+            results.to_str().unwrap(),
+            "--sweeps-dir",
+            "tests/fixtures",
+        ];
+        args.extend(seeds);
+        obslearn(&args)
+    };
+    let compare = compare_with(&[]);
     let text = String::from_utf8_lossy(&compare.stdout);
     assert!(compare.status.success(), "{text}");
     let compared: usize = ["2", "4", "masking", "behaviour"]
@@ -289,6 +294,14 @@ fn every_figure_is_drawn_with_its_table() {
         text.contains(&format!("{compared} curves compared, 0 differ")),
         "{compared} curves: {text}"
     );
+    // A piece of one seed against the shipped runs of that seed: like with like, every curve
+    // on one seed a side, and none differs (against all seeds the spread would not match).
+    let piece = compare_with(&["--seeds", "2"]);
+    let piece_text = String::from_utf8_lossy(&piece.stdout);
+    assert!(piece.status.success(), "{piece_text}");
+    let two_seeds = text.lines().filter(|l| l.contains("(n=2)")).count();
+    assert!(two_seeds > 0 && !piece_text.contains("(n=2)"), "{piece_text}");
+    assert!(piece_text.contains(" 0 differ"), "{piece_text}");
     let manifest: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(results.join("default/global_view.manifest.json")).unwrap(),
     )
@@ -309,9 +322,9 @@ fn every_figure_is_drawn_with_its_table() {
     let claims = lines
         .iter()
         .filter(|l| l.starts_with("PASS") || l.starts_with("FAIL"));
-    // 2 panels x 3 (fig. 2), 2 levels x (1 + 3) + 1 (fig. 3), 2 + 3 levels x 2 (fig. 4),
-    // 2 x 2 (rooms9), 2 (masking), 1 (opposite).
-    assert_eq!(claims.count(), 6 + 9 + 8 + 4 + 2 + 1, "{text}");
+    // 2 panels x 3 (fig. 2), 2 levels x (1 + 3) + 1 (fig. 3), 2 + 3 levels x 2 + 2 levels x 1
+    // (fig. 4), 2 x 2 (rooms9), 2 (masking), 1 (opposite).
+    assert_eq!(claims.count(), 6 + 9 + 10 + 4 + 2 + 1, "{text}");
     assert!(!text.contains("NOT RUN"), "{text}");
     let lat = table(&out, "2")
         .into_iter()

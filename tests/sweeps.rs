@@ -691,6 +691,27 @@ fn finished_first_stages_of_another_job_are_copied_and_the_rest_trained() {
         job_state(&job_dir(&shared, &whole_sweep, job), job),
         JobState::Done
     );
+
+    // A folder whose name is not its config's id under this build's numerics version (here as
+    // if written before a version bump) lends nothing: its stages may be another arithmetic's.
+    let older = dir.join("older");
+    let donor = job_dir(&shared, &first_sweep, &first_sweep.jobs[0]);
+    let renamed = older.join("first").join("0123456789ab");
+    fs::create_dir_all(renamed.parent().unwrap()).unwrap();
+    assert!(
+        Command::new("cp")
+            .arg("-r")
+            .arg(&donor)
+            .arg(&renamed)
+            .status()
+            .unwrap()
+            .success()
+    );
+    sweep_into(&older, &whole);
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&fs::read(job_dir(&older, &whole_sweep, job).join("manifest.json")).unwrap())
+            .unwrap();
+    assert_eq!(manifest["stages_copied"], 0, "{manifest}");
 }
 
 #[test]

@@ -40,8 +40,15 @@ pub struct Report {
     pub notes: Vec<String>,
 }
 
-/// Every figure's curves from `shipped` against `yours`, the sweep files from `sweeps_dir`.
-pub fn compare(shipped: &Source, yours: &Source, sweeps_dir: &Path, profile: Option<&str>) -> Report {
+/// Every figure's curves from `shipped` against `yours`, the sweep files from `sweeps_dir`; only
+/// the jobs of `seeds` on both sides where it names any.
+pub fn compare(
+    shipped: &Source,
+    yours: &Source,
+    sweeps_dir: &Path,
+    profile: Option<&str>,
+    seeds: &[u64],
+) -> Report {
     let mut report = Report {
         comparisons: Vec::new(),
         skipped: Vec::new(),
@@ -53,7 +60,7 @@ pub fn compare(shipped: &Source, yours: &Source, sweeps_dir: &Path, profile: Opt
         };
         let sweep_file = sweeps_dir.join(file);
         let sweep = Some(sweep_file.as_path());
-        let theirs = match figure_table(figure, sweep, shipped, profile, None) {
+        let theirs = match figure_table(figure, sweep, shipped, profile, seeds, None) {
             Ok((table, notes)) => {
                 report
                     .notes
@@ -67,7 +74,7 @@ pub fn compare(shipped: &Source, yours: &Source, sweeps_dir: &Path, profile: Opt
                 continue;
             }
         };
-        let ours = match figure_table(figure, sweep, yours, profile, None) {
+        let ours = match figure_table(figure, sweep, yours, profile, seeds, None) {
             Ok((table, notes)) => {
                 report
                     .notes

@@ -459,9 +459,14 @@ pub struct Loaded {
     pub notes: Vec<String>,
 }
 
-/// The tables of `sweep_file` under `profile`, from `source`.
-pub fn load(sweep_file: &Path, source: &Source, profile: Option<&str>) -> Result<Loaded> {
-    let sweep = load_sweep(sweep_file, profile)?;
+/// The tables of `sweep_file` under `profile`, from `source`: only the jobs of `seeds` where it
+/// names any (a piece of the sweep).
+pub fn load(sweep_file: &Path, source: &Source, profile: Option<&str>, seeds: &[u64]) -> Result<Loaded> {
+    let whole = load_sweep(sweep_file, profile)?;
+    let mut sweep = whole.clone();
+    if !seeds.is_empty() {
+        sweep.retain_seeds(seeds)?;
+    }
     let profile_note = sweep
         .profile
         .as_deref()
@@ -480,12 +485,22 @@ pub fn load(sweep_file: &Path, source: &Source, profile: Option<&str>) -> Result
             }
         }
         Source::Shipped(dir) => {
-            let shipped = crate::shipped::read(dir, &sweep)?;
+            // Read as the whole sweep's (the tables hold every seed), then cut to the piece.
+            let shipped = crate::shipped::read(dir, &whole)?;
+            let (curves, evaluations) = (
+                of_seeds(shipped.curves, seeds)?,
+                of_seeds(shipped.evaluations, seeds)?,
+            );
+            let jobs_done = if seeds.is_empty() {
+                shipped.jobs_done
+            } else {
+                evaluations.column("job_id")?.n_unique()?
+            };
             Loaded {
-                curves: shipped.curves,
-                evaluations: shipped.evaluations,
+                curves,
+                evaluations,
                 jobs: sweep.jobs.len(),
-                jobs_done: shipped.jobs_done,
+                jobs_done,
                 sweep,
                 notes: shipped.notes,
             }
@@ -509,6 +524,18 @@ pub fn load(sweep_file: &Path, source: &Source, profile: Option<&str>) -> Result
         ));
     }
     Ok(loaded)
+}
+
+/// The rows of `frame` whose `seed` is one of `seeds`; all of them where `seeds` is empty.
+fn of_seeds(frame: DataFrame, seeds: &[u64]) -> Result<DataFrame> {
+    if seeds.is_empty() {
+        return Ok(frame);
+    }
+    let wanted: Vec<String> = seeds.iter().map(u64::to_string).collect();
+    let keep: BooleanChunked = (frame.column("seed")?.str()?.iter())
+        .map(|seed| seed.is_some_and(|s| wanted.iter().any(|w| w == s)))
+        .collect();
+    Ok(frame.filter(&keep)?)
 }
 
 const FIGURE_1_LEVELS: [Level; 5] = [Level::L0, Level::L1, Level::L2, Level::L3, Level::ROOMS9];
@@ -655,7 +682,7 @@ pub fn draw_figure(
     let (csv, notes) = if figure == "1" {
         (figure_1(&stem)?, Vec::new())
     } else {
-        let (table, notes) = figure_table(figure, sweep_file, source, profile, Some(&stem))?;
+        let (table, notes) = figure_table(figure, sweep_file, source, profile, &[], Some(&stem))?;
         (csv_text(table.to_frame()?)?, notes)
     };
     std::fs::write(stem.with_extension("csv"), csv)?;
@@ -674,6 +701,7 @@ pub fn figure_table(
     sweep_file: Option<&Path>,
     source: &Source,
     profile: Option<&str>,
+    seeds: &[u64],
     stem: Option<&Path>,
 ) -> Result<(Table, Vec<String>)> {
     let Some(entry) = FIGURES.iter().find(|f| f.id == figure) else {
@@ -689,6 +717,7 @@ pub fn figure_table(
         sweep_file: sweep_file.unwrap_or(Path::new(own)),
         source,
         profile,
+        seeds,
         stem,
         notes: Default::default(),
     };

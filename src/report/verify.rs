@@ -255,7 +255,7 @@ pub fn verify(
                 continue;
             }
         }
-        match figure_table(figure, Some(&sweep), source, profile, None) {
+        match figure_table(figure, Some(&sweep), source, profile, &[], None) {
             Ok((table, new_notes)) => {
                 notes.extend(
                     new_notes

@@ -113,7 +113,16 @@ impl Experiment {
 
     /// Training steps over all stages.
     pub fn total_steps(&self) -> u64 {
-        self.curriculum.iter().filter(|s| s.learn).map(|s| s.steps).sum()
+        self.steps_before(self.curriculum.len())
+    }
+
+    /// Training steps of the first `stages` stages.
+    pub fn steps_before(&self, stages: usize) -> u64 {
+        self.curriculum[..stages]
+            .iter()
+            .filter(|s| s.learn)
+            .map(|s| s.steps)
+            .sum()
     }
 
     /// Checks what the types cannot; each message names the offending key.

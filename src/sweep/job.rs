@@ -1,23 +1,26 @@
-//! Running one job: its stages in order, results and checkpoints in the job folder, resuming
-//! from the last good stage after an interruption.
-//!
-//! Folder `runs/<sweep>/<job-id>/`: `config.json` (resolved config), `stage-K/` (episodes and
-//! evaluations as parquet, checkpoint, recording), `progress.json` (finished stages with the
-//! SHA-256 of each of their files), `resume/` (the stage in progress at its last evaluation,
-//! A2C only), `manifest.json`, `training/run-<start>-<pid>.rrd` (the training curves of each run of
-//! the job, for the rerun viewer), and `DONE`, written last.
+//! Running one job: its stages in order, results and checkpoints in the job folder (`folder`),
+//! resuming from the last good stage after an interruption: `resume/` (the stage in progress at
+//! its last evaluation, A2C only), `manifest.json`, and `training/run-<start>-<pid>.rrd` (the
+//! training curves of each run of the job, for the rerun viewer) are written here.
 
 use std::collections::BTreeMap;
-use std::fs::{self, File};
-use std::path::{Path, PathBuf};
+use std::fs;
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow, bail};
 use polars::prelude::DataFrame;
 use serde::{Deserialize, Serialize};
 use serde_json::json;
-use sha2::{Digest, Sha256};
 
+pub use super::folder::{
+    EPISODES_FILE, EVALUATIONS_FILE, JobState, RECORDING_FILE, is_running, job_dir, job_state, stage_dir,
+    stored_labels,
+};
+use super::folder::{
+    config_matches, files_under, lock, read_progress, sha256_file, stored_config, verified_stages,
+    write_atomic,
+};
 use super::reuse::{self, CopiedStages};
 use super::spec::{Job, Sweep};
 use crate::learner::resume::{self, StageResume};
@@ -29,228 +32,6 @@ use crate::learner::{Agent, Progress, StageSpec, backend, checkpoint};
 use crate::recording::{TrainingCurves, TrainingPoint};
 use crate::results::{episodes_frame, evaluations_frame, read_parquet, write_parquet};
 use crate::world::{BatchEnv, Rng};
-
-pub const EPISODES_FILE: &str = "episodes.parquet";
-pub const EVALUATIONS_FILE: &str = "evaluations.parquet";
-pub const RECORDING_FILE: &str = "recording.rrd";
-
-pub fn job_dir(runs_dir: &Path, sweep: &Sweep, job: &Job) -> PathBuf {
-    runs_dir.join(&sweep.name).join(&job.id)
-}
-
-pub fn stage_dir(dir: &Path, stage: usize) -> PathBuf {
-    dir.join(format!("stage-{stage}"))
-}
-
-/// A finished stage's files (relative to its folder) with their SHA-256.
-pub(super) type StageFiles = Vec<(String, String)>;
-
-#[derive(Serialize, Deserialize, Default, Debug)]
-pub(super) struct ProgressFile {
-    /// Finished stages in order, each with its files and their SHA-256.
-    pub(super) stages: Vec<StageFiles>,
-}
-
-#[derive(Debug, Clone, PartialEq)]
-pub enum JobState {
-    Pending,
-    /// `done` of `stages` finished.
-    Partial {
-        done: usize,
-        stages: usize,
-    },
-    Done,
-    /// Marked done, but a finished stage's files no longer match the SHA-256 recorded when they
-    /// were written (truncated, altered, missing): the stages before `good` are intact, and the
-    /// next run redoes the job from there.
-    Damaged {
-        good: usize,
-        stages: usize,
-    },
-    Failed(String),
-    /// The folder holds a job with another config under this id (never mixed).
-    Mismatch,
-}
-
-impl std::fmt::Display for JobState {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            JobState::Pending => write!(f, "pending"),
-            JobState::Partial { done, stages } => write!(f, "partial ({done}/{stages} stages)"),
-            JobState::Done => write!(f, "done"),
-            JobState::Damaged { good, stages } => write!(
-                f,
-                "damaged (finished, but a file changed since it was written; {good}/{stages} stages intact, the next run redoes the rest)"
-            ),
-            JobState::Failed(why) => write!(f, "failed: {}", why.lines().next().unwrap_or("")),
-            JobState::Mismatch => write!(f, "config mismatch"),
-        }
-    }
-}
-
-impl JobState {
-    /// One word for counts: pending, partial, done, failed, mismatch.
-    pub fn kind(&self) -> &'static str {
-        match self {
-            JobState::Pending => "pending",
-            JobState::Partial { .. } => "partial",
-            JobState::Done => "done",
-            JobState::Damaged { .. } => "damaged",
-            JobState::Failed(_) => "failed",
-            JobState::Mismatch => "mismatch",
-        }
-    }
-}
-
-/// Whether a process holds the job folder's lock right now (the job is being run).
-pub fn is_running(dir: &Path) -> bool {
-    match File::options().write(true).open(dir.join("lock")) {
-        Ok(file) => file.try_lock().is_err(),
-        Err(_) => false,
-    }
-}
-
-pub(super) fn stored_config(sweep: &Sweep, job: &Job) -> serde_json::Value {
-    json!({ "sweep": sweep.name, "profile": sweep.profile, "index": job.index, "id": job.id, "labels": job.labels, "config": job.config })
-}
-
-/// The labels a job folder's tables carry: those of the sweep that ran it, as its
-/// `config.json` stores them. Another sweep with the same config, or the same sweep file with
-/// an axis added since, labels the job otherwise (`results::relabel`).
-pub fn stored_labels(dir: &Path) -> Result<Vec<(String, String)>> {
-    let path = dir.join("config.json");
-    let stored: serde_json::Value = serde_json::from_str(
-        &fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?,
-    )
-    .with_context(|| format!("{} is corrupted", path.display()))?;
-    serde_json::from_value(stored["labels"].clone()).with_context(|| format!("{}: no labels", path.display()))
-}
-
-pub(super) fn config_matches(dir: &Path, job: &Job) -> Result<bool> {
-    let text = fs::read_to_string(dir.join("config.json"))?;
-    let stored: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("{}/config.json is corrupted", dir.display()))?;
-    Ok(stored["config"] == serde_json::to_value(&job.config)?)
-}
-
-pub fn job_state(dir: &Path, job: &Job) -> JobState {
-    if !dir.join("config.json").exists() {
-        return JobState::Pending;
-    }
-    // An unreadable config.json is damage, not another config: the id is the config's hash.
-    let config_intact = match config_matches(dir, job) {
-        Ok(true) => true,
-        Ok(false) => return JobState::Mismatch,
-        Err(_) => false,
-    };
-    if dir.join("DONE").exists() {
-        // Every stage's files against the hashes recorded when they were written: a finished
-        // job is used only as it was written.
-        let stages = job.config.curriculum.len();
-        let good = verified_stages(dir, &mut |_| {}).map_or(0, |p| p.stages.len());
-        return if good == stages && config_intact {
-            JobState::Done
-        } else {
-            JobState::Damaged { good, stages }
-        };
-    }
-    if let Ok(why) = fs::read_to_string(dir.join("FAILED")) {
-        return JobState::Failed(why);
-    }
-    let done = verified_stages(dir, &mut |_| {}).map_or(0, |p| p.stages.len());
-    if done == 0 {
-        JobState::Pending
-    } else {
-        JobState::Partial {
-            done,
-            stages: job.config.curriculum.len(),
-        }
-    }
-}
-
-pub(super) fn read_progress(dir: &Path) -> Result<ProgressFile> {
-    let path = dir.join("progress.json");
-    if !path.exists() {
-        return Ok(ProgressFile::default());
-    }
-    serde_json::from_str(&fs::read_to_string(&path)?)
-        .with_context(|| format!("{} is corrupted", path.display()))
-}
-
-pub(super) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    crate::atomic::replace_file(path, |file| Ok(std::io::Write::write_all(file, bytes)?))
-}
-
-pub(super) fn sha256_file(path: &Path) -> Result<String> {
-    let bytes = fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    Ok(Sha256::digest(&bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect())
-}
-
-/// Every file under `dir`, relative, sorted.
-pub(super) fn files_under(dir: &Path) -> Result<Vec<PathBuf>> {
-    let mut out = Vec::new();
-    for entry in fs::read_dir(dir)? {
-        let path = entry?.path();
-        if path.is_dir() {
-            out.extend(
-                files_under(&path)?
-                    .into_iter()
-                    .map(|p| Path::new(path.file_name().expect("name")).join(p)),
-            );
-        } else {
-            out.push(PathBuf::from(path.file_name().expect("name")));
-        }
-    }
-    out.sort();
-    Ok(out)
-}
-
-/// Stages whose files are all intact, from the first; a damaged stage and those after it are
-/// removed so the job goes back to its last good state.
-pub(super) fn verified_stages(dir: &Path, say: &mut dyn FnMut(String)) -> Result<ProgressFile> {
-    let mut progress = read_progress(dir).unwrap_or_else(|e| {
-        say(format!("{e:#}; starting the job over"));
-        ProgressFile::default()
-    });
-    let good = progress
-        .stages
-        .iter()
-        .enumerate()
-        .position(|(k, files)| {
-            let bad = files
-                .iter()
-                .find(|(name, hash)| sha256_file(&stage_dir(dir, k).join(name)).ok().as_ref() != Some(hash));
-            if let Some((name, _)) = bad {
-                say(format!(
-                    "stage {k}: {name} is missing or corrupted; redoing from stage {k}"
-                ));
-            }
-            bad.is_some()
-        })
-        .unwrap_or(progress.stages.len());
-    progress.stages.truncate(good);
-    Ok(progress)
-}
-
-/// Takes the job folder's lock, waiting a little for a process that is just dying.
-pub(super) fn lock(dir: &Path) -> Result<File> {
-    let file = File::options()
-        .create(true)
-        .truncate(false)
-        .write(true)
-        .open(dir.join("lock"))?;
-    let deadline = Instant::now() + Duration::from_secs(20);
-    loop {
-        match file.try_lock() {
-            Ok(()) => return Ok(file),
-            Err(_) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(100)),
-            Err(_) => bail!("{} is being run by another process", dir.display()),
-        }
-    }
-}
 
 /// What a running job reports, a few times a second.
 #[derive(Serialize, Deserialize, Clone, Debug, Default)]
@@ -290,8 +71,10 @@ fn unix_seconds() -> u64 {
         .map_or(0, |d| d.as_secs())
 }
 
-/// Runs (or resumes) `job`; `report` hears progress. Finished jobs return at once, and a job
-/// finished in another sweep of `runs_dir` is copied from there (`adopt_twin`).
+/// Runs (or resumes) `job`; `report` hears progress. Finished jobs return at once, a job
+/// finished in another sweep of `runs_dir` is copied from there (`reuse::adopt_twin`), and a
+/// job starting afresh first copies the stages another job has finished with the same config
+/// up to there (`reuse::adopt_prefix`).
 pub fn run_job(
     sweep: &Sweep,
     job: &Job,
@@ -352,6 +135,8 @@ pub fn run_job(
                 copied.stages
             )),
             Ok(None) => {}
+            // Nothing is lost: the record and progress are written only after a whole copy, and
+            // `run_stages` clears any stage folder it is about to train.
             Err(e) => say(format!(
                 "could not copy finished stages from another job (training them here): {e:#}"
             )),
@@ -509,21 +294,17 @@ fn run_stages(
             (agent, None)
         }
     };
-    let copied = CopiedStages::of(dir);
-    let copied_steps: u64 = config.curriculum[..copied.as_ref().map_or(0, |c| c.stages)]
-        .iter()
-        .filter(|s| s.learn)
-        .map(|s| s.steps)
-        .sum();
+    // Of the stages copied from another job, those still intact (a damaged one was redone here).
+    let copied = CopiedStages::of(dir).map(|c| CopiedStages {
+        stages: c.stages.min(resume_from),
+        ..c
+    });
+    let copied_stages = copied.as_ref().map_or(0, |c| c.stages);
     let resumed_at = mid_stage
         .as_ref()
         .map(|m| json!({ "stage": resume_from, "stage_step": m.resume.stage_step }));
     let total = config.total_steps();
-    let mut steps_before: u64 = config.curriculum[..resume_from]
-        .iter()
-        .filter(|s| s.learn)
-        .map(|s| s.steps)
-        .sum();
+    let mut steps_before = config.steps_before(resume_from);
     let steps_done_before = steps_before + mid_stage.as_ref().map_or(0, |m| m.resume.stage_step);
     // Episodes are numbered over the whole job, so a resumed job continues the count.
     let mut episode_count: u64 = 0;
@@ -658,9 +439,10 @@ fn run_stages(
             "resumed_after_stage": resume_from.checked_sub(1),
             "resumed_at": resumed_at,
             // Stages copied from another job's folder (`sweep::reuse`) before this run trained.
-            "stages_copied": copied.as_ref().map_or(0, |c| c.stages),
+            "stages_copied": copied_stages,
             "stages_copied_from": copied.as_ref().map(|c| c.from.display().to_string()),
-            "training_steps_copied": copied_steps,
+            "stages_copied_trained_by": copied.as_ref().map(|c| c.trained_by.clone()),
+            "training_steps_copied": config.steps_before(copied_stages),
             "training_steps": total,
             "steps_per_second_this_run": (total - steps_done_before) as f64 / wall,
         })
@@ -889,21 +671,4 @@ pub fn mark_failed(dir: &Path, why: &str) -> Result<()> {
         write_atomic(&dir.join("FAILED"), why.as_bytes()).map_err(|e| anyhow!("{e:#}"))?;
     }
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn a_held_lock_reads_as_running() {
-        let dir = std::env::temp_dir().join(format!("obslearn-lock-{}", std::process::id()));
-        fs::create_dir_all(&dir).unwrap();
-        assert!(!is_running(&dir), "no lock file yet");
-        let held = lock(&dir).unwrap();
-        assert!(is_running(&dir));
-        drop(held);
-        assert!(!is_running(&dir), "released");
-        let _ = fs::remove_dir_all(dir);
-    }
 }

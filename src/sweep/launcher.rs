@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result};
 
 use super::job::{JobProgress, JobState, is_running, job_dir, job_state, mark_failed};
-use super::reuse::adopt_twin;
+use super::reuse::{CopiedStages, adopt_twin};
 use super::spec::{Job, Sweep};
 
 #[derive(Debug, Default, Clone, PartialEq)]
@@ -220,7 +220,14 @@ pub fn run_sweep(
                     }
                     Ok(status) if status.success() => {
                         summary.done += 1;
-                        format!("{} steps in {wall:.0} s", job.config.total_steps())
+                        let copied = CopiedStages::of(&dir).map_or(String::new(), |c| {
+                            format!(
+                                " (its first {} stage(s) copied from {})",
+                                c.stages,
+                                c.from.display()
+                            )
+                        });
+                        format!("{} steps in {wall:.0} s{copied}", job.config.total_steps())
                     }
                     // Another launcher took the job between our check and our start.
                     Ok(_) if is_running(&dir) => {

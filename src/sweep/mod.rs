@@ -3,6 +3,7 @@
 
 pub mod collect;
 pub mod experiment;
+pub mod folder;
 pub mod job;
 pub mod launcher;
 pub mod reuse;

@@ -1,14 +1,16 @@
-//! Work already done elsewhere in the runs folder, copied instead of trained again. Training is
-//! deterministic given the config, and a stage depends only on the config and the stages
-//! before it, so a copy is what running the job here would write:
+//! Work already done elsewhere in the runs folder, copied instead of trained again. A2C training
+//! on flex is deterministic given the config (on one kind of CPU: gemm's kernels round
+//! differently elsewhere), and a stage depends only on the config and the stages before it, so
+//! a copy is what running the job here would write (for A3C, one valid run of it):
 //! - a *twin*: a finished job with the same config (so the same id) in another sweep;
 //! - a *prefix*: the finished first stages of a job whose config differs only in the stages
 //!   after them (e.g. `transfer_rooms9` and `teacher_masking` start with `local_view`'s four
 //!   levels, `curriculum` with `global_view`'s level 1). The job then trains from the first
 //!   stage it does not share.
 //!
-//! Every copied file is checked against the SHA-256 its folder recorded when it was written;
-//! the tables are relabelled with this sweep's labels.
+//! Only folders whose id is their config's under this build's numerics version are used (so
+//! never stages of an older arithmetic). Every copied file is checked against the SHA-256 its
+//! folder recorded when it was written; the tables are relabelled with this sweep's labels.
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -17,12 +19,13 @@ use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
-use super::job::{
+use super::experiment::Experiment;
+use super::folder::{
     EPISODES_FILE, EVALUATIONS_FILE, JobState, ProgressFile, StageFiles, config_matches, files_under,
     job_dir, job_state, lock, read_progress, sha256_file, stage_dir, stored_config, stored_labels,
     verified_stages, write_atomic,
 };
-use super::spec::{Job, Sweep};
+use super::spec::{Job, Sweep, job_id};
 use crate::results::{read_parquet, relabel, write_parquet};
 
 /// The record of a copied prefix, in the job folder: where from, and how many stages.
@@ -32,6 +35,9 @@ pub const COPIED_STAGES_FILE: &str = "copied-stages.json";
 pub struct CopiedStages {
     pub from: PathBuf,
     pub stages: usize,
+    /// The build and machine that trained them (the donor's manifest: commit, CPU, gemm
+    /// kernels, ...); null where the donor had not finished, so has no manifest yet.
+    pub trained_by: Value,
 }
 
 impl CopiedStages {
@@ -92,6 +98,10 @@ pub fn adopt_twin(runs_dir: &Path, sweep: &Sweep, job: &Job) -> Result<Option<Pa
         &serde_json::to_vec_pretty(&stored_config(sweep, job))?,
     )?;
     let recorded = verified_stages(&twin, &mut |_| {})?.stages;
+    // Damaged (or being redone) since `finished_twin` looked: never mark a part of it done.
+    if recorded.len() != job.config.curriculum.len() {
+        return Ok(None);
+    }
     let progress = ProgressFile {
         stages: copy_stages(&twin, &dir, job, &recorded)?,
     };
@@ -107,26 +117,22 @@ pub fn adopt_twin(runs_dir: &Path, sweep: &Sweep, job: &Job) -> Result<Option<Pa
 /// in common with `job`: the same config but for the curriculum, and the same first stages.
 /// Returns it with the files it recorded for those stages.
 fn finished_prefix(runs_dir: &Path, job: &Job, own: &Path) -> Option<(PathBuf, Vec<StageFiles>)> {
-    let split = |config: &Value| {
-        let mut rest = config.clone();
-        let stages = rest.as_object_mut()?.remove("curriculum")?.as_array()?.clone();
-        Some((rest, stages))
+    let without_stages = |config: &Experiment| Experiment {
+        curriculum: Vec::new(),
+        ..config.clone()
     };
-    let (our_rest, our_stages) = split(&serde_json::to_value(&job.config).ok()?)?;
+    let ours = without_stages(&job.config);
     let mut best: Option<(PathBuf, Vec<StageFiles>)> = None;
     for dir in job_folders(runs_dir).into_iter().filter(|dir| dir != own) {
-        let Some(stored) = fs::read(dir.join("config.json"))
-            .ok()
-            .and_then(|bytes| serde_json::from_slice::<Value>(&bytes).ok())
-        else {
+        let Some(theirs) = stored_experiment(&dir) else {
             continue;
         };
-        let Some((rest, stages)) = split(&stored["config"]) else {
-            continue;
-        };
-        let common = our_stages.iter().zip(&stages).take_while(|(a, b)| a == b).count();
+        let common = (job.config.curriculum.iter())
+            .zip(&theirs.curriculum)
+            .take_while(|(a, b)| a == b)
+            .count();
         let best_so_far = best.as_ref().map_or(0, |(_, stages)| stages.len());
-        if rest != our_rest || common <= best_so_far {
+        if common <= best_so_far || without_stages(&theirs) != ours {
             continue;
         }
         let Ok(mut finished) = verified_stages(&dir, &mut |_| {}) else {
@@ -140,6 +146,15 @@ fn finished_prefix(runs_dir: &Path, job: &Job, own: &Path) -> Option<(PathBuf, V
     best
 }
 
+/// The config a job folder holds, if the folder's name is that config's id under this build's
+/// numerics version (else its stages are another arithmetic's, or the folder is not a job's).
+fn stored_experiment(dir: &Path) -> Option<Experiment> {
+    let stored: Value = serde_json::from_slice(&fs::read(dir.join("config.json")).ok()?).ok()?;
+    let config: Experiment = serde_json::from_value(stored["config"].clone()).ok()?;
+    let id = job_id(&config, crate::learner::NUMERICS_VERSION);
+    (dir.file_name()? == id.as_str()).then_some(config)
+}
+
 /// Copies the longest finished prefix of `job`'s stages found under `runs_dir`
 /// (`finished_prefix`) into its folder `dir`, which holds no finished stage yet, and records
 /// the copy (`COPIED_STAGES_FILE`). The caller holds the folder's lock; the job's run then
@@ -151,12 +166,17 @@ pub fn adopt_prefix(runs_dir: &Path, job: &Job, dir: &Path) -> Result<Option<Cop
     let progress = ProgressFile {
         stages: copy_stages(&from, dir, job, &recorded)?,
     };
+    let trained_by = fs::read(from.join("manifest.json"))
+        .ok()
+        .and_then(|bytes| serde_json::from_slice(&bytes).ok())
+        .unwrap_or(Value::Null);
     let copied = CopiedStages {
         from,
         stages: progress.stages.len(),
+        trained_by,
     };
-    // The record first: a job killed between the two writes resumes after the copied stages
-    // and still says where they came from.
+    // The record before the progress: a job never resumes after copied stages without a
+    // record of where they came from (killed between the two, it copies them again).
     write_atomic(
         &dir.join(COPIED_STAGES_FILE),
         &serde_json::to_vec_pretty(&copied)?,
@@ -177,24 +197,28 @@ fn copy_stages(from: &Path, to: &Path, job: &Job, recorded: &[StageFiles]) -> Re
             fs::remove_dir_all(&target_dir)?;
         }
         fs::create_dir_all(&target_dir)?;
-        let names = files_under(&source)?;
-        if names.len() != files.len() {
+        let names: Vec<String> = files_under(&source)?
+            .iter()
+            .map(|name| name.to_string_lossy().into_owned())
+            .collect();
+        if !names.iter().eq(files.iter().map(|(name, _)| name)) {
             bail!("{} changed since it was written", source.display());
         }
         let mut copies = Vec::new();
         for (name, hash) in files {
-            let (file, target) = (source.join(name), target_dir.join(name));
-            if sha256_file(&file)? != *hash {
-                bail!("{} changed since it was written", file.display());
-            }
+            let target = target_dir.join(name);
             if let Some(parent) = target.parent() {
                 fs::create_dir_all(parent)?;
             }
+            // The copy is what is checked, so a donor rewriting the file meanwhile is caught.
+            fs::copy(source.join(name), &target)
+                .with_context(|| format!("copying into {}", target.display()))?;
+            if sha256_file(&target)? != *hash {
+                bail!("{} changed since it was written", source.join(name).display());
+            }
             if name == EPISODES_FILE || name == EVALUATIONS_FILE {
-                let table = read_parquet(&file)?;
+                let table = read_parquet(&target)?;
                 write_parquet(&mut relabel(&table, &from_labels, &job.id, &job.labels)?, &target)?;
-            } else {
-                fs::copy(&file, &target).with_context(|| format!("copying into {}", target.display()))?;
             }
             copies.push((name.clone(), sha256_file(&target)?));
         }

@@ -17,7 +17,9 @@ pub fn table(input: &Input) -> Result<Table> {
 }
 
 /// Local view curriculum (figure 4): on level 0 the teacher gives no benefit (a lone learner
-/// tours the four corners); on levels 1-3 with the teacher matches or beats alone.
+/// tours the four corners); on levels 1-3 with the teacher matches or beats alone, and on the
+/// larger levels 2-3 the teacher without the goal (LAT) matches or beats the goal without the
+/// teacher (LAG), as the paper finds.
 pub fn checks(table: &Table) -> Vec<Check> {
     let mut checks = vec![
         within_margin(
@@ -46,7 +48,11 @@ pub fn checks(table: &Table) -> Vec<Check> {
     ];
     for level in [Level::L1, Level::L2, Level::L3] {
         let panel = format!("level {level}");
-        for (with, alone) in [("LAT", "LA"), ("LAGT", "LAG")] {
+        let teacher_against_goal = (level != Level::L1).then_some(("LAT", "LAG"));
+        for (with, alone) in [("LAT", "LA"), ("LAGT", "LAG")]
+            .into_iter()
+            .chain(teacher_against_goal)
+        {
             checks.push(compare(
                 table,
                 format!("local view level {level}: {with} matches or beats {alone}"),

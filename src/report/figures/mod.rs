@@ -24,6 +24,8 @@ pub struct Input<'a> {
     pub sweep_file: &'a Path,
     pub source: &'a Source,
     pub profile: Option<&'a str>,
+    /// Only the jobs of these seeds; empty: every job.
+    pub seeds: &'a [u64],
     pub stem: Option<&'a Path>,
     /// The notes of the data loaded (`Loaded::notes`), gathered for whoever draws the figure.
     pub notes: std::cell::RefCell<Vec<String>>,
@@ -31,7 +33,7 @@ pub struct Input<'a> {
 
 impl Input<'_> {
     fn load(&self) -> Result<Loaded> {
-        let mut loaded = load(self.sweep_file, self.source, self.profile)?;
+        let mut loaded = load(self.sweep_file, self.source, self.profile, self.seeds)?;
         self.notes.borrow_mut().append(&mut loaded.notes);
         Ok(loaded)
     }
