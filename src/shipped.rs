@@ -103,6 +103,12 @@ pub fn read(results_dir: &Path, sweep: &Sweep) -> Result<Shipped> {
     })
 }
 
+/// Training steps per second of wall time; none where the time is unknown or nothing trained
+/// (every stage copied, or evaluation only).
+fn steps_per_second(steps: u64, wall: Option<u64>) -> Option<f64> {
+    wall.filter(|_| steps > 0).map(|w| steps as f64 / w.max(1) as f64)
+}
+
 /// Seconds covered by at least one of the (start, end) intervals.
 fn busy_seconds(intervals: &[(u64, u64)]) -> u64 {
     let mut sorted = intervals.to_vec();
@@ -430,7 +436,7 @@ fn piece_manifest(job_manifests: &[Value]) -> Value {
     // Only where every job trained here ran in one go (none resumed part-way): else it is not one run's.
     piece["wall_seconds"] = json!(wall);
     piece["jobs_resumed_or_copied"] = json!(job_manifests.len() - intervals.len());
-    piece["machine_steps_per_second"] = json!(wall.map(|w| steps as f64 / w.max(1) as f64));
+    piece["machine_steps_per_second"] = json!(steps_per_second(steps, wall));
     piece["first_start"] = json!(intervals.iter().map(|i| i.0).min());
     piece["last_end"] = json!(intervals.iter().map(|i| i.1).max());
     piece["published_by"] = crate::provenance::describe();
@@ -459,7 +465,7 @@ fn join_pieces(pieces: &[Value]) -> Value {
     let wall = all("wall_seconds").map(|w| w.iter().sum::<u64>());
     joined["training_steps"] = json!(steps);
     joined["wall_seconds"] = json!(wall);
-    joined["machine_steps_per_second"] = json!(wall.map(|w| steps as f64 / w.max(1) as f64));
+    joined["machine_steps_per_second"] = json!(steps_per_second(steps, wall));
     joined["jobs_at_once"] = json!(all("jobs_at_once").and_then(|n| n.into_iter().max()));
     joined["jobs_copied_from_other_sweeps"] = json!(sum("jobs_copied_from_other_sweeps"));
     joined["jobs_with_stages_copied"] = json!(sum("jobs_with_stages_copied"));
