@@ -589,6 +589,18 @@ fn write_sweep(dir: &Path, name: &str, axes: &str) -> std::path::PathBuf {
     path
 }
 
+/// Runs the sweep file `path` into `runs`; its standard output.
+fn sweep_into(runs: &Path, path: &Path) -> String {
+    let out = obslearn(&[
+        "sweep",
+        path.to_str().unwrap(),
+        "--runs-dir",
+        runs.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
 #[test]
 fn a_job_finished_in_another_sweep_is_copied_not_rerun() {
     let dir = scratch("twins");
@@ -596,16 +608,7 @@ fn a_job_finished_in_another_sweep_is_copied_not_rerun() {
     let first = write_sweep(&dir, "first", "  channels: [LAT]\n");
     // Same config (memory 0 is the default), other labels, one job more.
     let second = write_sweep(&dir, "second", "  memory: [0]\n  channels: [LA, LAT]\n");
-    let sweep = |path: &Path| {
-        let out = obslearn(&[
-            "sweep",
-            path.to_str().unwrap(),
-            "--runs-dir",
-            runs.to_str().unwrap(),
-        ]);
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-        String::from_utf8_lossy(&out.stdout).into_owned()
-    };
+    let sweep = |path: &Path| sweep_into(&runs, path);
     assert!(sweep(&first).contains("1 done"));
     let said = sweep(&second);
     assert!(said.contains("1 done") && said.contains("1 copied"), "{said}");
@@ -651,15 +654,6 @@ fn finished_first_stages_of_another_job_are_copied_and_the_rest_trained() {
         "first",
         "  schedule:\n    - label: level0\n      set: { curriculum: [{ level: 0, steps: 12800 }] }\n",
     );
-    let sweep_into = |runs: &Path, path: &Path| {
-        let out = obslearn(&[
-            "sweep",
-            path.to_str().unwrap(),
-            "--runs-dir",
-            runs.to_str().unwrap(),
-        ]);
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    };
     let alone = dir.join("alone");
     sweep_into(&alone, &whole);
     let shared = dir.join("shared");

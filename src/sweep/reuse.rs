@@ -23,7 +23,7 @@ use super::experiment::Experiment;
 use super::folder::{
     EPISODES_FILE, EVALUATIONS_FILE, JobState, ProgressFile, StageFiles, config_matches, files_under,
     job_dir, job_state, lock, read_progress, sha256_file, stage_dir, stored_config, stored_labels,
-    verified_stages, write_atomic,
+    write_atomic,
 };
 use super::spec::{Job, Sweep, job_id};
 use crate::results::{read_parquet, relabel, write_parquet};
@@ -97,14 +97,17 @@ pub fn adopt_twin(runs_dir: &Path, sweep: &Sweep, job: &Job) -> Result<Option<Pa
         &dir.join("config.json"),
         &serde_json::to_vec_pretty(&stored_config(sweep, job))?,
     )?;
-    let recorded = verified_stages(&twin, &mut |_| {})?.stages;
-    // Damaged (or being redone) since `finished_twin` looked: never mark a part of it done.
+    // `finished_twin` has checked every file (`job_state`); the copy checks them once more,
+    // against a donor damaged or being redone since: then nothing is marked done here, and
+    // `run_job` trains the job (it clears the stage folders it trains).
+    let recorded = read_progress(&twin)?.stages;
     if recorded.len() != job.config.curriculum.len() {
         return Ok(None);
     }
-    let progress = ProgressFile {
-        stages: copy_stages(&twin, &dir, job, &recorded)?,
+    let Ok(stages) = copy_stages(&twin, &dir, job, &recorded) else {
+        return Ok(None);
     };
+    let progress = ProgressFile { stages };
     write_atomic(&dir.join("progress.json"), &serde_json::to_vec_pretty(&progress)?)?;
     let mut manifest: Value = serde_json::from_str(&fs::read_to_string(twin.join("manifest.json"))?)?;
     manifest["copied_from"] = json!(twin.display().to_string());
@@ -115,7 +118,8 @@ pub fn adopt_twin(runs_dir: &Path, sweep: &Sweep, job: &Job) -> Result<Option<Pa
 
 /// The job folder under `runs_dir` (any sweep's but `own`) with the most finished first stages
 /// in common with `job`: the same config but for the curriculum, and the same first stages.
-/// Returns it with the files it recorded for those stages.
+/// Returns it with the files it recorded for those stages, unchecked: `copy_stages` checks
+/// each file it copies, so they are hashed once.
 fn finished_prefix(runs_dir: &Path, job: &Job, own: &Path) -> Option<(PathBuf, Vec<StageFiles>)> {
     let without_stages = |config: &Experiment| Experiment {
         curriculum: Vec::new(),
@@ -135,7 +139,7 @@ fn finished_prefix(runs_dir: &Path, job: &Job, own: &Path) -> Option<(PathBuf, V
         if common <= best_so_far || without_stages(&theirs) != ours {
             continue;
         }
-        let Ok(mut finished) = verified_stages(&dir, &mut |_| {}) else {
+        let Ok(mut finished) = read_progress(&dir) else {
             continue;
         };
         finished.stages.truncate(common);
