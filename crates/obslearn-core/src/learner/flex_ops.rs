@@ -11,6 +11,7 @@
 //! - A linear layer whose output is already known: the update's forward pass repeats what
 //!   acting computed with the same weights, so it takes acting's output and only records the
 //!   backward, the same as the layer above (`ActorCritic::features_known`).
+//! - The element-wise part of an LSTM step (`lstm_cell.rs`), one operation instead of a dozen.
 //! - The sparse trunk (`sparse_trunk.rs`): conv1, conv2 and the fully connected layer from
 //!   where observations differ from a reference image, with its own backward; for plain
 //!   (acting) networks also with the reference's pass kept across calls (`TrunkCache`).
@@ -31,6 +32,7 @@ use std::borrow::Cow;
 use std::sync::Arc;
 
 use super::host_kernels::{ImageLayout, Mat, PatchShape, affine, column_sums, gather, product, scatter_add};
+use super::lstm_cell;
 use super::sparse_trunk::{self, TrunkParams, TrunkPass, TrunkReference, TrunkShape};
 
 /// The operations, on flex and on autodiff over flex.
@@ -65,6 +67,20 @@ pub trait FlexOps: burn::backend::Backend {
         fc_bias: FloatTensor<Self>,
         stride: usize,
     ) -> FloatTensor<Self>;
+
+    /// One LSTM step's element-wise part (see `lstm_cell`): `gates [batch, 4 * memory]` (input,
+    /// forget, cell and output pre-activations) and the previous `cell [batch, memory]` ->
+    /// `[2, batch, memory]`, the new hidden state and then the new cell.
+    fn lstm_cell(gates: FloatTensor<Self>, cell: FloatTensor<Self>) -> FloatTensor<Self>;
+}
+
+/// `[batch, memory]` of an LSTM cell state.
+fn lstm_dims(cell: &FlexTensor) -> [usize; 2] {
+    let dims = cell.shape();
+    let [batch, memory] = dims[..] else {
+        panic!("lstm_cell takes a cell state [batch, memory], not {dims:?}");
+    };
+    [batch, memory]
 }
 
 /// The shape of a gather from `[n, h, w, channels]`.
@@ -171,6 +187,12 @@ impl FlexOps for Flex {
         let [n, hidden] = [shape.images, shape.hidden];
         flex_tensor(pass.output, [n, hidden])
     }
+
+    fn lstm_cell(gates: FlexTensor, cell: FlexTensor) -> FlexTensor {
+        let [batch, memory] = lstm_dims(&cell);
+        let out = lstm_cell::forward(&values(&gates), &values(&cell), memory, None);
+        flex_tensor(out, [2, batch, memory])
+    }
 }
 
 /// The trunk's shape from its observations `[n, planes, h, w]` and parameters.
@@ -276,6 +298,29 @@ impl Backward<Flex, 6> for TrunkBack {
     }
 }
 
+/// The backward of an LSTM step's element-wise part, from its kept activations and the
+/// previous cell.
+#[derive(Debug)]
+struct LstmBack;
+
+impl Backward<Flex, 2> for LstmBack {
+    type State = (Vec<f32>, FlexTensor);
+
+    fn backward(self, ops: Ops<Self::State, 2>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let [gates_node, cell_node] = ops.parents;
+        let grad = grads.consume::<Flex>(&ops.node);
+        let (kept, cell) = ops.state;
+        let [batch, memory] = lstm_dims(&cell);
+        let (gates, previous) = lstm_cell::backward(&kept, &values(&cell), &values(&grad), memory);
+        if let Some(node) = gates_node {
+            grads.register::<Flex>(node.id, flex_tensor(gates, [batch, 4 * memory]));
+        }
+        if let Some(node) = cell_node {
+            grads.register::<Flex>(node.id, flex_tensor(previous, [batch, memory]));
+        }
+    }
+}
+
 impl<C: CheckpointStrategy> FlexOps for Autodiff<Flex, C> {
     fn conv3x3_patches(x: FloatTensor<Self>, stride: usize) -> FloatTensor<Self> {
         let shape = channels_last_shape(x.primitive(), stride);
@@ -331,6 +376,20 @@ impl<C: CheckpointStrategy> FlexOps for Autodiff<Flex, C> {
         match TrunkBack.prepare::<C>(nodes).compute_bound().stateful() {
             OpsKind::Tracked(prep) => prep.finish((pass, params), output),
             OpsKind::UnTracked(prep) => prep.finish(output),
+        }
+    }
+
+    fn lstm_cell(gates: FloatTensor<Self>, cell: FloatTensor<Self>) -> FloatTensor<Self> {
+        let nodes = [gates.node(), cell.node()];
+        let (gates, cell) = (gates.into_primitive(), cell.into_primitive());
+        match LstmBack.prepare::<C>(nodes).compute_bound().stateful() {
+            OpsKind::Tracked(prep) => {
+                let [batch, memory] = lstm_dims(&cell);
+                let mut kept = Vec::new();
+                let out = lstm_cell::forward(&values(&gates), &values(&cell), memory, Some(&mut kept));
+                prep.finish((kept, cell), flex_tensor(out, [2, batch, memory]))
+            }
+            OpsKind::UnTracked(prep) => prep.finish(Flex::lstm_cell(gates, cell)),
         }
     }
 }
@@ -439,6 +498,18 @@ pub fn sparse_trunk_cached(
     cache.weights = Some(params);
     let output = TensorData::new(pass.output, [shape.images, shape.hidden]);
     Some(Tensor::from_data(output, &conv1.weight.device()))
+}
+
+/// One LSTM step's element-wise part by `FlexOps::lstm_cell` (on flex): `gates [batch, 4 *
+/// memory]` and the previous `cell [batch, memory]` -> the new hidden state and cell.
+pub fn lstm_cell(gates: Tensor<2>, cell: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+    let [batch, memory] = cell.dims();
+    let both: Tensor<3> = Tensor::from_dispatch(<Dispatch as FlexOps>::lstm_cell(
+        gates.into_dispatch(),
+        cell.into_dispatch(),
+    ));
+    let [hidden, cell] = [0, 1].map(|i| both.clone().narrow(0, i, 1).reshape([batch, memory]));
+    (hidden, cell)
 }
 
 /// `layer.forward(x)` when `output` already holds it (computed with the same weights, on the

@@ -5,8 +5,8 @@
 //! `a2c` / `a3c` (the loops) -> `trainer` (a stage with the configured loop), `resume` (a stage
 //! resumed part-way) -> `stage_runner` (a curriculum stage whole: training, evaluations, resume
 //! points and its rows, for `obslearn train` and a sweep's jobs alike). The fast paths under the network: `host_kernels` (loops and gemm on
-//! slices) <- `sparse_trunk` (the trunk from where observations differ) <- `flex_ops` (both as
-//! burn operations with their backward); nothing imports in a circle.
+//! slices) <- `sparse_trunk` (the trunk from where observations differ), and `lstm_cell` (an
+//! LSTM step's element-wise loops) <- `flex_ops` (them as burn operations with their backward); nothing imports in a circle.
 
 pub mod a2c;
 pub mod a3c;
@@ -18,6 +18,7 @@ pub mod evaluate;
 pub mod flex_ops;
 pub mod host_kernels;
 pub mod losses;
+pub mod lstm_cell;
 pub mod model;
 pub mod optimize;
 pub mod resume;

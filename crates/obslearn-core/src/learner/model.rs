@@ -9,7 +9,8 @@ use burn::tensor::ops::ConvOptions;
 
 use super::config::{FastPath, LearnerConfig, NetworkConfig};
 use super::flex_ops::{
-    TrunkCache, flex_patches, linear, linear_known, runs_flex_ops, sparse_trunk, sparse_trunk_cached,
+    TrunkCache, flex_patches, linear, linear_known, lstm_cell, runs_flex_ops, sparse_trunk,
+    sparse_trunk_cached,
 };
 use super::host_kernels::{ImageLayout, PatchShape, gather};
 use super::sparse_trunk::{self, TrunkShape};
@@ -39,12 +40,24 @@ impl LstmCell {
 
     fn forward(&self, x: Tensor<2>, state: LstmState) -> LstmState {
         let gates = self.input.forward(x) + self.recurrent.forward(state.hidden);
-        let [i, f, g, o]: [Tensor<2>; 4] = gates.chunk(4, 1).try_into().expect("four gates");
-        let cell = sigmoid(f) * state.cell + sigmoid(i) * tanh(g);
-        LstmState {
-            hidden: sigmoid(o) * tanh(cell.clone()),
-            cell,
+        if runs_flex_ops(&gates.device()) {
+            let (hidden, cell) = lstm_cell(gates, state.cell);
+            LstmState { hidden, cell }
+        } else {
+            gated_step(gates, state.cell)
         }
+    }
+}
+
+/// The element-wise part of an LSTM step in burn operations: gates `[batch, 4 * memory]`
+/// (input, forget, cell, output) and the previous cell -> the next state. Flex runs the same
+/// arithmetic as one operation (`lstm_cell`).
+fn gated_step(gates: Tensor<2>, cell: Tensor<2>) -> LstmState {
+    let [i, f, g, o]: [Tensor<2>; 4] = gates.chunk(4, 1).try_into().expect("four gates");
+    let cell = sigmoid(f) * cell + sigmoid(i) * tanh(g);
+    LstmState {
+        hidden: sigmoid(o) * tanh(cell.clone()),
+        cell,
     }
 }
 
@@ -351,6 +364,58 @@ mod tests {
             };
             let diff = largest_difference(bias(&ours), bias(&theirs));
             assert!(diff < 1e-4, "stride {stride}: bias gradients differ by {diff}");
+        }
+    }
+
+    /// The fused LSTM step against the same step in burn operations, on flex: two chained
+    /// steps' outputs, and the gradients of both steps' gates and of the first cell, equal to
+    /// the bit (training's numbers must not move, see `lstm_cell`).
+    #[test]
+    fn fused_lstm_step_computes_what_burn_operations_compute() {
+        let device = Device::flex().autodiff();
+        let (batch, memory) = (5, 7);
+        // Pre-activations on both sides of 0 (sigmoid's two branches), some saturating.
+        let random =
+            |columns| Tensor::<2>::random([batch, columns], Distribution::Uniform(-6.0, 6.0), &device);
+        let [gates_1, gates_2] = [0, 1].map(|_| random(4 * memory).require_grad());
+        let cell_0 = random(memory).require_grad();
+        let weights: [Tensor<2>; 3] = [0, 1, 2].map(|_| random(memory));
+        let run = |step: &dyn Fn(Tensor<2>, Tensor<2>) -> LstmState| {
+            let first = step(gates_1.clone(), cell_0.clone());
+            let second = step(gates_2.clone(), first.cell.clone());
+            let [w1, w2, w3] = weights.clone();
+            let loss = (first.hidden.clone() * w1).sum()
+                + (second.hidden.clone() * w2).sum()
+                + (second.cell.clone() * w3).sum();
+            let grads = loss.backward();
+            let values = |x: Tensor<2>| x.into_data().try_to_vec::<f32>().expect("f32 values");
+            let grad = |x: &Tensor<2>| values(x.grad(&grads).expect("a gradient"));
+            [
+                values(first.hidden),
+                values(second.hidden),
+                values(second.cell),
+                grad(&gates_1),
+                grad(&gates_2),
+                grad(&cell_0),
+            ]
+        };
+        assert!(runs_flex_ops(&device));
+        let fused = run(&|gates, cell| {
+            let (hidden, cell) = lstm_cell(gates, cell);
+            LstmState { hidden, cell }
+        });
+        let burn_ops = run(&gated_step);
+        let names = [
+            "hidden 1",
+            "hidden 2",
+            "cell 2",
+            "gates 1 grad",
+            "gates 2 grad",
+            "cell 0 grad",
+        ];
+        for ((name, ours), theirs) in names.iter().zip(&fused).zip(&burn_ops) {
+            assert!(ours.iter().any(|&v| v != 0.0), "{name}: all zero");
+            assert_eq!(ours, theirs, "{name}");
         }
     }
 
