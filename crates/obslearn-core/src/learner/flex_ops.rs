@@ -11,7 +11,8 @@
 //! - A linear layer whose output is already known: the update's forward pass repeats what
 //!   acting computed with the same weights, so it takes acting's output and only records the
 //!   backward, the same as the layer above (`ActorCritic::features_known`).
-//! - The element-wise part of an LSTM step (`lstm_cell.rs`), one operation instead of a dozen.
+//! - The element-wise part of an LSTM step (`lstm_cell.rs`): one operation and the two views
+//!   of its output instead of thirteen operations.
 //! - The sparse trunk (`sparse_trunk.rs`): conv1, conv2 and the fully connected layer from
 //!   where observations differ from a reference image, with its own backward; for plain
 //!   (acting) networks also with the reference's pass kept across calls (`TrunkCache`).
@@ -68,7 +69,7 @@ pub trait FlexOps: burn::backend::Backend {
         stride: usize,
     ) -> FloatTensor<Self>;
 
-    /// One LSTM step's element-wise part (see `lstm_cell`): `gates [batch, 4 * memory]` (input,
+    /// One LSTM step's element-wise part (`lstm_cell::forward`): `gates [batch, 4 * memory]` (input,
     /// forget, cell and output pre-activations) and the previous `cell [batch, memory]` ->
     /// `[2, batch, memory]`, the new hidden state and then the new cell.
     fn lstm_cell(gates: FloatTensor<Self>, cell: FloatTensor<Self>) -> FloatTensor<Self>;
@@ -190,7 +191,7 @@ impl FlexOps for Flex {
 
     fn lstm_cell(gates: FlexTensor, cell: FlexTensor) -> FlexTensor {
         let [batch, memory] = lstm_dims(&cell);
-        let out = lstm_cell::forward(&values(&gates), &values(&cell), memory, None);
+        let (out, _) = lstm_cell::forward(&values(&gates), &values(&cell), memory, false);
         flex_tensor(out, [2, batch, memory])
     }
 }
@@ -385,8 +386,7 @@ impl<C: CheckpointStrategy> FlexOps for Autodiff<Flex, C> {
         match LstmBack.prepare::<C>(nodes).compute_bound().stateful() {
             OpsKind::Tracked(prep) => {
                 let [batch, memory] = lstm_dims(&cell);
-                let mut kept = Vec::new();
-                let out = lstm_cell::forward(&values(&gates), &values(&cell), memory, Some(&mut kept));
+                let (out, kept) = lstm_cell::forward(&values(&gates), &values(&cell), memory, true);
                 prep.finish((kept, cell), flex_tensor(out, [2, batch, memory]))
             }
             OpsKind::UnTracked(prep) => prep.finish(Flex::lstm_cell(gates, cell)),

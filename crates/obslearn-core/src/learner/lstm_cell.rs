@@ -3,10 +3,13 @@
 //! node of the autodiff graph; that bookkeeping, not the arithmetic, cost most of the LSTM's
 //! time (`obslearn bench train`, LSTM-32 against feed-forward).
 //!
-//! Every value is rounded as burn computes it on flex (burn-flex 0.22.1's sigmoid, libm's tanh,
-//! burn-autodiff's backward of each operation, in their order of operations), so the fused cell
-//! gives the same numbers, bit for bit, as `LstmCell`'s burn operations (`model.rs` tests), and
-//! training results do not move (`NUMERICS_VERSION`).
+//! Every value is rounded as burn computes it on flex (burn-flex 0.22.1's sigmoid formula, std's
+//! `f32::exp` and `f32::tanh` as flex calls them, burn-autodiff's backward of each operation in
+//! its order of operations), so the fused cell gives the same outputs and parameter gradients,
+//! bit for bit, as `LstmCell`'s burn operations (`model.rs` tests), and training results do not
+//! move (`NUMERICS_VERSION`). Only the gradient of the cell state itself may differ in the sign
+//! of a zero (burn adds a zero where this adds none, or the other way round), which changes no
+//! later value.
 
 /// Gates `[batch, 4 * memory]` in the order input, forget, cell, output (`Tensor::chunk`'s).
 const GATES: usize = 4;
@@ -35,16 +38,13 @@ fn tanh_backward(t: f32, grad: f32) -> f32 {
 
 /// One step: `gates` `[batch, 4m]` (input, forget, cell and output pre-activations) and the
 /// previous `cell` `[batch, m]` -> `[2, batch, m]`: the new hidden state, then the new cell.
-/// With `kept`, also the activations the backward needs, `[batch, m, 5]`.
-pub fn forward(gates: &[f32], cell: &[f32], memory: usize, mut kept: Option<&mut Vec<f32>>) -> Vec<f32> {
+/// With `keep`, also the activations the backward needs, `[batch, m, 5]` (else empty).
+pub fn forward(gates: &[f32], cell: &[f32], memory: usize, keep: bool) -> (Vec<f32>, Vec<f32>) {
     let batch = cell.len() / memory;
     assert_eq!(gates.len(), GATES * cell.len(), "gates [{batch}, 4 x {memory}]");
     let mut out = vec![0.0; 2 * cell.len()];
     let (hidden_out, cell_out) = out.split_at_mut(cell.len());
-    if let Some(kept) = kept.as_deref_mut() {
-        kept.clear();
-        kept.reserve(KEPT * cell.len());
-    }
+    let mut kept = Vec::with_capacity(if keep { KEPT * cell.len() } else { 0 });
     for (row, gates) in gates.chunks_exact(GATES * memory).enumerate() {
         for j in 0..memory {
             let at = row * memory + j;
@@ -56,12 +56,12 @@ pub fn forward(gates: &[f32], cell: &[f32], memory: usize, mut kept: Option<&mut
             let squashed = new_cell.tanh();
             hidden_out[at] = output * squashed;
             cell_out[at] = new_cell;
-            if let Some(kept) = kept.as_deref_mut() {
+            if keep {
                 kept.extend_from_slice(&[input, forget, candidate, output, squashed]);
             }
         }
     }
-    out
+    (out, kept)
 }
 
 /// The gradients of `gates` `[batch, 4m]` and of the previous `cell` `[batch, m]` from the
@@ -73,19 +73,30 @@ pub fn backward(kept: &[f32], cell: &[f32], grad: &[f32], memory: usize) -> (Vec
     let (grad_hidden, grad_cell) = grad.split_at(cell.len());
     let mut grad_gates = vec![0.0; GATES * cell.len()];
     let mut grad_previous = vec![0.0; cell.len()];
-    for (at, kept) in kept.chunks_exact(KEPT).enumerate() {
-        let [input, forget, candidate, output, squashed] = kept.try_into().expect("five values");
-        let (row, j) = (at / memory, at % memory);
-        let gates = &mut grad_gates[row * GATES * memory..][..GATES * memory];
-        // hidden = output * tanh(cell)
-        gates[3 * memory + j] = sigmoid_backward(output, grad_hidden[at] * squashed);
-        // The cell's gradient: through the hidden state, plus what the next step passed back.
-        let grad_new_cell = tanh_backward(squashed, grad_hidden[at] * output) + grad_cell[at];
-        // cell = forget * previous + input * candidate
-        gates[j] = sigmoid_backward(input, grad_new_cell * candidate);
-        gates[memory + j] = sigmoid_backward(forget, grad_new_cell * cell[at]);
-        gates[2 * memory + j] = tanh_backward(candidate, grad_new_cell * input);
-        grad_previous[at] = grad_new_cell * forget;
+    let rows = grad_gates
+        .chunks_exact_mut(GATES * memory)
+        .zip(kept.chunks_exact(KEPT * memory))
+        .enumerate();
+    for (row, (gates, kept)) in rows {
+        for (j, kept) in kept.chunks_exact(KEPT).enumerate() {
+            let [input, forget, candidate, output, squashed] = kept.try_into().expect("five values");
+            let at = row * memory + j;
+            // hidden = output * tanh(cell)
+            let grad_output = sigmoid_backward(output, grad_hidden[at] * squashed);
+            // The cell's gradient: through the hidden state, plus what the next step passed back.
+            let grad_new_cell = tanh_backward(squashed, grad_hidden[at] * output) + grad_cell[at];
+            // cell = forget * previous + input * candidate
+            let grad_input = sigmoid_backward(input, grad_new_cell * candidate);
+            let grad_forget = sigmoid_backward(forget, grad_new_cell * cell[at]);
+            let grad_candidate = tanh_backward(candidate, grad_new_cell * input);
+            // `+ 0.0`: burn adds the four gates' gradients, each zero-padded to all columns
+            // (`chunk`'s backward), which turns a -0 into +0; so does this.
+            gates[j] = grad_input + 0.0;
+            gates[memory + j] = grad_forget + 0.0;
+            gates[2 * memory + j] = grad_candidate + 0.0;
+            gates[3 * memory + j] = grad_output + 0.0;
+            grad_previous[at] = grad_new_cell * forget;
+        }
     }
     (grad_gates, grad_previous)
 }

@@ -368,25 +368,30 @@ mod tests {
     }
 
     /// The fused LSTM step against the same step in burn operations, on flex: two chained
-    /// steps' outputs, and the gradients of both steps' gates and of the first cell, equal to
-    /// the bit (training's numbers must not move, see `lstm_cell`).
+    /// steps' outputs and the gradients of both steps' gates equal to the bit, the first cell's
+    /// gradient equal in value (see `lstm_cell`), with the last cell in the loss and, as in
+    /// training's last step, not.
     #[test]
     fn fused_lstm_step_computes_what_burn_operations_compute() {
         let device = Device::flex().autodiff();
         let (batch, memory) = (5, 7);
-        // Pre-activations on both sides of 0 (sigmoid's two branches), some saturating.
-        let random =
-            |columns| Tensor::<2>::random([batch, columns], Distribution::Uniform(-6.0, 6.0), &device);
-        let [gates_1, gates_2] = [0, 1].map(|_| random(4 * memory).require_grad());
-        let cell_0 = random(memory).require_grad();
-        let weights: [Tensor<2>; 3] = [0, 1, 2].map(|_| random(memory));
-        let run = |step: &dyn Fn(Tensor<2>, Tensor<2>) -> LstmState| {
+        let random = |columns, bound: f64| {
+            Tensor::<2>::random([batch, columns], Distribution::Uniform(-bound, bound), &device)
+        };
+        // The first step's pre-activations on both sides of 0 (sigmoid's two branches); the
+        // second's often saturated (sigmoid 1.0 and tanh +-1 exactly, so zero gradients).
+        let gates_1 = random(4 * memory, 6.0).require_grad();
+        let gates_2 = random(4 * memory, 30.0).require_grad();
+        let cell_0 = random(memory, 6.0).require_grad();
+        let weights: [Tensor<2>; 3] = [0, 1, 2].map(|_| random(memory, 1.0));
+        let run = |step: &dyn Fn(Tensor<2>, Tensor<2>) -> LstmState, last_cell: bool| {
             let first = step(gates_1.clone(), cell_0.clone());
             let second = step(gates_2.clone(), first.cell.clone());
             let [w1, w2, w3] = weights.clone();
-            let loss = (first.hidden.clone() * w1).sum()
-                + (second.hidden.clone() * w2).sum()
-                + (second.cell.clone() * w3).sum();
+            let mut loss = (first.hidden.clone() * w1).sum() + (second.hidden.clone() * w2).sum();
+            if last_cell {
+                loss = loss + (second.cell.clone() * w3).sum();
+            }
             let grads = loss.backward();
             let values = |x: Tensor<2>| x.into_data().try_to_vec::<f32>().expect("f32 values");
             let grad = |x: &Tensor<2>| values(x.grad(&grads).expect("a gradient"));
@@ -400,11 +405,10 @@ mod tests {
             ]
         };
         assert!(runs_flex_ops(&device));
-        let fused = run(&|gates, cell| {
+        let fused = |gates, cell| {
             let (hidden, cell) = lstm_cell(gates, cell);
             LstmState { hidden, cell }
-        });
-        let burn_ops = run(&gated_step);
+        };
         let names = [
             "hidden 1",
             "hidden 2",
@@ -413,10 +417,25 @@ mod tests {
             "gates 2 grad",
             "cell 0 grad",
         ];
-        for ((name, ours), theirs) in names.iter().zip(&fused).zip(&burn_ops) {
-            assert!(ours.iter().any(|&v| v != 0.0), "{name}: all zero");
-            assert_eq!(ours, theirs, "{name}");
+        for last_cell in [true, false] {
+            let [ours, theirs] = [run(&fused, last_cell), run(&gated_step, last_cell)];
+            for ((name, ours), theirs) in names.iter().zip(&ours).zip(&theirs) {
+                assert!(ours.iter().any(|&v| v != 0.0), "{name}: all zero");
+                let bits = |v: &Vec<f32>| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                if *name == "cell 0 grad" {
+                    assert_eq!(ours, theirs, "{name}, last cell in the loss: {last_cell}");
+                } else {
+                    assert_eq!(
+                        bits(ours),
+                        bits(theirs),
+                        "{name}, last cell in the loss: {last_cell}"
+                    );
+                }
+            }
         }
+        // The saturated step has gradients that are exactly zero, whose sign is compared too.
+        let zeros = run(&fused, true)[4].iter().filter(|&&v| v == 0.0).count();
+        assert!(zeros > 0, "no saturated gate in the second step");
     }
 
     /// The host gather from channels-first observations computes the same convolution.
