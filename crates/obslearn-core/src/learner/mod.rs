@@ -6,7 +6,8 @@
 //! resumed part-way) -> `stage_runner` (a curriculum stage whole: training, evaluations, resume
 //! points and its rows, for `obslearn train` and a sweep's jobs alike). The fast paths under the network: `host_kernels` (loops and gemm on
 //! slices) <- `sparse_trunk` (the trunk from where observations differ), and `lstm_cell` (an
-//! LSTM step's element-wise loops) <- `flex_ops` (them as burn operations with their backward); nothing imports in a circle.
+//! LSTM step's element-wise loops) <- `flex_ops` (them as burn operations with their backward);
+//! nothing imports in a circle.
 
 pub mod a2c;
 pub mod a3c;

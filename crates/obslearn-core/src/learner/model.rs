@@ -417,11 +417,14 @@ mod tests {
             "gates 2 grad",
             "cell 0 grad",
         ];
+        let bits = |v: &Vec<f32>| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         for last_cell in [true, false] {
             let [ours, theirs] = [run(&fused, last_cell), run(&gated_step, last_cell)];
+            // The saturated step has gradients that are exactly zero, whose sign is compared too.
+            let zeros = ours[4].iter().filter(|&&v| v == 0.0).count();
+            assert!(zeros > 0, "no saturated gate in the second step");
             for ((name, ours), theirs) in names.iter().zip(&ours).zip(&theirs) {
                 assert!(ours.iter().any(|&v| v != 0.0), "{name}: all zero");
-                let bits = |v: &Vec<f32>| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
                 if *name == "cell 0 grad" {
                     assert_eq!(ours, theirs, "{name}, last cell in the loss: {last_cell}");
                 } else {
@@ -433,9 +436,6 @@ mod tests {
                 }
             }
         }
-        // The saturated step has gradients that are exactly zero, whose sign is compared too.
-        let zeros = run(&fused, true)[4].iter().filter(|&&v| v == 0.0).count();
-        assert!(zeros > 0, "no saturated gate in the second step");
     }
 
     /// The host gather from channels-first observations computes the same convolution.
