@@ -52,7 +52,8 @@ bench-conv:
     cargo run --release -- bench conv
 
 # Against the PyTorch baseline (needs `pip install torch`): one 2-thread job, then a sweep's
-# two 1-thread jobs at once.
+# two 1-thread jobs at once, then one job of each framework at the same time (side by side).
 bench-pytorch:
     cargo run --release -- bench train --vs-pytorch
     cargo run --release -- bench train --vs-pytorch --jobs 2 --threads 1
+    cargo run --release -- bench train --vs-pytorch --side-by-side

@@ -19,6 +19,7 @@ Prints one JSON object per configuration on stdout.
 import argparse
 import json
 import statistics
+import sys
 import time
 
 import torch
@@ -45,7 +46,10 @@ class ActorCritic(nn.Module):
         return self.policy(x), self.value(x).squeeze(1)
 
 
-def train(planes, height, width, memory, batch, t_max, steps, seed):
+def train(planes, height, width, memory, batch, t_max, steps, seed, seconds=None, synced=False):
+    """Env-steps/s of `steps` steps, or of as many as fit in `seconds`. `synced`: print `ready`
+    after two warm-up updates and wait for a line on stdin before the timed part (obslearn's
+    `bench train --side-by-side` starts both frameworks' timed parts at once that way)."""
     torch.manual_seed(seed)
     model = ActorCritic(planes, height, width, memory)
     optimizer = torch.optim.RMSprop(model.parameters(), lr=7e-4, alpha=0.99, eps=1e-5, momentum=0.0)
@@ -65,9 +69,9 @@ def train(planes, height, width, memory, batch, t_max, steps, seed):
         return obs, done.float(), done
 
     obs = pool[0]
-    start = time.perf_counter()
-    taken = 0
-    while taken < steps:
+
+    def update():
+        nonlocal obs, state
         observations, actions, rewards, dones = [], [], [], []
         initial = (state[0].clone(), state[1].clone()) if state is not None else None
         with torch.no_grad():
@@ -118,6 +122,16 @@ def train(planes, height, width, memory, batch, t_max, steps, seed):
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 0.5)
         optimizer.step()
+
+    if synced:
+        for _ in range(2):
+            update()
+        print("ready", flush=True)
+        sys.stdin.readline()
+    start = time.perf_counter()
+    taken = 0
+    while (taken < steps) if seconds is None else (time.perf_counter() - start < seconds):
+        update()
         taken += t_max * batch
     return taken / (time.perf_counter() - start)
 
@@ -136,14 +150,30 @@ def main():
         help="NAME:PLANES:HEIGHT:WIDTH, repeatable (default: global L1 and local view)",
     )
     parser.add_argument("--memory", type=int, action="append", default=None, help="0 = feed-forward")
+    parser.add_argument("--seconds", type=float, default=None, help="train this long instead of --steps")
+    parser.add_argument("--synced", action="store_true", help="wait for a line on stdin after printing `ready`")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     shapes = args.shape or ["global-l1:4:13:13", "local:4:7:7"]
+    memories = args.memory or [0, 32]
+    if args.synced and (len(shapes) != 1 or len(memories) != 1 or args.runs != 1):
+        parser.error("--synced runs one shape, one memory and one run")
     for shape in shapes:
         name, planes, height, width = shape.split(":")
-        for memory in args.memory or [0, 32]:
+        for memory in memories:
             rates = [
-                train(int(planes), int(height), int(width), memory, args.batch, args.t_max, args.steps, run)
+                train(
+                    int(planes),
+                    int(height),
+                    int(width),
+                    memory,
+                    args.batch,
+                    args.t_max,
+                    args.steps,
+                    run,
+                    args.seconds,
+                    args.synced,
+                )
                 for run in range(args.runs)
             ]
             print(

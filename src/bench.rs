@@ -347,6 +347,13 @@ pub struct TrainBench {
     /// `network.fast_path` of every row: `off` measures the dense trunk everywhere (framework
     /// against framework on the global view too).
     pub fast_path: crate::learner::FastPath,
+    /// Instead of timing the frameworks one after the other, run one obslearn job and one
+    /// PyTorch job at the same time, one thread each, `runs` rounds of `seconds` per row.
+    pub side_by_side: bool,
+    /// The length of a side-by-side round.
+    pub seconds: f64,
+    /// Be obslearn's side of a side-by-side round for this row (`WORLD:MEMORY`).
+    pub synced_row: Option<String>,
 }
 
 /// One measured configuration of `bench train`.
@@ -370,53 +377,79 @@ fn bench_worlds() -> [(&'static str, WorldConfig); 2] {
 
 const BENCH_MEMORIES: [usize; 2] = [0, 32];
 
+/// The learner of a row: the defaults, with this memory and the bench's batch and fast path.
+fn bench_learner(bench: &TrainBench, memory: usize) -> crate::learner::LearnerConfig {
+    let defaults = crate::learner::LearnerConfig::default();
+    crate::learner::LearnerConfig {
+        memory,
+        num_envs: bench.num_envs,
+        network: crate::learner::NetworkConfig {
+            fast_path: bench.fast_path,
+            ..defaults.network.clone()
+        },
+        ..defaults
+    }
+}
+
 /// obslearn's rows, measured in this process.
 fn obslearn_rows(bench: &TrainBench) -> anyhow::Result<Vec<TrainRow>> {
     crate::learner::backend::set_threads(bench.threads)?;
     let mut rows = Vec::new();
     for (name, world) in bench_worlds() {
         for memory in BENCH_MEMORIES {
-            let defaults = crate::learner::LearnerConfig::default();
-            let learner = crate::learner::LearnerConfig {
-                memory,
-                num_envs: bench.num_envs,
-                network: crate::learner::NetworkConfig {
-                    fast_path: bench.fast_path,
-                    ..defaults.network.clone()
-                },
-                ..defaults
-            };
             rows.push(TrainRow {
                 world: name.into(),
                 memory,
-                steps_per_second: train_steps_per_second(&world, &learner, bench.steps, bench.runs)?,
+                steps_per_second: train_steps_per_second(
+                    &world,
+                    &bench_learner(bench, memory),
+                    bench.steps,
+                    bench.runs,
+                )?,
             });
         }
     }
     Ok(rows)
 }
 
-/// The PyTorch baseline's command line for the same shapes, batch, unroll and threads.
-fn pytorch_command(bench: &TrainBench, python: &str) -> std::process::Command {
-    let defaults = crate::learner::LearnerConfig::default();
+/// The PyTorch baseline with these arguments, the unroll being the learner's default.
+fn pytorch_command(python: &str, args: impl IntoIterator<Item = String>) -> std::process::Command {
     // Carried inside the binary, so it runs from any directory and after the source tree moves.
     let script = include_str!("../benches/pytorch_baseline.py");
     let mut command = std::process::Command::new(python);
-    command.args(["-c", script]).args([
+    command
+        .args(["-c", script])
+        .arg(format!(
+            "--t-max={}",
+            crate::learner::LearnerConfig::default().t_max
+        ))
+        .args(args);
+    command
+}
+
+/// The baseline's `--shape` of a world: its name and observation planes, height and width.
+fn shape_arg(name: &str, world: &WorldConfig) -> String {
+    let [p, h, w] = BatchEnv::new(world.clone(), 1, 0).obs_shape();
+    format!("--shape={name}:{p}:{h}:{w}")
+}
+
+/// The PyTorch baseline's command line for every row, the same batch, threads and runs.
+fn pytorch_rows_command(bench: &TrainBench, python: &str) -> std::process::Command {
+    let mut args = vec![
         format!("--threads={}", bench.threads),
         format!("--runs={}", bench.runs),
         format!("--steps={}", bench.steps),
         format!("--batch={}", bench.num_envs),
-        format!("--t-max={}", defaults.t_max),
-    ]);
-    for (name, world) in bench_worlds() {
-        let [p, h, w] = BatchEnv::new(world, 1, 0).obs_shape();
-        command.arg(format!("--shape={name}:{p}:{h}:{w}"));
-    }
-    for memory in BENCH_MEMORIES {
-        command.arg(format!("--memory={memory}"));
-    }
-    command
+    ];
+    args.extend(bench_worlds().iter().map(|(name, world)| shape_arg(name, world)));
+    args.extend(BENCH_MEMORIES.map(|memory| format!("--memory={memory}")));
+    pytorch_command(python, args)
+}
+
+/// The bench's fast path as a flag for the child processes.
+fn fast_path_arg(bench: &TrainBench) -> String {
+    let name = clap::ValueEnum::to_possible_value(&bench.fast_path).expect("a named value");
+    format!("--fast-path={}", name.get_name())
 }
 
 /// This benchmark again as a child process that prints JSON rows.
@@ -427,12 +460,7 @@ fn obslearn_command(bench: &TrainBench) -> anyhow::Result<std::process::Command>
         format!("--runs={}", bench.runs),
         format!("--steps={}", bench.steps),
         format!("--num-envs={}", bench.num_envs),
-        format!(
-            "--fast-path={}",
-            clap::ValueEnum::to_possible_value(&bench.fast_path)
-                .expect("a named value")
-                .get_name()
-        ),
+        fast_path_arg(bench),
     ]);
     Ok(command)
 }
@@ -474,9 +502,31 @@ fn concurrent_rows(
     Ok(total)
 }
 
+/// What every table's heading says about the rows.
+fn describe(bench: &TrainBench) -> String {
+    format!(
+        "A2C, {} envs, t_max {}, flex backend, {}",
+        bench.num_envs,
+        crate::learner::LearnerConfig::default().t_max,
+        match bench.fast_path {
+            crate::learner::FastPath::Auto => "fast path where it pays",
+            crate::learner::FastPath::Off => "fast path off: the dense trunk everywhere",
+        },
+    )
+}
+
 /// `obslearn bench train`: FF and LSTM-32, global level 1 and local view level 3, optionally
 /// against the PyTorch baseline measured in the same run.
 pub fn bench_train(bench: &TrainBench) -> anyhow::Result<()> {
+    if let Some(row) = &bench.synced_row {
+        return synced_row(bench, row);
+    }
+    if bench.side_by_side {
+        let Some(python) = &bench.pytorch else {
+            anyhow::bail!("side by side needs the PyTorch baseline (--vs-pytorch)");
+        };
+        return side_by_side(bench, python);
+    }
     let ours = if bench.jobs == 1 {
         obslearn_rows(bench)?
     } else {
@@ -489,18 +539,15 @@ pub fn bench_train(bench: &TrainBench) -> anyhow::Result<()> {
         return Ok(());
     }
     let theirs = match &bench.pytorch {
-        Some(python) => Some(concurrent_rows(|| pytorch_command(bench, python), bench.jobs)?),
+        Some(python) => Some(concurrent_rows(
+            || pytorch_rows_command(bench, python),
+            bench.jobs,
+        )?),
         None => None,
     };
-    let defaults = crate::learner::LearnerConfig::default();
     println!(
-        "training throughput (A2C, {} envs, t_max {}, flex backend, {}), env-steps/s: {} job(s) at once, {} thread(s) each, median of {} runs of {} steps{}",
-        bench.num_envs,
-        defaults.t_max,
-        match bench.fast_path {
-            crate::learner::FastPath::Auto => "fast path where it pays",
-            crate::learner::FastPath::Off => "fast path off: the dense trunk everywhere",
-        },
+        "training throughput ({}), env-steps/s: {} job(s) at once, {} thread(s) each, median of {} runs of {} steps{}",
+        describe(bench),
         bench.jobs,
         bench.threads,
         bench.runs,
@@ -532,5 +579,189 @@ pub fn bench_train(bench: &TrainBench) -> anyhow::Result<()> {
         }
         println!();
     }
+    Ok(())
+}
+
+/// `--side-by-side`: per row, `runs` rounds in which one obslearn job and one PyTorch job train
+/// at the same time, so that both see the machine of the same moment; a round's ratio is
+/// obslearn's rate over PyTorch's in the same seconds, and the table gives the rounds' median.
+fn side_by_side(bench: &TrainBench, python: &str) -> anyhow::Result<()> {
+    println!(
+        "training throughput ({}), side by side: one obslearn job and one PyTorch job at the same time, one thread each, {} rounds of {} s per row; env-steps/s per job, medians of the rounds; ratio: the median of the rounds' ratios, and their range",
+        describe(bench),
+        bench.runs,
+        bench.seconds
+    );
+    println!(
+        "{:<12} {:>8} {:>12} {:>12} {:>8} {:>14}",
+        "world", "memory", "obslearn", "pytorch", "ratio", "range"
+    );
+    for (name, world) in bench_worlds() {
+        for memory in BENCH_MEMORIES {
+            let (mut ours, mut theirs, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
+            for _ in 0..bench.runs {
+                let mut obslearn = std::process::Command::new(std::env::current_exe()?);
+                obslearn.args(["bench", "train"]).args([
+                    format!("--synced-row={name}:{memory}"),
+                    format!("--seconds={}", bench.seconds),
+                    format!("--num-envs={}", bench.num_envs),
+                    fast_path_arg(bench),
+                ]);
+                let pytorch = pytorch_command(
+                    python,
+                    [
+                        "--threads=1".to_string(),
+                        "--runs=1".into(),
+                        "--synced".into(),
+                        format!("--seconds={}", bench.seconds),
+                        format!("--batch={}", bench.num_envs),
+                        shape_arg(name, &world),
+                        format!("--memory={memory}"),
+                    ],
+                );
+                let [mine, baseline] = synced_round([obslearn, pytorch])?;
+                for row in [&mine, &baseline] {
+                    if row.world != name || row.memory != memory {
+                        anyhow::bail!(
+                            "asked for {name} memory {memory}, a side measured {} memory {}",
+                            row.world,
+                            row.memory
+                        );
+                    }
+                }
+                ours.push(mine.steps_per_second);
+                theirs.push(baseline.steps_per_second);
+                ratios.push(mine.steps_per_second / baseline.steps_per_second);
+            }
+            let lowest = ratios.iter().copied().reduce(f64::min).expect("a round");
+            let highest = ratios.iter().copied().reduce(f64::max).expect("a round");
+            println!(
+                "{name:<12} {memory:>8} {:>12.0} {:>12.0} {:>7.2}x {:>14}",
+                median(ours),
+                median(theirs),
+                median(ratios),
+                format!("{lowest:.2}-{highest:.2}x"),
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Starts both commands, waits until each prints `ready` (set up and warmed up), tells both
+/// to go at once with a line on their stdin, and reads the JSON row each prints when done.
+/// A side that exits early stops the round with its messages; one that hangs without printing
+/// `ready` holds it up (there is no time-out).
+fn synced_round(commands: [std::process::Command; 2]) -> anyhow::Result<[TrainRow; 2]> {
+    use anyhow::Context;
+    use std::io::{BufRead, BufReader, Read, Write};
+    use std::process::{Child, Stdio};
+    /// Stops whatever is still running when a round ends early, so no side outlives an error.
+    struct Sides(Vec<Child>);
+    impl Drop for Sides {
+        fn drop(&mut self) {
+            for child in &mut self.0 {
+                let _ = child.kill();
+                let _ = child.wait();
+            }
+        }
+    }
+    let mut sides = Sides(Vec::new());
+    let mut programs = Vec::new();
+    let mut outputs = Vec::new();
+    for mut command in commands {
+        let program = command.get_program().to_string_lossy().into_owned();
+        let mut child = command
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .spawn()
+            .with_context(|| format!("could not start `{program}`"))?;
+        outputs.push(BufReader::new(child.stdout.take().expect("piped")));
+        sides.0.push(child);
+        programs.push(program);
+    }
+    for (output, program) in outputs.iter_mut().zip(&programs) {
+        let mut line = String::new();
+        output.read_line(&mut line)?;
+        if line.trim() != "ready" {
+            anyhow::bail!(
+                "`{program}` stopped before it was ready (its messages are above){}",
+                match line.trim() {
+                    "" => String::new(),
+                    printed => format!("; it printed `{printed}`"),
+                }
+            );
+        }
+    }
+    for (child, program) in sides.0.iter_mut().zip(&programs) {
+        writeln!(child.stdin.as_mut().expect("piped"), "go")
+            .with_context(|| format!("`{program}` stopped before the round began"))?;
+    }
+    let mut rows = Vec::new();
+    for ((output, program), child) in outputs.iter_mut().zip(&programs).zip(&mut sides.0) {
+        let mut rest = String::new();
+        output
+            .read_to_string(&mut rest)
+            .with_context(|| format!("could not read what `{program}` measured"))?;
+        let status = child.wait()?;
+        if !status.success() {
+            anyhow::bail!("`{program}` failed ({status})");
+        }
+        rows.push(
+            serde_json::from_str::<TrainRow>(rest.trim())
+                .with_context(|| format!("unreadable output of `{program}`: `{}`", rest.trim()))?,
+        );
+    }
+    Ok(rows.try_into().expect("two sides"))
+}
+
+/// obslearn's side of a side-by-side round: builds the row `WORLD:MEMORY`, takes two updates,
+/// prints `ready`, waits for a line on stdin, trains on one thread for `bench.seconds` more and
+/// prints the row as JSON. One stage throughout, so the timed updates reuse what the first two
+/// set up (environments, rollout buffers, the trunk cache), as PyTorch's side does.
+fn synced_row(bench: &TrainBench, row: &str) -> anyhow::Result<()> {
+    use crate::learner::{Agent, StageSpec, backend, train_stage};
+    const WARM_UP_UPDATES: u64 = 2;
+    let (name, memory) = row
+        .split_once(':')
+        .and_then(|(name, memory)| Some((name, memory.parse::<usize>().ok()?)))
+        .ok_or_else(|| anyhow::anyhow!("a row is WORLD:MEMORY, e.g. local:32, not `{row}`"))?;
+    let Some((name, world)) = bench_worlds().into_iter().find(|(known, _)| *known == name) else {
+        anyhow::bail!("no bench world `{name}`");
+    };
+    backend::set_threads(1)?;
+    let device = backend::device(crate::learner::Backend::Flex)?;
+    let obs_shape = BatchEnv::new(world.clone(), 1, 0).obs_shape();
+    let mut agent = Agent::new(bench_learner(bench, memory), obs_shape, device, 0);
+    // More steps than any round holds: the deadline ends the stage.
+    let stage = StageSpec {
+        world,
+        steps: u64::MAX / 2,
+        masking: Vec::new(),
+        seed: 0,
+    };
+    let mut updates = 0;
+    let mut timed_from: Option<(u64, Instant)> = None;
+    let mut handshake: std::io::Result<usize> = Ok(0);
+    train_stage(&mut agent, &stage, None, &mut |progress| {
+        updates += 1;
+        match timed_from {
+            Some((_, start)) => start.elapsed().as_secs_f64() < bench.seconds,
+            None if updates < WARM_UP_UPDATES => true,
+            None => {
+                println!("ready");
+                handshake = std::io::stdin().read_line(&mut String::new());
+                timed_from = Some((progress.global_step, Instant::now()));
+                handshake.is_ok()
+            }
+        }
+    })?;
+    handshake.map_err(|e| anyhow::anyhow!("no go line on stdin: {e}"))?;
+    let (before, start) = timed_from.expect("the stage outlasts the warm-up");
+    let measured = TrainRow {
+        world: name.into(),
+        memory,
+        steps_per_second: (agent.global_step - before) as f64 / start.elapsed().as_secs_f64(),
+    };
+    println!("{}", serde_json::to_string(&measured)?);
     Ok(())
 }

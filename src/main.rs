@@ -465,6 +465,26 @@ enum BenchCommand {
         /// `off`: the dense trunk everywhere, framework against framework.
         #[arg(long, value_enum, default_value_t = FastPath::Auto)]
         fast_path: FastPath,
+        /// With --vs-pytorch: run one obslearn job and one PyTorch job at the same time, one
+        /// thread each (one per core on 2 cores), for --seconds, --runs rounds per row, and
+        /// quote the median of the rounds' ratios. Both then see the machine of the same
+        /// moment, which on a shared or virtual machine speeds up and slows down by up to half
+        /// from minute to minute; timed one after the other they do not. This is the sweep
+        /// layout (two one-thread jobs at once) with the other framework as the neighbour.
+        #[arg(
+            long,
+            group = "rounds",
+            requires = "vs_pytorch",
+            conflicts_with_all = ["jobs", "threads", "steps", "json"]
+        )]
+        side_by_side: bool,
+        /// The length of a --side-by-side round (each side first sets up and takes two
+        /// updates untimed).
+        #[arg(long, default_value_t = 5.0, value_parser = positive_seconds, requires = "rounds")]
+        seconds: f64,
+        /// One side of a --side-by-side round: `WORLD:MEMORY`.
+        #[arg(long, hide = true, group = "rounds")]
+        synced_row: Option<String>,
     },
     /// The network's two convolutions (global level 1 shapes) as burn's `Conv2d` and as the
     /// model's gather-and-matmul `Conv3x3`, forward and forward+backward, one thread.
@@ -503,6 +523,15 @@ fn step_count(text: &str) -> Result<u64, String> {
     };
     // Zero is refused with the run's other bounds (`--steps: 0 is outside ...`).
     Ok(steps)
+}
+
+/// A length of time for a flag, in seconds, above zero.
+fn positive_seconds(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(seconds) if seconds > 0.0 && seconds.is_finite() => Ok(seconds),
+        Ok(_) => Err("must be a positive number of seconds".into()),
+        Err(e) => Err(e.to_string()),
+    }
 }
 
 /// A count for a flag that must be at least 1 (clap names the flag when this refuses).
@@ -710,6 +739,9 @@ fn main() -> ExitCode {
                     python,
                     json,
                     fast_path,
+                    side_by_side,
+                    seconds,
+                    synced_row,
                 },
         } => obslearn::bench::bench_train(&obslearn::bench::TrainBench {
             threads,
@@ -720,6 +752,9 @@ fn main() -> ExitCode {
             pytorch: vs_pytorch.then_some(python),
             json,
             fast_path,
+            side_by_side,
+            seconds,
+            synced_row,
         }),
         Command::Bench {
             command: BenchCommand::Conv { runs },
