@@ -36,8 +36,22 @@ read go
 echo "{\"world\": \"$world\", \"memory\": $memory, \"steps_per_second\": $(( 1000 * (2 - n % 2) ))}"
 "#;
 
-/// `obslearn ARGS`, failing the test instead of hanging if it has not finished in two minutes.
-fn obslearn_within_two_minutes(args: &[&str]) -> Output {
+/// `obslearn bench train --vs-pytorch --side-by-side` with `python` as the baseline's Python,
+/// 2 rounds of 0.3 s per row, failing the test instead of hanging if it has not finished in
+/// two minutes.
+fn side_by_side_with(python: &str) -> Output {
+    let args = [
+        "bench",
+        "train",
+        "--vs-pytorch",
+        "--side-by-side",
+        "--python",
+        python,
+        "--runs",
+        "2",
+        "--seconds",
+        "0.3",
+    ];
     let mut child = Command::new(env!("CARGO_BIN_EXE_obslearn"))
         .args(args)
         .stdout(Stdio::piped())
@@ -60,18 +74,7 @@ fn side_by_side_times_both_sides_and_prints_their_ratio() {
     let dir = scratch("side-by-side");
     let python = fake_python(&dir, ALTERNATING_BASELINE);
     let python = python.to_str().unwrap();
-    let out = obslearn_within_two_minutes(&[
-        "bench",
-        "train",
-        "--vs-pytorch",
-        "--side-by-side",
-        "--python",
-        python,
-        "--runs",
-        "2",
-        "--seconds",
-        "0.3",
-    ]);
+    let out = side_by_side_with(python);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         out.status.success(),
@@ -113,16 +116,7 @@ fn side_by_side_stops_when_the_baseline_cannot_start() {
     let dir = scratch("side-by-side-fails");
     let python = fake_python(&dir, "echo \"No module named 'torch'\" >&2\nexit 3\n");
     let python = python.to_str().unwrap();
-    let out = obslearn_within_two_minutes(&[
-        "bench",
-        "train",
-        "--vs-pytorch",
-        "--side-by-side",
-        "--python",
-        python,
-        "--seconds",
-        "0.3",
-    ]);
+    let out = side_by_side_with(python);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
         out.status.code() == Some(1)
