@@ -279,8 +279,9 @@ struct TrainFlags {
     /// [a2c]
     #[arg(long, value_enum)]
     algorithm: Option<Algorithm>,
-    /// CPU threads of the backend [1]. One is enough for this small network: two threads give
-    /// about the steps/s of one; run several jobs instead.
+    /// CPU threads of the backend [1]. A second thread takes half of each large matrix product
+    /// (about 1.3x steps/s for one job at 64 environments, less at 16); one job per core runs
+    /// faster in all, which is how sweeps run. Results do not depend on it.
     #[arg(long)]
     threads: Option<usize>,
     /// [flex]

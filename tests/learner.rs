@@ -124,6 +124,53 @@ fn the_numerics_version_pins_the_arithmetic() {
     );
 }
 
+/// A job's results do not depend on its thread count: with two threads the large matrix
+/// products are split by rows between them (`host_kernels::gemm_raw`), each row computed as
+/// one thread computes it. Full-size networks at 64 environments, so that the products are
+/// large enough to split: the local view with an LSTM (dense trunk) and the global view
+/// (sparse trunk).
+#[test]
+fn thread_count_does_not_change_training() {
+    for (view, level, memory) in [("local", "3", "32"), ("global", "1", "0")] {
+        let run = |threads: &str| {
+            let dir = scratch(&format!("threads-{view}-{threads}"));
+            let out = std::process::Command::new(env!("CARGO_BIN_EXE_obslearn"))
+                .args(["train", "--view", view, "--level", level, "--channels", "LAGT"])
+                .args(["--memory", memory, "--num-envs", "64", "--steps", "6400"])
+                .args([
+                    "--threads",
+                    threads,
+                    "--seed",
+                    "3",
+                    "--save",
+                    dir.to_str().unwrap(),
+                ])
+                .output()
+                .unwrap();
+            assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+            let text = String::from_utf8_lossy(&out.stdout).into_owned();
+            // The summary without its throughput, and every weight's bits.
+            let summary: Vec<String> = text
+                .lines()
+                .last()
+                .unwrap()
+                .split(';')
+                .take(2)
+                .map(String::from)
+                .collect();
+            let (config, obs_shape) = checkpoint::saved_learner(&dir).unwrap();
+            let agent = checkpoint::load(&dir, config, obs_shape, burn::prelude::Device::flex()).unwrap();
+            let mut weights = Weights(Vec::new());
+            agent.model.visit(&mut weights);
+            let _ = std::fs::remove_dir_all(dir);
+            (summary, weights.0.iter().map(|w| w.to_bits()).collect::<Vec<_>>())
+        };
+        let (one, two) = (run("1"), run("2"));
+        assert_eq!(one.0, two.0, "{view} view: the summaries differ");
+        assert!(one.1 == two.1, "{view} view: the trained weights differ");
+    }
+}
+
 /// The fused RMSProp takes burn's steps bit for bit, from the first step (no state yet) on,
 /// on a layer as large as the global view's fully connected one.
 #[test]

@@ -1,5 +1,8 @@
 //! Which burn backend runs the network, chosen at run time.
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
 use anyhow::{Result, bail};
 use burn::prelude::Device;
 use serde::{Deserialize, Serialize};
@@ -32,16 +35,75 @@ pub fn device(backend: Backend) -> Result<Device> {
 
 /// Fixes the CPU thread count of the flex backend (its rayon pool) for this process; a fixed
 /// count is what makes CPU training reproducible. Only the first call takes effect.
+///
+/// With more than one thread the calling thread becomes the pool's first worker, so that the
+/// training loop it runs splits its large matrix products with the other workers
+/// (`host_kernels::gemm_raw`) at the cost of a work-stealing join (about a microsecond here)
+/// rather than of handing each one to the pool from outside and sleeping until it is done
+/// (about 20 µs a call on this 2-core machine, which made split products slower than serial
+/// ones). One thread keeps the pool outside the caller: its jobs run serially anyway.
 pub fn set_threads(threads: usize) -> Result<()> {
     if threads == 0 {
         bail!("threads must be at least 1");
     }
     keep_freed_memory();
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads);
     // A second call (tests in one process) finds the pool already built; that is fine.
-    let _ = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build_global();
+    let _ = if threads > 1 {
+        pool.use_current_thread()
+    } else {
+        pool
+    }
+    .build_global();
     Ok(())
+}
+
+/// The pool's other workers, kept looking for work while a training loop runs on worker 0 (see
+/// `set_threads`), until dropped. An idle rayon worker goes to sleep after some 30 µs, and the
+/// gaps between the loop's large products are longer: each split product then paid for waking
+/// it, and was mostly done by this thread alone before the other woke (`obslearn bench train
+/// --threads 2`). Kept busy, the other worker costs its core for the whole run, which is what
+/// a second thread of a job is for.
+pub struct BusyWorkers {
+    stop: Arc<AtomicBool>,
+    running: Arc<AtomicUsize>,
+}
+
+/// Keeps the pool's other workers busy if this thread is worker 0 of a pool with more than one
+/// thread; `None` otherwise (one thread, or a thread outside the pool such as A3C's workers).
+pub fn keep_workers_busy() -> Option<BusyWorkers> {
+    if rayon::current_thread_index() != Some(0) || rayon::current_num_threads() < 2 {
+        return None;
+    }
+    let helpers = rayon::current_num_threads() - 1;
+    let (stop, running) = (Arc::new(AtomicBool::new(false)), Arc::new(AtomicUsize::new(0)));
+    for _ in 0..helpers {
+        let (stop, running) = (stop.clone(), running.clone());
+        rayon::spawn(move || {
+            running.fetch_add(1, Ordering::SeqCst);
+            while !stop.load(Ordering::Relaxed) {
+                if rayon::yield_now() == Some(rayon::Yield::Idle) {
+                    std::hint::spin_loop();
+                }
+            }
+            running.fetch_sub(1, Ordering::SeqCst);
+        });
+    }
+    // Until every helper is taken: one still in this thread's queue would be run by this
+    // thread while it waits for a split product, and never return.
+    while running.load(Ordering::SeqCst) < helpers {
+        std::thread::yield_now();
+    }
+    Some(BusyWorkers { stop, running })
+}
+
+impl Drop for BusyWorkers {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        while self.running.load(Ordering::SeqCst) > 0 {
+            std::thread::yield_now();
+        }
+    }
 }
 
 /// Every update allocates and frees the same few large tensors. glibc's defaults hand blocks

@@ -210,6 +210,23 @@ impl<'a> Mat<'a> {
         }
     }
 
+    /// Rows `..top` and `top..`.
+    fn split_rows(self, top: usize) -> (Self, Self) {
+        let [rows, columns] = self.shape;
+        let bottom = Self {
+            values: &self.values[top * self.strides[0] as usize..],
+            shape: [rows - top, columns],
+            strides: self.strides,
+        };
+        (
+            Self {
+                shape: [top, columns],
+                ..self
+            },
+            bottom,
+        )
+    }
+
     pub fn t(self) -> Self {
         Self {
             values: self.values,
@@ -238,12 +255,63 @@ pub(super) fn add_product(out: &mut [f32], lhs: Mat, rhs: Mat) {
     unsafe { gemm_raw(out.as_mut_ptr(), true, lhs, rhs) }
 }
 
+/// Products of at least this many multiply-adds are split in two when a second thread is there
+/// to take half: about 10 µs of work, against about a microsecond for the join.
+const SPLIT_PRODUCT_WORK: usize = 1 << 18;
+
 /// # Safety
 /// `out` must have room for the row-major `[m, n]` product; with `read_dst` its values must be
 /// initialised (they are added to).
 pub(super) unsafe fn gemm_raw(out: *mut f32, read_dst: bool, lhs: Mat, rhs: Mat) {
     let ([m, k], [rhs_k, n]) = (lhs.shape, rhs.shape);
     assert_eq!(k, rhs_k, "matmul of [{m}, {k}] and [{rhs_k}, {n}]");
+    match split_rows(m, n, k) {
+        // SAFETY: the halves' rows are disjoint parts of the caller's `out`.
+        Some(top) => unsafe {
+            let (top_lhs, bottom_lhs) = lhs.split_rows(top);
+            let (top_out, bottom_out) = (SendPtr(out), SendPtr(out.add(top * n)));
+            rayon::join(
+                || serial_gemm(top_out.get(), read_dst, top_lhs, rhs),
+                || serial_gemm(bottom_out.get(), read_dst, bottom_lhs, rhs),
+            );
+        },
+        // SAFETY: as this function's.
+        None => unsafe { serial_gemm(out, read_dst, lhs, rhs) },
+    }
+}
+
+/// Where to split an `[m, k] . [k, n]` product by rows between this thread and the pool's
+/// other worker, if at all: only on a pool worker with a peer (the training loop, see
+/// `backend::set_threads`), for large products, and only where gemm computes each half's rows
+/// with the same arithmetic as the whole product's, so that a job's results do not depend on
+/// its thread count. gemm's order of additions along `k` is fixed by its `k` block, which
+/// depends on `k` alone, except for products of at most 64 x 64 (a block of 512), and it takes
+/// other paths for one-column products; the halves avoid both.
+fn split_rows(m: usize, n: usize, k: usize) -> Option<usize> {
+    let top = (m / 2).next_multiple_of(8);
+    let same_blocks = n > 64 || m - top.min(m) > 64;
+    let worth_it = m * n * k >= SPLIT_PRODUCT_WORK && n > 1 && top < m && same_blocks;
+    (worth_it && rayon::current_thread_index().is_some() && rayon::current_num_threads() > 1).then_some(top)
+}
+
+/// A pointer into a buffer whose disjoint parts two threads write.
+struct SendPtr(*mut f32);
+
+// SAFETY: each thread writes only its own rows through it (`gemm_raw`).
+unsafe impl Send for SendPtr {}
+unsafe impl Sync for SendPtr {}
+
+impl SendPtr {
+    /// The pointer, by a method so that a closure captures the whole `SendPtr`.
+    fn get(&self) -> *mut f32 {
+        self.0
+    }
+}
+
+/// # Safety
+/// As `gemm_raw`'s.
+unsafe fn serial_gemm(out: *mut f32, read_dst: bool, lhs: Mat, rhs: Mat) {
+    let ([m, k], [_, n]) = (lhs.shape, rhs.shape);
     if m * n == 0 {
         return;
     }
@@ -283,9 +351,90 @@ pub(super) unsafe fn gemm_raw(out: *mut f32, read_dst: bool, lhs: Mat, rhs: Mat)
             false,
             false,
             false,
-            // Serial even with more threads: gemm's threading made one job slower here
-            // (`obslearn bench train --threads 2`), and so did splitting products over threads.
+            // Serial: gemm's own threading made a two-thread job slower here (`obslearn bench
+            // train --threads 2`); `gemm_raw` splits large products itself.
             gemm::Parallelism::None,
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn values(len: usize, seed: usize) -> Vec<f32> {
+        (0..len)
+            .map(|i| ((i * 7919 + seed) % 2003) as f32 / 1001.0 - 1.0)
+            .collect()
+    }
+
+    /// `[m, k] . [k, n]`, the left operand transposed if asked (as the weight gradients take
+    /// it), by gemm_raw as the caller's thread runs it.
+    fn multiply(m: usize, n: usize, k: usize, transposed: bool) -> Vec<f32> {
+        let (lhs, rhs) = (values(m * k, 1), values(k * n, 2));
+        let lhs = if transposed {
+            Mat::new(&lhs, k, m).t()
+        } else {
+            Mat::new(&lhs, m, k)
+        };
+        product(lhs, Mat::new(&rhs, k, n))
+    }
+
+    /// The products of both networks' training (full size, 64 environments) that two threads
+    /// split, and some at the split's limits: split on a worker of a two-thread pool, each gives
+    /// the serial product's values bit for bit. `thread_count_does_not_change_training`
+    /// (tests/learner.rs) checks the same of whole training runs.
+    #[test]
+    fn split_products_equal_serial_ones_bit_for_bit() {
+        let shapes = [
+            // the local view's fully connected layer: backward (weight, input), acting
+            (1568, 256, 320, true),
+            (320, 1568, 256, false),
+            (64, 256, 1568, false),
+            // its second convolution: forward, input patches, weight (halves of 72)
+            (784, 32, 144, false),
+            (784, 144, 32, false),
+            (144, 32, 784, true),
+            // the LSTM's recurrent product at 64 environments, just at the threshold
+            (64, 128, 32, false),
+            // odd sizes
+            (333, 65, 129, false),
+            (97, 300, 1000, true),
+        ];
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+        for (m, n, k, transposed) in shapes {
+            let serial = multiply(m, n, k, transposed);
+            let split = pool.install(|| {
+                assert!(split_rows(m, n, k).is_some(), "[{m}, {n}, {k}] is split");
+                multiply(m, n, k, transposed)
+            });
+            let same = serial.iter().zip(&split).all(|(a, b)| a.to_bits() == b.to_bits());
+            assert!(same, "[{m}, {n}, {k}]: the split product differs");
+        }
+    }
+
+    /// Why `split_rows` keeps both halves in gemm's large-product path: a half of at most 64 x 64
+    /// adds along `k` in other blocks, so its values differ in the last bits. (If gemm stops
+    /// doing so, this fails, and the rule could go.)
+    #[test]
+    fn a_small_half_would_add_in_other_blocks() {
+        let (m, n, k, top) = (136, 32, 784, 72);
+        assert_eq!(split_rows(m, n, k), None, "outside a pool");
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+        assert_eq!(
+            pool.install(|| split_rows(m, n, k)),
+            None,
+            "its bottom half is 64 x 32"
+        );
+        let (lhs, rhs) = (values(m * k, 1), values(k * n, 2));
+        let rhs = Mat::new(&rhs, k, n);
+        let whole = product(Mat::new(&lhs, m, k), rhs);
+        let (_, bottom) = Mat::new(&lhs, m, k).split_rows(top);
+        let bottom = product(bottom, rhs);
+        let same = whole[top * n..]
+            .iter()
+            .zip(&bottom)
+            .all(|(a, b)| a.to_bits() == b.to_bits());
+        assert!(!same, "the 64-row half added as the whole product does");
     }
 }
