@@ -7,7 +7,6 @@ use std::time::Instant;
 use anyhow::{Result, bail};
 
 use super::agent::Agent;
-use super::backend;
 use super::optimize::{clipped_gradients, rollout_loss};
 use super::resume;
 use super::rollout::{Actor, Episode, Rollout};
@@ -26,7 +25,6 @@ pub fn train(
     let mut episodes: Vec<Episode> = Vec::new();
     let start_step = agent.global_step - steps_done;
     let started = Instant::now();
-    let _busy = backend::keep_workers_busy();
     while agent.global_step - start_step < stage.steps {
         let fraction = (agent.global_step - start_step) as f64 / stage.steps as f64;
         actor.env.set_mask_probability(stage.mask_probability(fraction));

@@ -1,5 +1,6 @@
 //! Which burn backend runs the network, chosen at run time.
 
+use std::cell::Cell;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
@@ -58,21 +59,32 @@ pub fn set_threads(threads: usize) -> Result<()> {
     Ok(())
 }
 
-/// The pool's other workers, kept looking for work while a training loop runs on worker 0 (see
-/// `set_threads`), until dropped. An idle rayon worker goes to sleep after some 30 µs, and the
-/// gaps between the loop's large products are longer: each split product then paid for waking
-/// it, and was mostly done by this thread alone before the other woke (`obslearn bench train
-/// --threads 2`). Kept busy, the other worker costs its core for the whole run, which is what
-/// a second thread of a job is for.
+/// The pool's other workers, kept looking for work while this thread trains, until dropped;
+/// only then does `host_kernels::gemm_raw` split products. An idle rayon worker goes to sleep
+/// after some 30 µs, and the gaps between a training loop's large products are longer: each
+/// split then paid for waking it, and this thread had mostly done both halves before it woke
+/// (`obslearn bench train --threads 2`). Kept busy, the other worker costs its core for the
+/// whole stage, which is what a job's second thread is for.
 pub struct BusyWorkers {
     stop: Arc<AtomicBool>,
     running: Arc<AtomicUsize>,
 }
 
-/// Keeps the pool's other workers busy if this thread is worker 0 of a pool with more than one
-/// thread; `None` otherwise (one thread, or a thread outside the pool such as A3C's workers).
+thread_local! {
+    /// This thread holds a `BusyWorkers`.
+    static WORKERS_BUSY: Cell<bool> = const { Cell::new(false) };
+}
+
+/// Whether this thread's pool has other workers kept busy for it (`keep_workers_busy`).
+pub fn workers_busy() -> bool {
+    WORKERS_BUSY.get()
+}
+
+/// Keeps the pool's other workers busy if this thread is a worker of a pool with more than one
+/// thread (`set_threads` makes the caller one); `None` where it is not (one thread, A3C's
+/// workers, a thread outside the pool) or where this thread already keeps them busy.
 pub fn keep_workers_busy() -> Option<BusyWorkers> {
-    if rayon::current_thread_index() != Some(0) || rayon::current_num_threads() < 2 {
+    if rayon::current_thread_index().is_none() || rayon::current_num_threads() < 2 || workers_busy() {
         return None;
     }
     let helpers = rayon::current_num_threads() - 1;
@@ -94,11 +106,13 @@ pub fn keep_workers_busy() -> Option<BusyWorkers> {
     while running.load(Ordering::SeqCst) < helpers {
         std::thread::yield_now();
     }
+    WORKERS_BUSY.set(true);
     Some(BusyWorkers { stop, running })
 }
 
 impl Drop for BusyWorkers {
     fn drop(&mut self) {
+        WORKERS_BUSY.set(false);
         self.stop.store(true, Ordering::Relaxed);
         while self.running.load(Ordering::SeqCst) > 0 {
             std::thread::yield_now();

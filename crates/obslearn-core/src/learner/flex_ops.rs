@@ -17,8 +17,9 @@
 //!   where observations differ from a reference image, with its own backward; for plain
 //!   (acting) networks also with the reference's pass kept across calls (`TrunkCache`).
 //!
-//! gemm always runs serially: its own threading, and splitting products over threads, made a
-//! two-thread job slower on the 2-core machine (`obslearn bench train --threads 2`).
+//! gemm itself runs serially (its own threading made a two-thread job slower on the 2-core
+//! machine); with a second thread, `host_kernels::gemm_raw` splits the large products by rows,
+//! each row computed as one thread computes it.
 
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;

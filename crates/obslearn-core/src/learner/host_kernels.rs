@@ -281,8 +281,9 @@ pub(super) unsafe fn gemm_raw(out: *mut f32, read_dst: bool, lhs: Mat, rhs: Mat)
 }
 
 /// Where to split an `[m, k] . [k, n]` product by rows between this thread and the pool's
-/// other worker, if at all: only on a pool worker with a peer (the training loop, see
-/// `backend::set_threads`), for large products, and only where gemm computes each half's rows
+/// other worker, if at all: only while that worker is kept busy for this thread (a training
+/// stage, see `backend::keep_workers_busy`), for large products, and only where gemm computes
+/// each half's rows
 /// with the same arithmetic as the whole product's, so that a job's results do not depend on
 /// its thread count. gemm's order of additions along `k` is fixed by its `k` block, which
 /// depends on `k` alone, except for products of at most 64 x 64 (a block of 512), and it takes
@@ -291,7 +292,7 @@ fn split_rows(m: usize, n: usize, k: usize) -> Option<usize> {
     let top = (m / 2).next_multiple_of(8);
     let same_blocks = n > 64 || m - top.min(m) > 64;
     let worth_it = m * n * k >= SPLIT_PRODUCT_WORK && n > 1 && top < m && same_blocks;
-    (worth_it && rayon::current_thread_index().is_some() && rayon::current_num_threads() > 1).then_some(top)
+    (worth_it && super::backend::workers_busy()).then_some(top)
 }
 
 /// A pointer into a buffer whose disjoint parts two threads write.
@@ -360,6 +361,7 @@ unsafe fn serial_gemm(out: *mut f32, read_dst: bool, lhs: Mat, rhs: Mat) {
 
 #[cfg(test)]
 mod tests {
+    use super::super::backend::keep_workers_busy;
     use super::*;
 
     fn values(len: usize, seed: usize) -> Vec<f32> {
@@ -405,6 +407,8 @@ mod tests {
         for (m, n, k, transposed) in shapes {
             let serial = multiply(m, n, k, transposed);
             let split = pool.install(|| {
+                assert!(split_rows(m, n, k).is_none(), "no split without busy workers");
+                let _busy = keep_workers_busy().expect("a worker of a two-thread pool");
                 assert!(split_rows(m, n, k).is_some(), "[{m}, {n}, {k}] is split");
                 multiply(m, n, k, transposed)
             });
@@ -419,13 +423,9 @@ mod tests {
     #[test]
     fn a_small_half_would_add_in_other_blocks() {
         let (m, n, k, top) = (136, 32, 784, 72);
-        assert_eq!(split_rows(m, n, k), None, "outside a pool");
         let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
-        assert_eq!(
-            pool.install(|| split_rows(m, n, k)),
-            None,
-            "its bottom half is 64 x 32"
-        );
+        let split = pool.install(|| keep_workers_busy().map(|_busy| split_rows(m, n, k)));
+        assert_eq!(split, Some(None), "its bottom half is 64 x 32");
         let (lhs, rhs) = (values(m * k, 1), values(k * n, 2));
         let rhs = Mat::new(&rhs, k, n);
         let whole = product(Mat::new(&lhs, m, k), rhs);

@@ -10,6 +10,8 @@ use anyhow::{Result, anyhow};
 use burn::prelude::Device;
 
 use super::agent::Agent;
+use super::backend;
+use super::config::Algorithm;
 use super::evaluate::{Behaviour, Evaluation, evaluate};
 use super::model::ActorCritic;
 use super::resume::StageResume;
@@ -147,6 +149,9 @@ pub fn run_stage(
     let mut next_episode = start.first_episode;
     let mut stopped = None;
     let device = agent.device.clone();
+    // For the evaluations as well as the training, as `train_stage` does for A2C (A3C's own
+    // threads need the cores).
+    let _busy = (agent.config.algorithm == Algorithm::A2c).then(backend::keep_workers_busy);
     if plan.learn {
         let mut recent = RecentEpisodes::new(plan.recent_episodes);
         let stage_start = agent.global_step - start.resume.as_ref().map_or(0, |r| r.stage_step);

@@ -3,6 +3,7 @@
 use anyhow::{Result, bail};
 
 use super::agent::Agent;
+use super::backend;
 use super::config::Algorithm;
 use super::resume::StageResume;
 use super::stage::{Progress, StageSpec, stage_actor};
@@ -21,6 +22,8 @@ pub fn train_stage(
     }
     match (agent.config.algorithm, resume) {
         (Algorithm::A2c, resume) => {
+            // A second thread takes half of the large products (nothing with one thread).
+            let _busy = backend::keep_workers_busy();
             let mut actor = stage_actor(agent, stage, 0)?;
             let mut steps_done = 0;
             if let Some(resume) = resume {
