@@ -103,10 +103,47 @@ pub fn gather(input: &[f32], layout: ImageLayout, shape: &PatchShape) -> Vec<f32
             &transposed
         }
     };
-    // Written front to back, so nothing is zeroed twice.
-    let mut patches = Vec::with_capacity(shape.rows() * shape.row_len());
-    shape.for_each_stretch(|stretch| push_stretch(&mut patches, input, c, stretch));
+    // Written front to back, so nothing is zeroed twice; by halves of the images on two threads.
+    let len = shape.rows() * shape.row_len();
+    let mut patches = Vec::with_capacity(len);
+    let image_len = h * w * c;
+    by_image_halves(
+        &mut patches.spare_capacity_mut()[..len],
+        shape,
+        |patches, part, first| {
+            let input = &input[first * image_len..][..part.images * image_len];
+            let mut at = 0;
+            part.for_each_stretch(|stretch| write_stretch(patches, &mut at, input, c, stretch));
+            assert_eq!(at, patches.len(), "every patch value written");
+        },
+    );
+    // SAFETY: every value was written (the assertion above, for each part).
+    unsafe { patches.set_len(len) };
     patches
+}
+
+/// Patch values (gathered or scattered) at which `by_image_halves` splits: about 10 µs of copying.
+const SPLIT_PATCH_VALUES: usize = 1 << 16;
+
+/// Runs `work(part, of_part, first_image)` on `data`, which holds `shape.images` equal parts,
+/// one per image: whole, or as two halves of the images at once while the pool's other worker
+/// is busy for this thread (`backend::keep_workers_busy`) and the patches are large. Images do
+/// not share values, so the halves compute what the whole does.
+fn by_image_halves<T: Send>(
+    data: &mut [T],
+    shape: &PatchShape,
+    work: impl Fn(&mut [T], &PatchShape, usize) + Sync,
+) {
+    let half = shape.images / 2;
+    if half == 0 || shape.rows() * shape.row_len() < SPLIT_PATCH_VALUES || !super::backend::workers_busy() {
+        return work(data, shape, 0);
+    }
+    let (top, bottom) = data.split_at_mut(half * (data.len() / shape.images));
+    let part = |images| PatchShape { images, ..*shape };
+    rayon::join(
+        || work(top, &part(half), 0),
+        || work(bottom, &part(shape.images - half), half),
+    );
 }
 
 /// Channels-first images `[n, channels, cells]` as channels-last `[n, cells, channels]`.
@@ -131,6 +168,29 @@ pub(super) fn push_stretch(patches: &mut Vec<f32>, input: &[f32], channels: usiz
         Stretch::Padding(taps) => patches.extend(std::iter::repeat_n(0.0, taps * channels)),
         Stretch::Pixels(pixel, taps) => {
             patches.extend_from_slice(&input[pixel * channels..][..taps * channels])
+        }
+    }
+}
+
+/// Writes one stretch of a patch row read from channels-last `input` at `*at`; moves `at` on.
+fn write_stretch(
+    patches: &mut [std::mem::MaybeUninit<f32>],
+    at: &mut usize,
+    input: &[f32],
+    channels: usize,
+    stretch: Stretch,
+) {
+    match stretch {
+        Stretch::Padding(taps) => {
+            patches[*at..][..taps * channels].fill(std::mem::MaybeUninit::new(0.0));
+            *at += taps * channels;
+        }
+        Stretch::Pixels(pixel, taps) => {
+            let from = &input[pixel * channels..][..taps * channels];
+            for (to, &value) in patches[*at..][..from.len()].iter_mut().zip(from) {
+                to.write(value);
+            }
+            *at += from.len();
         }
     }
 }
@@ -162,8 +222,13 @@ pub(super) fn scatter_add(patches: &[f32], shape: &PatchShape) -> Vec<f32> {
     let [h, w] = shape.image;
     let c = shape.channels;
     let mut input = vec![0.0; shape.images * h * w * c];
-    let mut at = 0;
-    shape.for_each_stretch(|stretch| add_stretch(&mut input, patches, &mut at, c, stretch));
+    let [out_h, out_w] = shape.out();
+    let image_patches = out_h * out_w * shape.row_len();
+    by_image_halves(&mut input, shape, |input, part, first| {
+        let patches = &patches[first * image_patches..][..part.images * image_patches];
+        let mut at = 0;
+        part.for_each_stretch(|stretch| add_stretch(input, patches, &mut at, c, stretch));
+    });
     input
 }
 
@@ -414,6 +479,51 @@ mod tests {
             });
             let same = serial.iter().zip(&split).all(|(a, b)| a.to_bits() == b.to_bits());
             assert!(same, "[{m}, {n}, {k}]: the split product differs");
+        }
+    }
+
+    /// The gather and its scatter-add by halves of the images on two threads give what one
+    /// thread gives, bit for bit: the local view's second convolution over a chunk of 16
+    /// images, and an odd batch at stride 2.
+    #[test]
+    fn gather_and_scatter_by_halves_equal_serial_ones() {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+        for (images, image, channels, stride) in [(16, [7, 7], 16, 1), (33, [13, 11], 8, 2)] {
+            let shape = PatchShape {
+                images,
+                image,
+                channels,
+                stride,
+            };
+            assert!(
+                shape.rows() * shape.row_len() >= SPLIT_PATCH_VALUES,
+                "{shape:?} is split"
+            );
+            let input = values(images * image[0] * image[1] * channels, 3);
+            let patches = values(shape.rows() * shape.row_len(), 4);
+            let serial = (
+                gather(&input, ImageLayout::ChannelsLast, &shape),
+                gather(&input, ImageLayout::ChannelsFirst, &shape),
+                scatter_add(&patches, &shape),
+            );
+            let halves = pool.install(|| {
+                let _busy = keep_workers_busy().expect("a worker of a two-thread pool");
+                (
+                    gather(&input, ImageLayout::ChannelsLast, &shape),
+                    gather(&input, ImageLayout::ChannelsFirst, &shape),
+                    scatter_add(&patches, &shape),
+                )
+            });
+            let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert!(
+                bits(&serial.0) == bits(&halves.0),
+                "{shape:?}: channels-last gather"
+            );
+            assert!(
+                bits(&serial.1) == bits(&halves.1),
+                "{shape:?}: channels-first gather"
+            );
+            assert!(bits(&serial.2) == bits(&halves.2), "{shape:?}: scatter-add");
         }
     }
 
