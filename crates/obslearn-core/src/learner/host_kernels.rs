@@ -187,9 +187,12 @@ fn write_stretch(
         }
         Stretch::Pixels(pixel, taps) => {
             let from = &input[pixel * channels..][..taps * channels];
-            for (to, &value) in patches[*at..][..from.len()].iter_mut().zip(from) {
-                to.write(value);
-            }
+            let to = &mut patches[*at..][..from.len()];
+            // SAFETY: `to` and `from` are in-bounds slices of the same length in different
+            // buffers; the copy is `extend_from_slice`'s memcpy (the one-thread path's speed).
+            unsafe {
+                std::ptr::copy_nonoverlapping(from.as_ptr(), to.as_mut_ptr().cast::<f32>(), from.len())
+            };
             *at += from.len();
         }
     }
