@@ -148,25 +148,26 @@ fn thread_count_does_not_change_training() {
                 .output()
                 .unwrap();
             assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+            // What it prints (the training summary and the evaluation after it), less the
+            // throughput, and every weight's bits.
             let text = String::from_utf8_lossy(&out.stdout).into_owned();
-            // The summary without its throughput, and every weight's bits.
-            let summary: Vec<String> = text
+            let printed: Vec<String> = text
                 .lines()
-                .last()
-                .unwrap()
-                .split(';')
-                .take(2)
-                .map(String::from)
+                .map(|line| match line.rsplit_once(';') {
+                    Some((head, rate)) if rate.contains("env-steps/s") => head.to_string(),
+                    _ => line.to_string(),
+                })
                 .collect();
             let (config, obs_shape) = checkpoint::saved_learner(&dir).unwrap();
             let agent = checkpoint::load(&dir, config, obs_shape, burn::prelude::Device::flex()).unwrap();
             let mut weights = Weights(Vec::new());
             agent.model.visit(&mut weights);
             let _ = std::fs::remove_dir_all(dir);
-            (summary, weights.0.iter().map(|w| w.to_bits()).collect::<Vec<_>>())
+            (printed, weights.0.iter().map(|w| w.to_bits()).collect::<Vec<_>>())
         };
         let (one, two) = (run("1"), run("2"));
-        assert_eq!(one.0, two.0, "{view} view: the summaries differ");
+        assert!(one.0.len() >= 2, "a summary and an evaluation: {:?}", one.0);
+        assert_eq!(one.0, two.0, "{view} view: what the runs print differs");
         assert!(one.1 == two.1, "{view} view: the trained weights differ");
     }
 }

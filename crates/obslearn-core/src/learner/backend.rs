@@ -1,6 +1,7 @@
 //! Which burn backend runs the network, chosen at run time.
 
 use std::cell::Cell;
+use std::marker::PhantomData;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
@@ -42,7 +43,11 @@ pub fn device(backend: Backend) -> Result<Device> {
 /// (`host_kernels::gemm_raw`) at the cost of a work-stealing join (about a microsecond here)
 /// rather than of handing each one to the pool from outside and sleeping until it is done
 /// (about 20 µs a call on this 2-core machine, which made split products slower than serial
-/// ones). One thread keeps the pool outside the caller: its jobs run serially anyway.
+/// ones). One thread keeps the pool outside the caller: its jobs run serially anyway. Call it
+/// from the thread that trains, which must outlive the pool's use (the main thread, as
+/// `obslearn train`, sweep jobs and `bench train` do). Under A3C, whose own threads train
+/// while this one waits, flex's few operations large enough for the pool (over 256k values)
+/// find one free worker, not two.
 pub fn set_threads(threads: usize) -> Result<()> {
     if threads == 0 {
         bail!("threads must be at least 1");
@@ -68,6 +73,8 @@ pub fn set_threads(threads: usize) -> Result<()> {
 pub struct BusyWorkers {
     stop: Arc<AtomicBool>,
     running: Arc<AtomicUsize>,
+    /// Dropped on the thread that made it (it clears that thread's flag): not `Send`.
+    _here: PhantomData<*const ()>,
 }
 
 thread_local! {
@@ -107,7 +114,11 @@ pub fn keep_workers_busy() -> Option<BusyWorkers> {
         std::thread::yield_now();
     }
     WORKERS_BUSY.set(true);
-    Some(BusyWorkers { stop, running })
+    Some(BusyWorkers {
+        stop,
+        running,
+        _here: PhantomData,
+    })
 }
 
 impl Drop for BusyWorkers {

@@ -351,16 +351,17 @@ pub(super) unsafe fn gemm_raw(out: *mut f32, read_dst: bool, lhs: Mat, rhs: Mat)
 /// Where to split an `[m, k] . [k, n]` product by rows between this thread and the pool's
 /// other worker, if at all: only while that worker is kept busy for this thread (a training
 /// stage, see `backend::keep_workers_busy`), for large products, and only where gemm computes
-/// each half's rows
-/// with the same arithmetic as the whole product's, so that a job's results do not depend on
-/// its thread count. gemm's order of additions along `k` is fixed by its `k` block, which
-/// depends on `k` alone, except for products of at most 64 x 64 (a block of 512), and it takes
-/// other paths for one-column products; the halves avoid both.
+/// each half's rows with the same arithmetic as the whole product's, so that a job's results
+/// do not depend on its thread count. gemm takes other paths, which round otherwise, for a
+/// single row or column (gemv) and for at most 256 outputs (its small-matrix kernel); and its
+/// order of additions along `k`, fixed by its `k` block, depends on `k` alone except for
+/// products of at most 64 x 64 (a block of 512). Both halves (the bottom one is the smaller)
+/// stay clear of all three.
 fn split_rows(m: usize, n: usize, k: usize) -> Option<usize> {
     let top = (m / 2).next_multiple_of(8);
-    let same_blocks = n > 64 || m - top.min(m) > 64;
-    let worth_it = m * n * k >= SPLIT_PRODUCT_WORK && n > 1 && top < m && same_blocks;
-    (worth_it && super::backend::workers_busy()).then_some(top)
+    let bottom = m.saturating_sub(top);
+    let same_paths = n > 1 && bottom >= 2 && bottom * n > 256 && (n > 64 || bottom > 64);
+    (m * n * k >= SPLIT_PRODUCT_WORK && same_paths && super::backend::workers_busy()).then_some(top)
 }
 
 /// A pointer into a buffer whose disjoint parts two threads write.
@@ -438,50 +439,80 @@ mod tests {
             .collect()
     }
 
-    /// `[m, k] . [k, n]`, the left operand transposed if asked (as the weight gradients take
-    /// it), by gemm_raw as the caller's thread runs it.
-    fn multiply(m: usize, n: usize, k: usize, transposed: bool) -> Vec<f32> {
-        let (lhs, rhs) = (values(m * k, 1), values(k * n, 2));
-        let lhs = if transposed {
+    /// `[m, k] . [k, n]` plus a bias on every row, by gemm_raw as the caller's thread runs it;
+    /// either operand given transposed, as the layers' backward passes take them.
+    fn multiply(m: usize, n: usize, k: usize, [lhs_t, rhs_t]: [bool; 2]) -> Vec<f32> {
+        let (lhs, rhs, bias) = (values(m * k, 1), values(k * n, 2), values(n, 3));
+        let lhs = if lhs_t {
             Mat::new(&lhs, k, m).t()
         } else {
             Mat::new(&lhs, m, k)
         };
-        product(lhs, Mat::new(&rhs, k, n))
+        let rhs = if rhs_t {
+            Mat::new(&rhs, n, k).t()
+        } else {
+            Mat::new(&rhs, k, n)
+        };
+        affine(lhs, rhs, &bias)
     }
 
     /// The products of both networks' training (full size, 64 environments) that two threads
     /// split, and some at the split's limits: split on a worker of a two-thread pool, each gives
-    /// the serial product's values bit for bit. `thread_count_does_not_change_training`
-    /// (tests/learner.rs) checks the same of whole training runs.
+    /// the serial product's values bit for bit, with either operand transposed.
+    /// `thread_count_does_not_change_training` (tests/learner.rs) checks whole training runs.
     #[test]
     fn split_products_equal_serial_ones_bit_for_bit() {
         let shapes = [
             // the local view's fully connected layer: backward (weight, input), acting
-            (1568, 256, 320, true),
-            (320, 1568, 256, false),
-            (64, 256, 1568, false),
+            (1568, 256, 320),
+            (320, 1568, 256),
+            (64, 256, 1568),
             // its second convolution: forward, input patches, weight (halves of 72)
-            (784, 32, 144, false),
-            (784, 144, 32, false),
-            (144, 32, 784, true),
+            (784, 32, 144),
+            (784, 144, 32),
+            (144, 32, 784),
             // the LSTM's recurrent product at 64 environments, just at the threshold
-            (64, 128, 32, false),
+            (64, 128, 32),
+            // small halves: 16 and 4 rows (4 x 100 outputs, above gemm's small-matrix kernel)
+            (20, 100, 3000),
             // odd sizes
-            (333, 65, 129, false),
-            (97, 300, 1000, true),
+            (333, 65, 129),
+            (97, 300, 1000),
         ];
         let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
-        for (m, n, k, transposed) in shapes {
-            let serial = multiply(m, n, k, transposed);
-            let split = pool.install(|| {
-                assert!(split_rows(m, n, k).is_none(), "no split without busy workers");
-                let _busy = keep_workers_busy().expect("a worker of a two-thread pool");
-                assert!(split_rows(m, n, k).is_some(), "[{m}, {n}, {k}] is split");
-                multiply(m, n, k, transposed)
-            });
-            let same = serial.iter().zip(&split).all(|(a, b)| a.to_bits() == b.to_bits());
-            assert!(same, "[{m}, {n}, {k}]: the split product differs");
+        for (m, n, k) in shapes {
+            for transposed in [[false, false], [true, false], [false, true]] {
+                let serial = multiply(m, n, k, transposed);
+                let split = pool.install(|| {
+                    assert!(split_rows(m, n, k).is_none(), "no split without busy workers");
+                    let _busy = keep_workers_busy().expect("a worker of a two-thread pool");
+                    assert!(split_rows(m, n, k).is_some(), "[{m}, {n}, {k}] is split");
+                    multiply(m, n, k, transposed)
+                });
+                let same = serial.iter().zip(&split).all(|(a, b)| a.to_bits() == b.to_bits());
+                assert!(
+                    same,
+                    "[{m}, {n}, {k}], transposed {transposed:?}: the split product differs"
+                );
+            }
+        }
+    }
+
+    /// Products whose halves gemm would take down another path stay whole: a last row alone
+    /// (gemv), halves of at most 256 outputs (gemm's small-matrix kernel), a half of at most
+    /// 64 x 64 (another `k` block), a single column, a single row.
+    #[test]
+    fn products_with_a_half_on_another_path_stay_whole() {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+        for (m, n, k) in [
+            (9, 256, 1568),
+            (18, 100, 3000),
+            (136, 32, 784),
+            (4096, 1, 256),
+            (1, 4096, 256),
+        ] {
+            let split = pool.install(|| keep_workers_busy().map(|_busy| split_rows(m, n, k)));
+            assert_eq!(split, Some(None), "[{m}, {n}, {k}] stays whole");
         }
     }
 
@@ -532,13 +563,11 @@ mod tests {
 
     /// Why `split_rows` keeps both halves in gemm's large-product path: a half of at most 64 x 64
     /// adds along `k` in other blocks, so its values differ in the last bits. (If gemm stops
-    /// doing so, this fails, and the rule could go.)
+    /// doing so, this fails, and the rule could go; the blocks also depend on the cache sizes
+    /// gemm reads from the CPU.)
     #[test]
     fn a_small_half_would_add_in_other_blocks() {
         let (m, n, k, top) = (136, 32, 784, 72);
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
-        let split = pool.install(|| keep_workers_busy().map(|_busy| split_rows(m, n, k)));
-        assert_eq!(split, Some(None), "its bottom half is 64 x 32");
         let (lhs, rhs) = (values(m * k, 1), values(k * n, 2));
         let rhs = Mat::new(&rhs, k, n);
         let whole = product(Mat::new(&lhs, m, k), rhs);

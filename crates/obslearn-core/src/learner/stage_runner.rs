@@ -151,7 +151,9 @@ pub fn run_stage(
     let device = agent.device.clone();
     // For the evaluations as well as the training, as `train_stage` does for A2C (A3C's own
     // threads need the cores).
-    let _busy = (agent.config.algorithm == Algorithm::A2c).then(backend::keep_workers_busy);
+    let _busy = (agent.config.algorithm == Algorithm::A2c)
+        .then(backend::keep_workers_busy)
+        .flatten();
     if plan.learn {
         let mut recent = RecentEpisodes::new(plan.recent_episodes);
         let stage_start = agent.global_step - start.resume.as_ref().map_or(0, |r| r.stage_step);
