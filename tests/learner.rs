@@ -47,21 +47,32 @@ fn train_short(seed: u64, memory: usize, extra: &[&str]) -> std::process::Output
     out
 }
 
-/// A short run's summary line.
-fn short_run(seed: u64, memory: usize) -> String {
-    let text = String::from_utf8_lossy(&train_short(seed, memory, &[]).stdout).into_owned();
-    // The throughput at the end of the line is timing, not a result.
-    text.lines()
-        .last()
-        .unwrap()
-        .split(';')
-        .take(2)
-        .collect::<Vec<_>>()
-        .join(";")
+/// What a training run prints (the training summary and the evaluation after it), less the
+/// throughput, which is timing, not a result.
+fn printed_results(stdout: &[u8]) -> Vec<String> {
+    String::from_utf8_lossy(stdout)
+        .lines()
+        .map(|line| match line.rsplit_once(';') {
+            Some((head, rate)) if rate.contains("env-steps/s") => head.to_string(),
+            _ => line.to_string(),
+        })
+        .collect()
+}
+
+/// A short run's printed results.
+fn short_run(seed: u64, memory: usize) -> Vec<String> {
+    printed_results(&train_short(seed, memory, &[]).stdout)
 }
 
 /// Every parameter's values, flattened in visiting order.
 struct Weights(Vec<f32>);
+
+/// Every parameter's bits, in visiting order.
+fn weight_bits(module: &impl Module) -> Vec<u32> {
+    let mut weights = Weights(Vec::new());
+    module.visit(&mut weights);
+    weights.0.iter().map(|w| w.to_bits()).collect()
+}
 
 impl ModuleVisitor for Weights {
     fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
@@ -148,22 +159,12 @@ fn thread_count_does_not_change_training() {
                 .output()
                 .unwrap();
             assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-            // What it prints (the training summary and the evaluation after it), less the
-            // throughput, and every weight's bits.
-            let text = String::from_utf8_lossy(&out.stdout).into_owned();
-            let printed: Vec<String> = text
-                .lines()
-                .map(|line| match line.rsplit_once(';') {
-                    Some((head, rate)) if rate.contains("env-steps/s") => head.to_string(),
-                    _ => line.to_string(),
-                })
-                .collect();
             let (config, obs_shape) = checkpoint::saved_learner(&dir).unwrap();
             let agent = checkpoint::load(&dir, config, obs_shape, burn::prelude::Device::flex()).unwrap();
-            let mut weights = Weights(Vec::new());
-            agent.model.visit(&mut weights);
+            // Read before the folder goes: burn reads the saved values when they are used.
+            let bits = weight_bits(&agent.model);
             let _ = std::fs::remove_dir_all(dir);
-            (printed, weights.0.iter().map(|w| w.to_bits()).collect::<Vec<_>>())
+            (printed_results(&out.stdout), bits)
         };
         let (one, two) = (run("1"), run("2"));
         assert!(one.0.len() >= 2, "a summary and an evaluation: {:?}", one.0);
@@ -199,12 +200,10 @@ fn fused_rmsprop_steps_as_burns_rmsprop() {
         let (g_ours, g_burns) = (grads(&ours), grads(&burns));
         ours = fused.step(config.learning_rate, ours, g_ours);
         burns = reference.step(config.learning_rate, burns, g_burns);
-        let bits = |layer: &burn::nn::Linear| {
-            let mut weights = Weights(Vec::new());
-            layer.visit(&mut weights);
-            weights.0.iter().map(|w| w.to_bits()).collect::<Vec<_>>()
-        };
-        assert!(bits(&ours) == bits(&burns), "step {step}: the weights differ");
+        assert!(
+            weight_bits(&ours) == weight_bits(&burns),
+            "step {step}: the weights differ"
+        );
     }
 }
 

@@ -433,6 +433,10 @@ mod tests {
     use super::super::backend::keep_workers_busy;
     use super::*;
 
+    fn same_bits(a: &[f32], b: &[f32]) -> bool {
+        a.len() == b.len() && a.iter().zip(b).all(|(a, b)| a.to_bits() == b.to_bits())
+    }
+
     fn values(len: usize, seed: usize) -> Vec<f32> {
         (0..len)
             .map(|i| ((i * 7919 + seed) % 2003) as f32 / 1001.0 - 1.0)
@@ -489,9 +493,8 @@ mod tests {
                     assert!(split_rows(m, n, k).is_some(), "[{m}, {n}, {k}] is split");
                     multiply(m, n, k, transposed)
                 });
-                let same = serial.iter().zip(&split).all(|(a, b)| a.to_bits() == b.to_bits());
                 assert!(
-                    same,
+                    same_bits(&serial, &split),
                     "[{m}, {n}, {k}], transposed {transposed:?}: the split product differs"
                 );
             }
@@ -548,16 +551,12 @@ mod tests {
                     scatter_add(&patches, &shape),
                 )
             });
-            let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert!(same_bits(&serial.0, &halves.0), "{shape:?}: channels-last gather");
             assert!(
-                bits(&serial.0) == bits(&halves.0),
-                "{shape:?}: channels-last gather"
-            );
-            assert!(
-                bits(&serial.1) == bits(&halves.1),
+                same_bits(&serial.1, &halves.1),
                 "{shape:?}: channels-first gather"
             );
-            assert!(bits(&serial.2) == bits(&halves.2), "{shape:?}: scatter-add");
+            assert!(same_bits(&serial.2, &halves.2), "{shape:?}: scatter-add");
         }
     }
 
@@ -573,10 +572,9 @@ mod tests {
         let whole = product(Mat::new(&lhs, m, k), rhs);
         let (_, bottom) = Mat::new(&lhs, m, k).split_rows(top);
         let bottom = product(bottom, rhs);
-        let same = whole[top * n..]
-            .iter()
-            .zip(&bottom)
-            .all(|(a, b)| a.to_bits() == b.to_bits());
-        assert!(!same, "the 64-row half added as the whole product does");
+        assert!(
+            !same_bits(&whole[top * n..], &bottom),
+            "the 64-row half added as the whole product does"
+        );
     }
 }
