@@ -246,6 +246,24 @@ fn checkpoint_round_trip_and_shape_mismatch() {
         Agent::new(tiny(0), [4, 13, 13], device.clone(), 0).num_params()
     );
 
+    // `load` reads every saved value before it returns: the folder may go at once (burn's own
+    // file loading reads on first use, and using a loaded agent whose folder was removed panicked).
+    let copy = scratch("checkpoint-copy");
+    for file in ["checkpoint.json", "model.bpk", "optimizer.bpk"] {
+        std::fs::copy(dir.join(file), copy.join(file)).unwrap();
+    }
+    let from_copy = checkpoint::load(&copy, tiny(0), [4, 13, 13], device.clone()).unwrap();
+    std::fs::remove_dir_all(&copy).unwrap();
+    assert_eq!(weight_bits(&from_copy.model), weight_bits(&loaded.model));
+    // Saving reads every value, the optimiser's statistics with them (burn writes those in no
+    // fixed order, so only the network's file is compared; the resume tests check the statistics).
+    checkpoint::save(&from_copy, &copy).unwrap();
+    assert!(
+        std::fs::read(copy.join("model.bpk")).unwrap() == std::fs::read(dir.join("model.bpk")).unwrap(),
+        "the network's file changed in a load and a save"
+    );
+    let _ = std::fs::remove_dir_all(&copy);
+
     let err = checkpoint::load(&dir, tiny(8), [4, 13, 13], device.clone())
         .err()
         .expect("memory differs");

@@ -7,6 +7,8 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 use burn::module::Module;
 use burn::prelude::Device;
+use burn::store::ModuleRecord;
+use burn::tensor::Bytes;
 use serde::{Deserialize, Serialize};
 
 use super::agent::Agent;
@@ -48,8 +50,6 @@ fn meta_of(config: &LearnerConfig, obs_shape: [usize; 3]) -> Meta {
     }
 }
 
-/// Writes the checkpoint into `dir` atomically: a sibling temporary folder, then a rename, so a
-/// killed process leaves either the old checkpoint or the new one.
 /// Counts the weights that are NaN or infinite.
 struct NonFinite(usize);
 
@@ -60,7 +60,9 @@ impl burn::module::ModuleVisitor for NonFinite {
     }
 }
 
-/// Refuses a diverged network: a stage whose weights are not all finite is not finished.
+/// Writes the checkpoint into `dir` atomically: a sibling temporary folder, then a rename, so a
+/// killed process leaves either the old checkpoint or the new one. Refuses a diverged network:
+/// a stage whose weights are not all finite is not finished.
 pub fn save(agent: &Agent, dir: &Path) -> Result<()> {
     let mut non_finite = NonFinite(0);
     agent.model.visit(&mut non_finite);
@@ -94,8 +96,6 @@ pub fn save(agent: &Agent, dir: &Path) -> Result<()> {
     crate::atomic::replace_dir(&tmp, dir)
 }
 
-/// Loads a checkpoint into a learner of `config` and `obs_shape`; a checkpoint of another
-/// network shape is refused with an error that says which.
 /// The learner config a checkpoint's network was built with (the defaults, with its memory
 /// and network), and its observation shape: enough to load it without knowing its run.
 pub fn saved_learner(dir: &Path) -> Result<(LearnerConfig, [usize; 3])> {
@@ -116,6 +116,9 @@ fn read_meta(dir: &Path) -> Result<Meta> {
         .with_context(|| format!("{} is not a checkpoint manifest", meta_path.display()))
 }
 
+/// Loads a checkpoint into a learner of `config` and `obs_shape`; a checkpoint of another
+/// network shape is refused with an error that says which. Every saved value is read before
+/// this returns, so the folder may be removed or rewritten at once.
 pub fn load(dir: &Path, config: LearnerConfig, obs_shape: [usize; 3], device: Device) -> Result<Agent> {
     let meta = read_meta(dir)?;
     if meta.parameter_layout != PARAMETER_LAYOUT {
@@ -141,12 +144,10 @@ pub fn load(dir: &Path, config: LearnerConfig, obs_shape: [usize; 3], device: De
     let mut agent = Agent::new(config, obs_shape, device, 0);
     agent.model = load_model(dir, agent.model)?;
     let optimizer = std::mem::replace(&mut agent.optimizer, super::optimize::rmsprop(&agent.config));
-    agent.optimizer = optimizer.load(dir.join(OPTIMIZER)).map_err(|e| {
-        anyhow::anyhow!(
-            "{}: unreadable optimiser state: {e:?}",
-            dir.join(OPTIMIZER).display()
-        )
-    })?;
+    let path = dir.join(OPTIMIZER);
+    agent.optimizer = optimizer
+        .from_bytes(read_whole(&path)?)
+        .map_err(|e| anyhow::anyhow!("{}: unreadable optimiser state: {e:?}", path.display()))?;
     agent.global_step = meta.global_step;
     agent.updates = meta.updates;
     Ok(agent)
@@ -154,7 +155,15 @@ pub fn load(dir: &Path, config: LearnerConfig, obs_shape: [usize; 3], device: De
 
 fn load_model(dir: &Path, model: ActorCritic) -> Result<ActorCritic> {
     let path = dir.join(MODEL);
-    model
-        .try_load_file(&path)
+    ModuleRecord::from_bytes(read_whole(&path)?)
+        .and_then(|record| model.try_load_record(record))
         .map_err(|e| anyhow::anyhow!("{}: cannot load the network: {e:?}", path.display()))
+}
+
+/// The whole file in memory. burn's own file loading (`try_load_file`, `ModuleOptimizer::load`)
+/// reads the values lazily, on their first use: a folder removed after loading made that use
+/// panic, and a file rewritten in between would have been read at the old offsets.
+fn read_whole(path: &Path) -> Result<Bytes> {
+    let bytes = fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    Ok(Bytes::from_bytes_vec(bytes))
 }
