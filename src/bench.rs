@@ -352,6 +352,8 @@ pub struct TrainBench {
     pub side_by_side: bool,
     /// The length of a side-by-side round.
     pub seconds: f64,
+    /// How long a side-by-side side may take to be ready, and to report past `seconds`.
+    pub side_timeout: std::time::Duration,
     /// Be obslearn's side of a side-by-side round for this row (`WORLD:MEMORY`).
     pub synced_row: Option<String>,
 }
@@ -619,7 +621,7 @@ fn side_by_side(bench: &TrainBench, python: &str) -> anyhow::Result<()> {
                         format!("--memory={memory}"),
                     ],
                 );
-                let [mine, baseline] = synced_round([obslearn, pytorch])?;
+                let [mine, baseline] = synced_round([obslearn, pytorch], bench.seconds, bench.side_timeout)?;
                 for row in [&mine, &baseline] {
                     if row.world != name || row.memory != memory {
                         anyhow::bail!(
@@ -649,12 +651,18 @@ fn side_by_side(bench: &TrainBench, python: &str) -> anyhow::Result<()> {
 
 /// Starts both commands, waits until each prints `ready` (set up and warmed up), tells both
 /// to go at once with a line on their stdin, and reads the JSON row each prints when done.
-/// A side that exits early stops the round with its messages; one that hangs without printing
-/// `ready` holds it up (there is no time-out).
-fn synced_round(commands: [std::process::Command; 2]) -> anyhow::Result<[TrainRow; 2]> {
+/// A side that exits early stops the round with its messages; one that is not ready within
+/// `timeout`, or has not reported `timeout` past the round's `seconds`, is stopped, and so is
+/// the round.
+fn synced_round(
+    commands: [std::process::Command; 2],
+    seconds: f64,
+    timeout: std::time::Duration,
+) -> anyhow::Result<[TrainRow; 2]> {
     use anyhow::Context;
     use std::io::{BufRead, BufReader, Read, Write};
     use std::process::{Child, Stdio};
+    use std::sync::mpsc::{Receiver, RecvTimeoutError, channel};
     /// Stops whatever is still running when a round ends early, so no side outlives an error.
     struct Sides(Vec<Child>);
     impl Drop for Sides {
@@ -665,6 +673,32 @@ fn synced_round(commands: [std::process::Command; 2]) -> anyhow::Result<[TrainRo
             }
         }
     }
+    /// A side's output, read on a thread of its own so that waiting for it can time out: its
+    /// first line, then the rest. The thread ends when the side's output closes.
+    fn read_aside(output: std::process::ChildStdout) -> Receiver<std::io::Result<String>> {
+        let (send, receive) = channel();
+        std::thread::spawn(move || {
+            let mut output = BufReader::new(output);
+            let mut first = String::new();
+            let first = output.read_line(&mut first).map(|_| first);
+            let failed = first.is_err();
+            if send.send(first).is_ok() && !failed {
+                let mut rest = String::new();
+                let _ = send.send(output.read_to_string(&mut rest).map(|_| rest));
+            }
+        });
+        receive
+    }
+    let next = |output: &Receiver<std::io::Result<String>>, program: &str, deadline: Instant, what: &str| {
+        match output.recv_timeout(deadline.saturating_duration_since(Instant::now())) {
+            Ok(read) => read.with_context(|| format!("could not read `{program}`'s {what}")),
+            Err(RecvTimeoutError::Timeout) => Err(anyhow::anyhow!(
+                "`{program}` did not print its {what} in time (--side-timeout {}s); stopped it",
+                timeout.as_secs_f64()
+            )),
+            Err(RecvTimeoutError::Disconnected) => Err(anyhow::anyhow!("lost `{program}`'s output")),
+        }
+    };
     let mut sides = Sides(Vec::new());
     let mut programs = Vec::new();
     let mut outputs = Vec::new();
@@ -675,13 +709,13 @@ fn synced_round(commands: [std::process::Command; 2]) -> anyhow::Result<[TrainRo
             .stdout(Stdio::piped())
             .spawn()
             .with_context(|| format!("could not start `{program}`"))?;
-        outputs.push(BufReader::new(child.stdout.take().expect("piped")));
+        outputs.push(read_aside(child.stdout.take().expect("piped")));
         sides.0.push(child);
         programs.push(program);
     }
-    for (output, program) in outputs.iter_mut().zip(&programs) {
-        let mut line = String::new();
-        output.read_line(&mut line)?;
+    let ready_by = Instant::now() + timeout;
+    for (output, program) in outputs.iter().zip(&programs) {
+        let line = next(output, program, ready_by, "`ready`")?;
         if line.trim() != "ready" {
             anyhow::bail!(
                 "`{program}` stopped before it was ready (its messages are above){}",
@@ -696,12 +730,10 @@ fn synced_round(commands: [std::process::Command; 2]) -> anyhow::Result<[TrainRo
         writeln!(child.stdin.as_mut().expect("piped"), "go")
             .with_context(|| format!("`{program}` stopped before the round began"))?;
     }
+    let reported_by = Instant::now() + std::time::Duration::from_secs_f64(seconds) + timeout;
     let mut rows = Vec::new();
-    for ((output, program), child) in outputs.iter_mut().zip(&programs).zip(&mut sides.0) {
-        let mut rest = String::new();
-        output
-            .read_to_string(&mut rest)
-            .with_context(|| format!("could not read what `{program}` measured"))?;
+    for ((output, program), child) in outputs.iter().zip(&programs).zip(&mut sides.0) {
+        let rest = next(output, program, reported_by, "measured row")?;
         let status = child.wait()?;
         if !status.success() {
             anyhow::bail!("`{program}` failed ({status})");

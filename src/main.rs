@@ -483,6 +483,11 @@ enum BenchCommand {
         /// updates untimed).
         #[arg(long, default_value_t = 5.0, value_parser = positive_seconds, requires = "rounds")]
         seconds: f64,
+        /// With --side-by-side: how long a side may take to set up and say it is ready, and,
+        /// once the round has begun, to report past --seconds. A side that takes longer is
+        /// stopped, and the benchmark fails naming it.
+        #[arg(long, default_value_t = 300.0, value_parser = positive_seconds, requires = "side_by_side")]
+        side_timeout: f64,
         /// One side of a --side-by-side round: `WORLD:MEMORY`.
         #[arg(long, hide = true, group = "rounds")]
         synced_row: Option<String>,
@@ -742,6 +747,7 @@ fn main() -> ExitCode {
                     fast_path,
                     side_by_side,
                     seconds,
+                    side_timeout,
                     synced_row,
                 },
         } => obslearn::bench::bench_train(&obslearn::bench::TrainBench {
@@ -755,6 +761,7 @@ fn main() -> ExitCode {
             fast_path,
             side_by_side,
             seconds,
+            side_timeout: std::time::Duration::from_secs_f64(side_timeout),
             synced_row,
         }),
         Command::Bench {

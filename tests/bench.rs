@@ -37,23 +37,27 @@ echo "{\"world\": \"$world\", \"memory\": $memory, \"steps_per_second\": $(( 100
 "#;
 
 /// `obslearn bench train --vs-pytorch --side-by-side` with `python` as the baseline's Python,
-/// 2 rounds of 0.3 s per row, failing the test instead of hanging if it has not finished in
-/// two minutes.
-fn side_by_side_with(python: &str) -> Output {
+/// 2 rounds of 0.3 s per row and `extra` flags, failing the test instead of hanging if it has
+/// not finished in two minutes.
+fn side_by_side_with(python: &str, extra: &[&str]) -> Output {
     let args = [
-        "bench",
-        "train",
-        "--vs-pytorch",
-        "--side-by-side",
-        "--python",
-        python,
-        "--runs",
-        "2",
-        "--seconds",
-        "0.3",
-    ];
+        &[
+            "bench",
+            "train",
+            "--vs-pytorch",
+            "--side-by-side",
+            "--python",
+            python,
+            "--runs",
+            "2",
+            "--seconds",
+            "0.3",
+        ],
+        extra,
+    ]
+    .concat();
     let mut child = Command::new(env!("CARGO_BIN_EXE_obslearn"))
-        .args(args)
+        .args(&args)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -74,7 +78,7 @@ fn side_by_side_times_both_sides_and_prints_their_ratio() {
     let dir = scratch("side-by-side");
     let python = fake_python(&dir, ALTERNATING_BASELINE);
     let python = python.to_str().unwrap();
-    let out = side_by_side_with(python);
+    let out = side_by_side_with(python, &[]);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         out.status.success(),
@@ -116,7 +120,7 @@ fn side_by_side_stops_when_the_baseline_cannot_start() {
     let dir = scratch("side-by-side-fails");
     let python = fake_python(&dir, "echo \"No module named 'torch'\" >&2\nexit 3\n");
     let python = python.to_str().unwrap();
-    let out = side_by_side_with(python);
+    let out = side_by_side_with(python, &[]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
         out.status.code() == Some(1)
@@ -125,6 +129,32 @@ fn side_by_side_stops_when_the_baseline_cannot_start() {
             && stderr.contains(python),
         "{stderr}"
     );
+    // A baseline that never says it is ready is stopped after --side-timeout (here it waits
+    // for its input, which comes only after `ready`).
+    let python = fake_python(&dir, "exec cat\n");
+    let python = python.to_str().unwrap();
+    let start = Instant::now();
+    let out = side_by_side_with(python, &["--side-timeout", "1"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.code() == Some(1)
+            && stderr.contains("did not print its `ready` in time (--side-timeout 1s)")
+            && stderr.contains(python),
+        "{stderr}"
+    );
+    // obslearn's side sets up in well under a second; the wait is the timeout, not a hang.
+    assert!(start.elapsed() < Duration::from_secs(30), "{:?}", start.elapsed());
+
+    // And so is one that never reports once the round has begun.
+    let python = fake_python(&dir, "echo ready\nread go\nexec cat\n");
+    let python = python.to_str().unwrap();
+    let out = side_by_side_with(python, &["--side-timeout", "1"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.code() == Some(1) && stderr.contains("did not print its measured row in time"),
+        "{stderr}"
+    );
+
     // The flags it needs and those it replaces are named.
     for (args, named) in [
         (
@@ -132,6 +162,7 @@ fn side_by_side_stops_when_the_baseline_cannot_start() {
             "required arguments were not provided",
         ),
         (&["bench", "train", "--seconds", "2"], "--side-by-side"),
+        (&["bench", "train", "--side-timeout", "2"], "--side-by-side"),
         (
             &["bench", "train", "--vs-pytorch", "--side-by-side", "--json"],
             "--json",
