@@ -352,7 +352,8 @@ pub struct TrainBench {
     pub side_by_side: bool,
     /// The length of a side-by-side round.
     pub seconds: f64,
-    /// How long a side-by-side side may take to be ready, and to report past `seconds`.
+    /// How long each side of a side-by-side round may take to be ready, and to report past
+    /// `seconds`.
     pub side_timeout: std::time::Duration,
     /// Be obslearn's side of a side-by-side round for this row (`WORLD:MEMORY`).
     pub synced_row: Option<String>,
@@ -689,16 +690,26 @@ fn synced_round(
         });
         receive
     }
-    let next = |output: &Receiver<std::io::Result<String>>, program: &str, deadline: Instant, what: &str| {
-        match output.recv_timeout(deadline.saturating_duration_since(Instant::now())) {
-            Ok(read) => read.with_context(|| format!("could not read `{program}`'s {what}")),
+    // Waits for a side's next piece of output until `deadline` (none: too far off to reckon).
+    let receive_by = |output: &Receiver<std::io::Result<String>>,
+                      program: &str,
+                      deadline: Option<Instant>,
+                      (waiting_for, allowed): (&str, &str)| {
+        let received = match deadline {
+            Some(deadline) => output.recv_timeout(deadline.saturating_duration_since(Instant::now())),
+            None => output.recv().map_err(|_| RecvTimeoutError::Disconnected),
+        };
+        match received {
+            Ok(read) => read.with_context(|| format!("could not read `{program}`'s output")),
             Err(RecvTimeoutError::Timeout) => Err(anyhow::anyhow!(
-                "`{program}` did not print its {what} in time (--side-timeout {}s); stopped it",
-                timeout.as_secs_f64()
+                "`{program}` did not {waiting_for} within {allowed}; stopped it"
             )),
-            Err(RecvTimeoutError::Disconnected) => Err(anyhow::anyhow!("lost `{program}`'s output")),
+            Err(RecvTimeoutError::Disconnected) => {
+                Err(anyhow::anyhow!("the thread reading `{program}`'s output stopped"))
+            }
         }
     };
+    let allowed = format!("--side-timeout {}s", timeout.as_secs_f64());
     let mut sides = Sides(Vec::new());
     let mut programs = Vec::new();
     let mut outputs = Vec::new();
@@ -713,9 +724,9 @@ fn synced_round(
         sides.0.push(child);
         programs.push(program);
     }
-    let ready_by = Instant::now() + timeout;
+    let ready_by = Instant::now().checked_add(timeout);
     for (output, program) in outputs.iter().zip(&programs) {
-        let line = next(output, program, ready_by, "`ready`")?;
+        let line = receive_by(output, program, ready_by, ("say it was ready", &allowed))?;
         if line.trim() != "ready" {
             anyhow::bail!(
                 "`{program}` stopped before it was ready (its messages are above){}",
@@ -730,10 +741,14 @@ fn synced_round(
         writeln!(child.stdin.as_mut().expect("piped"), "go")
             .with_context(|| format!("`{program}` stopped before the round began"))?;
     }
-    let reported_by = Instant::now() + std::time::Duration::from_secs_f64(seconds) + timeout;
+    let reported_by = std::time::Duration::try_from_secs_f64(seconds)
+        .ok()
+        .and_then(|round| Instant::now().checked_add(round)?.checked_add(timeout));
+    let allowed = format!("--seconds {seconds} + {allowed}");
     let mut rows = Vec::new();
     for ((output, program), child) in outputs.iter().zip(&programs).zip(&mut sides.0) {
-        let rest = next(output, program, reported_by, "measured row")?;
+        let finish = ("finish (print its row and exit)", allowed.as_str());
+        let rest = receive_by(output, program, reported_by, finish)?;
         let status = child.wait()?;
         if !status.success() {
             anyhow::bail!("`{program}` failed ({status})");

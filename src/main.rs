@@ -483,11 +483,11 @@ enum BenchCommand {
         /// updates untimed).
         #[arg(long, default_value_t = 5.0, value_parser = positive_seconds, requires = "rounds")]
         seconds: f64,
-        /// With --side-by-side: how long a side may take to set up and say it is ready, and,
-        /// once the round has begun, to report past --seconds. A side that takes longer is
-        /// stopped, and the benchmark fails naming it.
-        #[arg(long, default_value_t = 300.0, value_parser = positive_seconds, requires = "side_by_side")]
-        side_timeout: f64,
+        /// With --side-by-side: how long, in seconds, a side may take to set up and say it is
+        /// ready, and, once the round has begun, to report past --seconds. A side that takes
+        /// longer is stopped, and the benchmark fails naming it.
+        #[arg(long, default_value = "300", value_parser = seconds_duration, requires = "side_by_side")]
+        side_timeout: std::time::Duration,
         /// One side of a --side-by-side round: `WORLD:MEMORY`.
         #[arg(long, hide = true, group = "rounds")]
         synced_row: Option<String>,
@@ -529,6 +529,11 @@ fn step_count(text: &str) -> Result<u64, String> {
     };
     // Zero is refused with the run's other bounds (`--steps: 0 is outside ...`).
     Ok(steps)
+}
+
+/// A length of time for a flag, in seconds, above zero, as a `Duration`.
+fn seconds_duration(text: &str) -> Result<std::time::Duration, String> {
+    std::time::Duration::try_from_secs_f64(positive_seconds(text)?).map_err(|e| e.to_string())
 }
 
 /// A length of time for a flag, in seconds, above zero.
@@ -761,7 +766,7 @@ fn main() -> ExitCode {
             fast_path,
             side_by_side,
             seconds,
-            side_timeout: std::time::Duration::from_secs_f64(side_timeout),
+            side_timeout,
             synced_row,
         }),
         Command::Bench {

@@ -129,32 +129,6 @@ fn side_by_side_stops_when_the_baseline_cannot_start() {
             && stderr.contains(python),
         "{stderr}"
     );
-    // A baseline that never says it is ready is stopped after --side-timeout (here it waits
-    // for its input, which comes only after `ready`).
-    let python = fake_python(&dir, "exec cat\n");
-    let python = python.to_str().unwrap();
-    let start = Instant::now();
-    let out = side_by_side_with(python, &["--side-timeout", "1"]);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        out.status.code() == Some(1)
-            && stderr.contains("did not print its `ready` in time (--side-timeout 1s)")
-            && stderr.contains(python),
-        "{stderr}"
-    );
-    // obslearn's side sets up in well under a second; the wait is the timeout, not a hang.
-    assert!(start.elapsed() < Duration::from_secs(30), "{:?}", start.elapsed());
-
-    // And so is one that never reports once the round has begun.
-    let python = fake_python(&dir, "echo ready\nread go\nexec cat\n");
-    let python = python.to_str().unwrap();
-    let out = side_by_side_with(python, &["--side-timeout", "1"]);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        out.status.code() == Some(1) && stderr.contains("did not print its measured row in time"),
-        "{stderr}"
-    );
-
     // The flags it needs and those it replaces are named.
     for (args, named) in [
         (
@@ -188,6 +162,38 @@ fn side_by_side_stops_when_the_baseline_cannot_start() {
         assert!(
             !out.status.success() && stderr.contains(named),
             "{args:?}: {stderr}"
+        );
+    }
+}
+
+/// A side that hangs is stopped after `--side-timeout`, and the benchmark fails naming it:
+/// one that never says it is ready (it waits for its input, which comes only after `ready`),
+/// and one that never reports once the round has begun.
+#[test]
+fn side_by_side_stops_a_side_that_hangs() {
+    let dir = scratch("side-by-side-hangs");
+    for (body, waited_for) in [
+        ("exec cat\n", "did not say it was ready within --side-timeout 3s"),
+        (
+            "echo ready\nread go\nexec cat\n",
+            "did not finish (print its row and exit) within --seconds 0.3 + --side-timeout 3s",
+        ),
+    ] {
+        let python = fake_python(&dir, body);
+        let python = python.to_str().unwrap();
+        let start = Instant::now();
+        let out = side_by_side_with(python, &["--side-timeout", "3"]);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            out.status.code() == Some(1) && stderr.contains(&format!("`{python}` {waited_for}")),
+            "{stderr}"
+        );
+        // It waited the time allowed, and not much longer (obslearn's side is ready in well
+        // under a second).
+        let waited = start.elapsed();
+        assert!(
+            (Duration::from_secs(3)..Duration::from_secs(30)).contains(&waited),
+            "{waited:?}"
         );
     }
 }

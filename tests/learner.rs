@@ -161,10 +161,8 @@ fn thread_count_does_not_change_training() {
             assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
             let (config, obs_shape) = checkpoint::saved_learner(&dir).unwrap();
             let agent = checkpoint::load(&dir, config, obs_shape, burn::prelude::Device::flex()).unwrap();
-            // Read before the folder goes: burn reads the saved values when they are used.
-            let bits = weight_bits(&agent.model);
             let _ = std::fs::remove_dir_all(dir);
-            (printed_results(&out.stdout), bits)
+            (printed_results(&out.stdout), weight_bits(&agent.model))
         };
         let (one, two) = (run("1"), run("2"));
         assert!(one.0.len() >= 2, "a summary and an evaluation: {:?}", one.0);
@@ -291,11 +289,17 @@ fn checkpoint_round_trip_and_shape_mismatch() {
     assert!(format!("{err:#}").contains("layout 1"), "{err:#}");
     std::fs::write(&meta, text).unwrap();
 
-    // A truncated network file is refused, not used.
-    let model = dir.join("model.bpk");
-    let bytes = std::fs::read(&model).unwrap();
-    std::fs::write(&model, &bytes[..bytes.len() / 2]).unwrap();
-    assert!(checkpoint::load(&dir, tiny(0), [4, 13, 13], device).is_err());
+    // A truncated network or optimiser file is refused, naming it, not used.
+    for file in ["model.bpk", "optimizer.bpk"] {
+        let path = dir.join(file);
+        let bytes = std::fs::read(&path).unwrap();
+        std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
+        let err = checkpoint::load(&dir, tiny(0), [4, 13, 13], device.clone())
+            .err()
+            .expect("a truncated file");
+        assert!(format!("{err:#}").contains(file), "{err:#}");
+        std::fs::write(&path, bytes).unwrap();
+    }
     let _ = std::fs::remove_dir_all(dir);
 }
 
