@@ -13,7 +13,7 @@
 #
 # `run` times `obslearn train` on wgpu at two lengths per row and quotes the difference,
 # (long - short steps) / (long - short seconds): the steady rate, without the device set-up
-# and shader compilation every process pays once. flex (`--threads 2`, one job on two threads)
+# every process pays once, after a first one-update run that compiles the row's kernels. flex (`--threads 2`, one job on two threads)
 # runs the long length on the same machine's CPU, beside it. The GPU's use is sampled with
 # nvidia-smi while it runs, to show the work reached the GPU and not a CPU Vulkan device.
 set -euo pipefail
@@ -63,7 +63,8 @@ run() {
     fi
     {
         echo "commit $(cat "$pack_dir/commit" 2>/dev/null || echo unknown), $(date -u)"
-        nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader || true
+        nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader 2> /dev/null ||
+            echo "no nvidia-smi"
         (vulkaninfo --summary 2>/dev/null | grep -E 'deviceName|driverName') || true
         lscpu | grep -E '^Model name|^CPU\(s\)' || true
     } | tee "$out/machine.txt"
@@ -75,8 +76,10 @@ run() {
     fi
 
     # Each run is stopped after RUN_LIMIT seconds (60), and no row starts after BUDGET seconds
-    # (300): at most BUDGET + 3 x RUN_LIMIT in all, inside one device call. Most telling first.
-    local limit=${RUN_LIMIT:-60} budget=${BUDGET:-300}
+    # (240): at most BUDGET + 4 x RUN_LIMIT (8 min) in all, inside one device call. Most telling
+    # rows first.
+    local limit=${RUN_LIMIT:-60} budget=${BUDGET:-240}
+    SHORT_UPDATES=${SHORT_UPDATES:-10} LONG_UPDATES=${LONG_UPDATES:-60}
     SECONDS=0
     local rows=(
         "global-l1 --view global --level 1 --memory 0 --num-envs 64"
@@ -85,7 +88,8 @@ run() {
         "global-l1 --view global --level 1 --memory 0 --num-envs 256"
         "local --view local --level 3 --memory 0 --num-envs 256"
     )
-    printf '%-10s %6s %5s %10s %10s %10s %12s\n' world memory envs short-s long-s wgpu flex-2-threads |
+    local columns='%-10s %6s %5s %10s %10s %10s %12s %10s %14s\n'
+    printf "$columns" world memory envs first-s short-s long-s wgpu-steady wgpu-long flex-2-threads |
         tee "$out/summary.txt"
     local row name args envs memory short long
     for row in "${rows[@]:0:${ROWS:-${#rows[@]}}}"; do
@@ -93,28 +97,33 @@ run() {
         read -r -a args <<< "$args"
         envs=${args[-1]}
         memory=${args[5]}
-        # t_max 5: SHORT_UPDATES and LONG_UPDATES updates (10 and 60).
-        short=$((envs * 5 * ${SHORT_UPDATES:-10}))
-        long=$((envs * 5 * ${LONG_UPDATES:-60}))
+        # t_max 5: envs x 5 steps per update.
+        short=$((envs * 5 * SHORT_UPDATES))
+        long=$((envs * 5 * LONG_UPDATES))
         if ((SECONDS > budget)); then
             printf '%-10s %6s %5s  skipped: past the %s s budget\n' "$name" "$memory" "$envs" "$budget" |
                 tee -a "$out/summary.txt"
             continue
         fi
         local tag="$name-m$memory-e$envs"
-        local a b flex
+        local first a b flex
+        # A process's first use of a row's shapes compiles (and autotunes) its kernels, into
+        # caches on disk (the driver's, cubecl's) that later processes read: one update first.
+        first=$(timed_train "$limit" "$out/$tag-wgpu-first.txt" --channels LAGT "${args[@]}" --backend wgpu --steps $((envs * 5)))
         a=$(timed_train "$limit" "$out/$tag-wgpu-short.txt" --channels LAGT "${args[@]}" --backend wgpu --steps "$short")
         b=$(timed_train "$limit" "$out/$tag-wgpu-long.txt" --channels LAGT "${args[@]}" --backend wgpu --steps "$long")
         flex=$(timed_train "$limit" "$out/$tag-flex.txt" --channels LAGT "${args[@]}" --threads 2 --steps "$long")
         local steady=none
         if [[ $a == *" "* && $b == *" "* ]]; then
-            steady=$(awk "BEGIN { printf \"%.0f\", ($long - $short) / (${b%% *} - ${a%% *}) }")
+            # None where the long run was not the longer: the set-up differed between the two.
+            steady=$(awk "BEGIN { d = ${b%% *} - ${a%% *}; if (d > 0) printf \"%.0f\", ($long - $short) / d; else print \"none\" }")
         fi
-        printf '%-10s %6s %5s %10s %10s %10s %12s\n' "$name" "$memory" "$envs" "${a%% *}" "${b%% *}" \
-            "$steady" "${flex##* }" | tee -a "$out/summary.txt"
+        printf "$columns" "$name" "$memory" "$envs" "${first%% *}" "${a%% *}" "${b%% *}" "$steady" \
+            "${b##* }" "${flex##* }" | tee -a "$out/summary.txt"
     done
-    echo "wgpu: steady env-steps/s from the two lengths; flex: the rate train reports" |
-        tee -a "$out/summary.txt"
+    echo "first-s: one update in a fresh process (set-up, kernels compiled); short-s, long-s:" \
+        "$SHORT_UPDATES and $LONG_UPDATES updates; wgpu-steady: env-steps/s from those two;" \
+        "wgpu-long, flex: the rate train reports at the long length" | tee -a "$out/summary.txt"
 }
 
 case "${1:-}" in
