@@ -847,23 +847,55 @@ pub fn record(
     Ok(())
 }
 
-/// `obslearn report`: one figure, or all of them.
-pub fn report(
-    figure: Option<&str>,
-    all: bool,
-    sweep: Option<&Path>,
-    profile: Option<&str>,
-    source: &crate::report::Source,
-    output_dir: &Path,
-) -> Result<()> {
-    let figures: Vec<&str> = if all {
-        crate::report::figure_ids().collect()
+/// What `obslearn report` draws, from where and into where.
+pub struct ReportRequest<'a> {
+    /// One figure's id, or every figure (`None`).
+    pub figure: Option<&'a str>,
+    pub sweep: Option<&'a Path>,
+    /// The profile named on the command line; `None`: `report::default_profile`.
+    pub profile: Option<&'a str>,
+    pub source: crate::report::Source,
+    /// `--output-dir`; `None`: `report::figures_folder` of each figure's profile.
+    pub output_dir: Option<&'a Path>,
+    /// The sweep files, for the checks on the results page (`--all`).
+    pub sweeps_dir: &'a Path,
+}
+
+/// `obslearn report`: draws the figures asked for; with every figure, also the results page
+/// (`README.md`) of the folder they went to.
+pub fn report(request: &ReportRequest) -> Result<()> {
+    use crate::report::{default_profile, figure_ids, figures_folder, profile_of};
+    let profile = request.profile.or(default_profile(&request.source));
+    println!(
+        "drawing from {} at {}",
+        request.source.describe(),
+        profile.map_or("each sweep's default profile".to_owned(), |p| format!(
+            "the {p} profile"
+        ))
+    );
+    let figures: Vec<&str> = match request.figure {
+        Some(figure) => vec![figure],
+        None => figure_ids().collect(),
+    };
+    let sweep = if request.figure.is_some() {
+        request.sweep
     } else {
-        figure.into_iter().collect()
+        None
     };
     let mut missing = 0;
+    let mut folders = Vec::new();
     for f in &figures {
-        match crate::report::draw_figure(f, if all { None } else { sweep }, source, output_dir, profile) {
+        let drawn = profile_of(f, sweep, profile).and_then(|figure_profile| {
+            let folder = match request.output_dir {
+                Some(dir) => dir.to_owned(),
+                None => figures_folder(&request.source, figure_profile.as_deref()),
+            };
+            if !folders.contains(&(folder.clone(), figure_profile.clone())) && figure_profile.is_some() {
+                folders.push((folder.clone(), figure_profile.clone()));
+            }
+            crate::report::draw_figure(f, sweep, &request.source, &folder, figure_profile.as_deref())
+        });
+        match drawn {
             Ok((files, notes)) => {
                 print_notes(&notes);
                 println!(
@@ -875,11 +907,22 @@ pub fn report(
                         .join(", ")
                 )
             }
-            Err(e) if all => {
+            Err(e) if request.figure.is_none() => {
                 missing += 1;
                 println!("figure {f}: not drawn: {e:#}");
             }
             Err(e) => return Err(e),
+        }
+    }
+    if request.figure.is_none() {
+        for (folder, figure_profile) in &folders {
+            let page = crate::report::page::write(
+                folder,
+                &request.source,
+                request.sweeps_dir,
+                figure_profile.as_deref(),
+            )?;
+            println!("results page: {}", page.display());
         }
     }
     if missing > 0 {
@@ -909,21 +952,37 @@ pub fn submit_to_slurm(
     Ok(())
 }
 
-/// `obslearn verify`: the paper's findings as checks over the collected tables. At any profile
-/// but paper, each check that the shipped paper-profile results (`results_dir`) judge
-/// otherwise says so: which findings need the paper profile.
+/// `verify`'s outcome, as its exit status.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u8)]
+pub enum Verdict {
+    /// Every check ran and holds.
+    AllHold = 0,
+    /// Every check ran, and some fail.
+    SomeFail = 1,
+    /// Something could not be checked: a sweep not run or not finished, results missing or
+    /// unreadable (whatever the checks that did run found).
+    NotChecked = 2,
+}
+
+/// `obslearn verify`: the paper's findings as checks, printed, and their verdict. With no
+/// `profile`, the shipped paper results where every paper sweep is shipped
+/// (`report::default_profile`).
 pub fn verify(
     sweeps_dir: &Path,
     source: &crate::report::Source,
     results_dir: &Path,
     profile: Option<&str>,
     allow_incomplete: bool,
-) -> Result<()> {
+) -> Result<Verdict> {
+    let profile = profile.or(crate::report::default_profile(source));
     println!(
-        "the paper's findings against {} (sweeps in {}, profile {}):",
+        "the paper's findings against {} (sweeps in {}, {}):",
         source.describe(),
         sweeps_dir.display(),
-        profile.unwrap_or("each sweep's default")
+        profile.map_or("each sweep's default profile".to_owned(), |p| format!(
+            "the {p} profile"
+        ))
     );
     let (checks, notes) = crate::report::verify::verify(sweeps_dir, source, profile, allow_incomplete);
     print_notes(&notes);
@@ -933,10 +992,7 @@ pub fn verify(
         let shipped = crate::report::Source::Shipped(results_dir.to_owned());
         crate::report::verify::verify(sweeps_dir, &shipped, Some("paper"), true).0
     };
-    if !print_checks(&checks, &paper_checks) {
-        anyhow::bail!("not every finding holds (or none could be checked); see the FAIL and NOT RUN lines");
-    }
-    Ok(())
+    Ok(print_checks(&checks, &paper_checks))
 }
 
 /// `obslearn compare`: your runs' final values beside the shipped ones.
@@ -969,12 +1025,12 @@ fn print_notes(notes: &[String]) {
     }
 }
 
-/// Prints the checks, each with what `paper_checks` say of it where they disagree; true when
-/// at least one ran and none failed.
+/// Prints the checks, each with what `paper_checks` say of it where they disagree, and their
+/// verdict.
 fn print_checks(
     checks: &[crate::report::verify::Check],
     paper_checks: &[crate::report::verify::Check],
-) -> bool {
+) -> Verdict {
     use crate::report::verify::{Outcome, against_paper_scale};
     let (mut passed, mut failed, mut not_run) = (0, 0, 0);
     for c in checks {
@@ -1002,7 +1058,15 @@ fn print_checks(
         }
     }
     println!("{passed} passed, {failed} failed, {not_run} sweep(s) not run");
-    failed == 0 && passed > 0
+    if not_run > 0 || passed + failed == 0 {
+        println!("not every finding could be checked (exit status 2); see the NOT RUN lines");
+        Verdict::NotChecked
+    } else if failed > 0 {
+        println!("not every finding holds (exit status 1); see the FAIL lines");
+        Verdict::SomeFail
+    } else {
+        Verdict::AllHold
+    }
 }
 
 /// Prints the report; true when nothing differs and something was compared.

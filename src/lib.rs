@@ -6,6 +6,7 @@
 pub use obslearn_core::{atomic, learner, world};
 
 pub mod bench;
+pub mod cli;
 pub mod commands;
 pub mod provenance;
 pub mod recording;
@@ -13,3 +14,4 @@ pub mod report;
 pub mod results;
 pub mod shipped;
 pub mod sweep;
+pub mod viewer;

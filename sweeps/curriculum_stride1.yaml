@@ -1,5 +1,5 @@
 # Figure 3's sweep as it ran until session 14, with conv2 stride 1 (it moved to stride 2, the
-# network of figure 2; reports/README.md). Its 60 jobs are those shipped as
+# network of figure 2; docs/studies.md). Its 60 jobs are those shipped as
 # results/paper/curriculum.* until session 14, now results/study/curriculum_stride1.* (the
 # same ids).
 experiment: ../experiments/curriculum.yaml

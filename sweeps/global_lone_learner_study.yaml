@@ -8,7 +8,7 @@
 # of sweeps/global_view.yaml as it was then (memory 32, conv2 stride 1, the same ids), shipped
 # in results/study/global_view_stride1.*. The study's settings are changes from stride 1, so its
 # profile pins stride 1, which figure 2's experiment no longer has.
-# Results: reports/README.md, "The lone-learner study on the global view".
+# Results: docs/studies.md, sections 2 and 3.
 experiment: ../experiments/global_view.yaml
 axes:
   setting:

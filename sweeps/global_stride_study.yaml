@@ -6,7 +6,7 @@
 # LSTM-32 and feed-forward, against the defaults' own jobs (stride 1: figure 2's jobs until
 # session 12, shipped in results/study/global_view_stride1.*). LSTM-32's LA and LAGT of seeds 1 and 3 are round 1's jobs
 # (the same ids, copied when both sweeps share a runs folder).
-# Results: reports/README.md, "The lone-learner study on the global view".
+# Results: docs/studies.md, sections 2 and 3.
 experiment: ../experiments/global_view.yaml
 axes:
   setting:

@@ -1,6 +1,6 @@
 # The lone-learner study: which update settings let LA-LSTM leave the uniform policy on level 0
 # of the local view within the level's budget, without making the other variants worse.
-# Results: reports/README.md, "The lone-learner study".
+# Results: docs/studies.md, section 1.
 experiment: ../experiments/lone_learner_study.yaml
 axes:
   setting:

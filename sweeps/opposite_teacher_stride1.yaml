@@ -1,5 +1,5 @@
 # The opposite-teacher sweep as it ran until session 13, with conv2 stride 1 (it moved to
-# stride 2 with figure 2; reports/README.md). Its 20 jobs are those shipped as
+# stride 2 with figure 2; docs/studies.md). Its 20 jobs are those shipped as
 # results/paper/opposite_teacher.* until session 13, now results/study/opposite_teacher_stride1.*
 # (the same ids).
 experiment: ../experiments/opposite_teacher.yaml

@@ -99,7 +99,7 @@ fn asynchronous_workers_learn_too() {
 #[test]
 fn lone_blind_learner_tours_the_corners() {
     let _one_at_a_time = serial();
-    // The lone-learner study (reports/README.md): LA with LSTM-32 on level 0 of the local view
+    // The lone-learner study (docs/studies.md): LA with LSTM-32 on level 0 of the local view
     // leaves the uniform policy (about 60 steps to goal) after about 140k steps and ends near
     // the best blind tour (7.92): 9.10 steps at 250k here with seed 3 (session 10), 8.5 at
     // 250k-400k in the study's two seeds. With the old t_max 20 and beta 0.01 it was still

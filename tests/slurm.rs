@@ -192,3 +192,184 @@ fn a_requeued_task_resumes_mid_stage() {
         "the requeued task's table equals an uninterrupted run's"
     );
 }
+
+/// A sweep file in `dir` named `file` whose one profile is named `profile`, on the smoke
+/// experiment, with `sbatch` lines.
+fn hostile_sweep(dir: &std::path::Path, file: &str, profile: &str, sbatch: &[&str]) -> PathBuf {
+    let path = dir.join(file);
+    let yaml = serde_json::json!({
+        "experiment": repo().join("experiments/smoke.yaml"),
+        "seeds": [1],
+        "profiles": { profile: { "steps_scale": 1.0 } },
+        "sbatch": sbatch,
+    });
+    std::fs::write(&path, serde_json::to_string(&yaml).unwrap()).unwrap();
+    path
+}
+
+/// Values a hostile or careless user could put in every field that reaches the script.
+const HOSTILE: &str =
+    "$(touch PWNED) a b $HOME $(touch PWNED) `touch PWNED` 'single' \"double\" ; touch PWNED";
+
+#[test]
+fn the_slurm_script_passes_every_argument_literally_and_runs_nothing_else() {
+    let dir = tempfile::tempdir().unwrap();
+    // The sweep's folder, file and profile, and the runs folder, all hostile.
+    let sweeps = dir.path().join(format!("sweeps {HOSTILE}"));
+    std::fs::create_dir_all(&sweeps).unwrap();
+    let file = hostile_sweep(&sweeps, "smoke $(touch PWNED).yaml", HOSTILE, &[]);
+    let runs = dir.path().join(format!("runs {HOSTILE}"));
+    // A `--set` value holding every quote, a space and a newline: YAML reads it as 0.001 (the
+    // rest is a comment), so it loads, and it must reach the job as typed.
+    let set = format!("learner.beta=0.001 # {HOSTILE}\n# `touch PWNED`");
+    let sweep = obslearn::sweep::load_sweep_with(&file, Some(HOSTILE), std::slice::from_ref(&set)).unwrap();
+    let options = obslearn::sweep::slurm::SlurmOptions {
+        partition: Some("debug".into()),
+        ..Default::default()
+    };
+    let script = obslearn::sweep::slurm::sbatch_script(&sweep, &runs, &options)
+        .unwrap()
+        .expect("a job to submit");
+    // The binary replaced by a stub that writes its arguments, one per NUL.
+    let stub = dir.path().join("stub");
+    let received = dir.path().join("received");
+    std::fs::write(&stub, "#!/bin/bash\nprintf '%s\\0' \"$@\" > \"$RECEIVED\"\n").unwrap();
+    Command::new("chmod").arg("755").arg(&stub).status().unwrap();
+    let exe = std::env::current_exe().unwrap();
+    let quoted_exe = shlex::try_quote(exe.to_str().unwrap()).unwrap().into_owned();
+    assert!(script.contains(&format!("exec {quoted_exe} ")), "{script}");
+    let script = script.replace(
+        &format!("exec {quoted_exe} "),
+        &format!("exec {} ", stub.display()),
+    );
+    let script_file = dir.path().join("task.sbatch");
+    std::fs::write(&script_file, &script).unwrap();
+    let ran = Command::new("bash")
+        .arg(&script_file)
+        .current_dir(dir.path())
+        .env("SLURM_ARRAY_TASK_ID", "0")
+        .env("RECEIVED", &received)
+        .output()
+        .unwrap();
+    assert!(
+        ran.status.success(),
+        "{}\n{script}",
+        String::from_utf8_lossy(&ran.stderr)
+    );
+    let args: Vec<String> = std::fs::read_to_string(&received)
+        .unwrap()
+        .split_terminator('\0')
+        .map(str::to_owned)
+        .collect();
+    let absolute = |p: &std::path::Path| std::path::absolute(p).unwrap().display().to_string();
+    let expected: Vec<String> = [
+        "run-job",
+        &absolute(&file),
+        "--index",
+        "0",
+        "--runs-dir",
+        &absolute(&runs),
+        "--profile",
+        HOSTILE,
+        "--set",
+        &set,
+    ]
+    .map(str::to_owned)
+    .to_vec();
+    assert_eq!(args, expected, "{script}");
+    // Nothing in any value ran: no file was touched, here or in the folders named.
+    let touched: Vec<_> = walk(dir.path())
+        .into_iter()
+        .filter(|p| p.ends_with("PWNED"))
+        .collect();
+    assert!(touched.is_empty(), "{touched:?}\n{script}");
+    // sbatch's directive block is whole: every #SBATCH line comes before the first command.
+    let first_command = script.lines().position(|l| l.starts_with("exec")).unwrap();
+    assert!(
+        script
+            .lines()
+            .skip(first_command)
+            .all(|l| !l.starts_with("#SBATCH"))
+    );
+    assert!(script.contains("#SBATCH --signal=B:USR1@120"));
+}
+
+/// Every path under `dir`.
+fn walk(dir: &std::path::Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.is_dir() {
+            out.extend(walk(&path));
+        }
+        out.push(path);
+    }
+    out
+}
+
+#[test]
+fn a_control_character_in_a_slurm_directive_or_file_name_is_refused_with_its_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let sweep_of = |file: &str, sbatch: &[&str]| {
+        let file = dir.path().join(file);
+        std::fs::create_dir_all(file.parent().unwrap()).unwrap();
+        let file = hostile_sweep(
+            file.parent().unwrap(),
+            file.file_name().unwrap().to_str().unwrap(),
+            "paper",
+            sbatch,
+        );
+        obslearn::sweep::load_sweep_with(&file, Some("paper"), &[]).unwrap()
+    };
+    let script =
+        |sweep: &obslearn::sweep::Sweep, runs: &str, options: obslearn::sweep::slurm::SlurmOptions| {
+            obslearn::sweep::slurm::sbatch_script(sweep, &dir.path().join(runs), &options)
+                .err()
+                .map(|e| format!("{e:#}"))
+                .unwrap_or_default()
+        };
+    let plain = sweep_of("plain.yaml", &[]);
+    let cases = [
+        (
+            script(
+                &plain,
+                "runs",
+                obslearn::sweep::slurm::SlurmOptions {
+                    partition: Some("debug\nrm -rf ~".into()),
+                    ..Default::default()
+                },
+            ),
+            "--partition",
+        ),
+        (
+            script(
+                &plain,
+                "runs",
+                obslearn::sweep::slurm::SlurmOptions {
+                    time: Some("1:00:00\r".into()),
+                    ..Default::default()
+                },
+            ),
+            "--time",
+        ),
+        (script(&plain, "runs\nx", Default::default()), "--runs-dir"),
+        (
+            script(&sweep_of("new\nline/plain.yaml", &[]), "runs", Default::default()),
+            "the sweep file",
+        ),
+        (
+            script(
+                &sweep_of("sbatch.yaml", &["--mem=1G\ntouch x"]),
+                "runs",
+                Default::default(),
+            ),
+            "sbatch[0]",
+        ),
+    ];
+    for (error, key) in cases {
+        assert!(
+            error.contains(key) && error.contains("control character"),
+            "{key}: {error:?}"
+        );
+    }
+}

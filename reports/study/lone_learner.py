@@ -1,4 +1,4 @@
-"""The lone-learner study's table (reports/README.md), from the collected curves of
+"""The lone-learner study's table (docs/studies.md), from the collected curves of
 sweeps/lone_learner_study.yaml, shipped in results/study/ (or your own rerun:
 `obslearn sweep sweeps/lone_learner_study.yaml`, `obslearn collect ...`, then
 runs/lone_learner_study/study.curves.parquet):

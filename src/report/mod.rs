@@ -9,6 +9,7 @@ pub mod compare;
 pub mod diff;
 pub mod figures;
 pub mod layout_figure;
+pub mod page;
 pub mod plot;
 pub mod verify;
 
@@ -45,6 +46,8 @@ pub const TRANSFER_BEHAVIOUR: &str = "rooms9 behaviour";
 /// `figures/` and a line here.
 pub struct Figure {
     pub id: &'static str,
+    /// What it shows, in a line (the results page's heading).
+    pub shows: &'static str,
     /// The sweep it is drawn from; figure 1 is drawn from the layouts.
     pub sweep: Option<&'static str>,
     /// Its table of final values, drawn when the input has a stem (`figures/`).
@@ -55,42 +58,49 @@ pub struct Figure {
 pub const FIGURES: [Figure; 8] = [
     Figure {
         id: "1",
+        shows: "the layouts of levels 0, 1, 2, 3 and rooms9 (walls, goal sites, the spawn room in blue)",
         sweep: None,
         table: None,
         checks: None,
     },
     Figure {
         id: "2",
+        shows: "global view, level 1: LA and LAG alone (red) against LAT and LAGT with the teacher (green), feed-forward and LSTM-32",
         sweep: Some("sweeps/global_view.yaml"),
         table: Some(figures::global_view::table),
         checks: Some(figures::global_view::checks),
     },
     Figure {
         id: "3",
+        shows: "global view, LSTM-32, levels 2 and 3: the curriculum against learning from scratch (blue)",
         sweep: Some("sweeps/curriculum.yaml"),
         table: Some(figures::curriculum::table),
         checks: Some(figures::curriculum::checks),
     },
     Figure {
         id: "4",
+        shows: "local view, levels 0-3 of the curriculum, the four variants",
         sweep: Some("sweeps/local_view.yaml"),
         table: Some(figures::local_view::table),
         checks: Some(figures::local_view::checks),
     },
     Figure {
         id: "transfer",
+        shows: "zero-shot success on rooms9, the teacher shown and hidden",
         sweep: Some("sweeps/transfer_rooms9.yaml"),
         table: Some(figures::transfer::table),
         checks: Some(figures::transfer::checks),
     },
     Figure {
         id: "masking",
+        shows: "success with the teacher shown and masked during the masking stage",
         sweep: Some("sweeps/teacher_masking.yaml"),
         table: Some(figures::masking::table),
         checks: Some(figures::masking::checks),
     },
     Figure {
         id: "opposite",
+        shows: "a teacher that walks to the opposite goal against the ordinary one and none",
         sweep: Some("sweeps/opposite_teacher.yaml"),
         table: Some(figures::opposite::table),
         checks: Some(figures::opposite::checks),
@@ -98,6 +108,7 @@ pub const FIGURES: [Figure; 8] = [
     // The same sweep as figure 4; its numbers are in the local-view checks.
     Figure {
         id: "behaviour",
+        shows: "behaviour at the end of the local-view curriculum (level 3): where the learner goes, how it follows the teacher",
         sweep: Some("sweeps/local_view.yaml"),
         table: Some(figures::behaviour::table),
         checks: None,
@@ -444,6 +455,45 @@ impl Source {
     }
 }
 
+/// The profile `report` and `verify` read when none is named: the paper's, where the shipped
+/// results hold every sweep of the paper's figures at it; otherwise (and for your own runs,
+/// which `obslearn sweep` trains at its default) each sweep's `default_profile`.
+pub fn default_profile(source: &Source) -> Option<&'static str> {
+    let Source::Shipped(dir) = source else {
+        return None;
+    };
+    let every_sweep_shipped = FIGURES.iter().filter_map(|f| f.sweep).all(|sweep| {
+        let stem = Path::new(sweep).file_stem().unwrap_or_default().to_string_lossy();
+        dir.join("paper").join(format!("{stem}.manifest.json")).is_file()
+    });
+    every_sweep_shipped.then_some("paper")
+}
+
+/// The folder a figure of `profile` from `source` is drawn into when no `--output-dir` is
+/// given, so that one profile's or source's figures never overwrite another's committed ones:
+/// the shipped paper results' figures in `reports/`, another profile's in `reports/<profile>/`,
+/// those of your own runs in `reports/runs/<profile>/`. Figure 1 (the layouts, the same at
+/// every profile) goes where `profile` says, `reports/` without one.
+pub fn figures_folder(source: &Source, profile: Option<&str>) -> PathBuf {
+    let reports = PathBuf::from("reports");
+    match (source, profile) {
+        (Source::Shipped(_), None | Some("paper")) => reports,
+        (Source::Shipped(_), Some(profile)) => reports.join(profile),
+        (Source::Runs(_), profile) => reports.join("runs").join(profile.unwrap_or("default")),
+    }
+}
+
+/// The profile a figure is drawn at: `profile` where one is named, else its sweep's default.
+pub fn profile_of(figure: &str, sweep_file: Option<&Path>, profile: Option<&str>) -> Result<Option<String>> {
+    if let Some(profile) = profile {
+        return Ok(Some(profile.to_owned()));
+    }
+    let Some(file) = sweep_file.or(default_sweep(figure).map(Path::new)) else {
+        return Ok(None);
+    };
+    Ok(load_sweep(file, None)?.profile)
+}
+
 /// A sweep's tables as the reports use them.
 pub struct Loaded {
     /// Episodes binned per job and stage (`results::curves_frame`).
@@ -685,7 +735,9 @@ pub fn draw_figure(
         let (table, notes) = figure_table(figure, sweep_file, source, profile, &[], Some(&stem))?;
         (csv_text(table.to_frame()?)?, notes)
     };
-    std::fs::write(stem.with_extension("csv"), csv)?;
+    crate::atomic::replace_file(&stem.with_extension("csv"), |file| {
+        Ok(std::io::Write::write_all(file, csv.as_bytes())?)
+    })?;
     let files = ["png", "svg", "csv"]
         .iter()
         .map(|e| stem.with_extension(e))

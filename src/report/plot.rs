@@ -63,21 +63,6 @@ fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
 /// Width of the legend beside each curve panel, outside the plot area.
 const LEGEND_WIDTH: u32 = 150;
 
-/// The bottom of a panel's y axis: 0 for steps to goal; for rates (an axis up to about 1),
-/// just under the lowest band or reference line, so that rates near 1 are not flattened.
-fn y_bottom(panel: &Panel, y_max: f64) -> f64 {
-    if y_max > 2.0 {
-        return 0.0;
-    }
-    let lowest = panel
-        .curves
-        .iter()
-        .flat_map(|c| c.points.iter().map(|p| p.2))
-        .chain(panel.references.iter().map(|r| r.1))
-        .fold(1.0, f64::min);
-    ((lowest - 0.05) * 10.0).floor().max(0.0) / 10.0
-}
-
 /// The top of a panel's y axis: its highest band or reference line, with headroom.
 fn y_top(panel: &Panel) -> f64 {
     panel
@@ -109,12 +94,14 @@ pub fn panels_size(n: usize) -> (u32, u32) {
     (PANEL_SIZE.0 * cols as u32, PANEL_SIZE.1 * rows as u32)
 }
 
-/// One curve panel: the plot, its reference lines labelled on the plot itself, and the legend
-/// to its right. The y range is shared by the panels of a figure, so they compare at a glance.
+/// One curve panel: the plot, its reference lines labelled on the plot itself, and with
+/// `with_key` the legend to its right. The y range is shared by the panels of a figure, so they
+/// compare at a glance.
 fn draw_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     panel: &Panel,
     (y_min, y_max): (f64, f64),
+    with_key: bool,
 ) -> Result<()> {
     let (plot_area, legend_area) =
         area.split_horizontally(area.dim_in_pixel().0.saturating_sub(LEGEND_WIDTH));
@@ -170,7 +157,7 @@ fn draw_panel<DB: DrawingBackend>(
             ))
             .map_err(err)?;
     }
-    draw_references(&mut chart, &panel.references, (x_min, x_max), y_max, false)?;
+    draw_references(&mut chart, &panel.references, (x_min, x_max), y_max, true)?;
     let mark_style = TextStyle::from(("sans-serif", 12).into_font())
         .color(&GREY)
         .pos(Pos::new(HPos::Left, VPos::Top));
@@ -191,7 +178,15 @@ fn draw_panel<DB: DrawingBackend>(
             )))
             .map_err(err)?;
     }
-    draw_legend(&legend_area, &panel.curves)
+    if with_key {
+        draw_legend(&legend_area, &panel.curves)?;
+    }
+    Ok(())
+}
+
+/// The labels of a panel's curves, in order.
+fn labels(panel: &Panel) -> Vec<&str> {
+    panel.curves.iter().map(|c| c.label.as_str()).collect()
 }
 
 pub const GREY: RGBColor = RGBColor(90, 90, 90);
@@ -199,8 +194,8 @@ pub const GREY: RGBColor = RGBColor(90, 90, 90);
 /// A conservative width in pixels of one character of a size-12 label.
 const LABEL_CHAR: i32 = 7;
 
-/// Horizontal reference lines across `x`, each labelled at its right end with its value (on
-/// a pale backdrop if `backdrop`).
+/// Horizontal reference lines across `x`; with `labelled`, each with its label and value above
+/// its right end (over curves, which the label leaves visible).
 /// Distinct dashes: short for the first (the oracle), long for the next (the blind tour).
 fn draw_references<DB: DrawingBackend>(
     chart: &mut ChartContext<
@@ -210,7 +205,7 @@ fn draw_references<DB: DrawingBackend>(
     references: &[(String, f64)],
     (x_min, x_max): (f64, f64),
     y_max: f64,
-    backdrop: bool,
+    labelled: bool,
 ) -> Result<()> {
     let label_style = TextStyle::from(("sans-serif", 12).into_font())
         .color(&GREY)
@@ -225,33 +220,37 @@ fn draw_references<DB: DrawingBackend>(
                 GREY.stroke_width(1),
             ))
             .map_err(err)?;
-        // Steps to goal to a decimal; rates (an axis up to about 1) to two.
-        let value = if y_max > 2.0 {
-            format!("{y:.1}")
-        } else {
-            format!("{y:.2}")
-        };
-        let text = format!("{label} {value}");
-        let at = (x_max - 0.01 * (x_max - x_min), *y);
-        if backdrop {
-            // A pale backdrop, so that a bar under the label leaves it readable.
-            let (px, py) = chart.backend_coord(&at);
-            let plot = chart.plotting_area();
-            let (bx, by) = plot.get_base_pixel();
-            let (right, bottom) = (px - bx + 2, py - by - 1);
-            let width = LABEL_CHAR * text.chars().count() as i32 + 4;
-            plot.strip_coord_spec()
-                .draw(&Rectangle::new(
-                    [(right - width, bottom - 14), (right, bottom)],
-                    WHITE.mix(0.85).filled(),
-                ))
+        if labelled {
+            let end = (x_max - 0.01 * (x_max - x_min), *y);
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    reference_text(label, *y, y_max),
+                    end,
+                    label_style.clone(),
+                )))
                 .map_err(err)?;
         }
-        chart
-            .draw_series(std::iter::once(Text::new(text, at, label_style.clone())))
-            .map_err(err)?;
     }
     Ok(())
+}
+
+/// A reference line's label: its name and value, steps to goal to a decimal, rates (an axis up
+/// to about 1) to two.
+fn reference_text(label: &str, y: f64, y_max: f64) -> String {
+    if y_max > 2.0 {
+        format!("{label} {y:.1}")
+    } else {
+        format!("{label} {y:.2}")
+    }
+}
+
+/// The room a reference label beside a bar chart takes, in pixels.
+fn outside_labels_width(references: &[(String, f64)]) -> u32 {
+    references
+        .iter()
+        .map(|(label, _)| LABEL_CHAR as u32 * (label.chars().count() as u32 + 5) + 10)
+        .max()
+        .unwrap_or(0)
 }
 
 /// The curves' key, one line per curve, beside the plot.
@@ -274,6 +273,7 @@ fn draw_bars<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &BarPanel
     let mut chart = ChartBuilder::on(area)
         .caption(&panel.title, ("sans-serif", 20))
         .margin(12)
+        .margin_right(12 + outside_labels_width(&panel.references))
         .x_label_area_size(46)
         .y_label_area_size(55)
         .build_cartesian_2d(0.0..n as f64, 0.0..y_max)
@@ -335,8 +335,21 @@ fn draw_bars<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &BarPanel
         )
         .map_err(err)?;
     }
-    // Over bars a label needs a backdrop; over curves it would hide the curve under it.
-    draw_references(&mut chart, &panel.references, (0.0, n as f64), y_max, true)
+    // Beside the plot, right of the line's end: over bars a label would read as part of a bar.
+    draw_references(&mut chart, &panel.references, (0.0, n as f64), y_max, false)?;
+    let beside = TextStyle::from(("sans-serif", 12).into_font())
+        .color(&GREY)
+        .pos(Pos::new(HPos::Left, VPos::Center));
+    for (label, y) in &panel.references {
+        let (px, py) = plot.map_coordinate(&(n as f64, *y));
+        area.draw_text(
+            &reference_text(label, *y, y_max),
+            &beside,
+            (px - area.get_base_pixel().0 + 6, py - area.get_base_pixel().1),
+        )
+        .map_err(err)?;
+    }
+    Ok(())
 }
 
 /// Bars side by side under one label (a variant).
@@ -380,14 +393,21 @@ fn draw_content<DB: DrawingBackend>(
     }
     match content {
         Content::Panels(panels) => {
+            // Every axis starts at 0, rates too: a cut axis turns 0.98 -> 1.00 into a cliff.
             let mut y_max = panels.iter().map(y_top).fold(1.0, f64::max);
-            let y_min = panels.iter().map(|p| y_bottom(p, y_max)).fold(y_max, f64::min);
             if y_max <= 1.08 {
                 // Rates: up to 1, with room above for the marks' labels.
-                y_max = 1.0 + 0.12 * (1.0 - y_min);
+                y_max = 1.12;
             }
-            for (area, panel) in body.split_evenly(grid(panels.len())).iter().zip(panels.iter()) {
-                draw_panel(area, panel, (y_min, y_max))?;
+            // One key for the figure where every panel has the same curves, in the first panel.
+            let same_curves = panels.windows(2).all(|w| labels(&w[0]) == labels(&w[1]));
+            for (i, (area, panel)) in body
+                .split_evenly(grid(panels.len()))
+                .iter()
+                .zip(panels.iter())
+                .enumerate()
+            {
+                draw_panel(area, panel, (0.0, y_max), i == 0 || !same_curves)?;
             }
         }
         Content::Bars(panels) => {

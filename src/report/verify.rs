@@ -219,12 +219,30 @@ pub fn verify(
     profile: Option<&str>,
     allow_incomplete: bool,
 ) -> (Vec<Check>, Vec<String>) {
-    let mut checks = Vec::new();
+    let (figures, notes) = verify_figures(sweeps_dir, source, profile, allow_incomplete);
+    (figures.into_iter().flat_map(|f| f.checks).collect(), notes)
+}
+
+/// The checks of one figure's findings (`super::FIGURES`).
+pub struct FigureChecks {
+    pub figure: &'static str,
+    pub checks: Vec<Check>,
+}
+
+/// `verify`'s checks grouped by the figure whose findings they are, in `super::FIGURES`' order.
+pub fn verify_figures(
+    sweeps_dir: &Path,
+    source: &Source,
+    profile: Option<&str>,
+    allow_incomplete: bool,
+) -> (Vec<FigureChecks>, Vec<String>) {
+    let mut figures = Vec::new();
     let mut notes: Vec<String> = Vec::new();
     for (figure, file, checks_of) in super::FIGURES.iter().filter_map(|f| {
         let file = std::path::Path::new(f.sweep?).file_name()?;
         Some((f.id, file, f.checks?))
     }) {
+        let mut checks = Vec::new();
         let sweep = sweeps_dir.join(file);
         let not_run = |why: String| Check {
             claim: format!("the findings of {}", sweep.display()),
@@ -248,10 +266,12 @@ pub fn verify(
                     resolved.command_line("sweep", runs_dir),
                     if not_done < jobs { "\n(or check the jobs done with --allow-incomplete)" } else { "" }
                 )));
+                figures.push(FigureChecks { figure, checks });
                 continue;
             }
             Err(e) => {
                 checks.push(not_run(format!("{e:#}")));
+                figures.push(FigureChecks { figure, checks });
                 continue;
             }
         }
@@ -272,8 +292,9 @@ pub fn verify(
             }
             Err(e) => checks.push(not_run(format!("{e:#}"))),
         }
+        figures.push(FigureChecks { figure, checks });
     }
-    (checks, notes)
+    (figures, notes)
 }
 
 #[cfg(test)]

@@ -24,17 +24,38 @@ pub struct Summary {
     pub failed: Vec<(usize, String)>,
 }
 
-/// The command line that runs job `index` of `sweep` alone (also what a Slurm array task runs).
-pub fn run_job_args(sweep: &Sweep, index: usize, runs_dir: &Path) -> Vec<String> {
+/// One argument of the command line that runs a job alone: a literal, or the job's index
+/// (which a Slurm array task takes from its task id).
+#[derive(Clone, Debug, PartialEq)]
+pub enum JobArg {
+    Literal(String),
+    Index,
+}
+
+/// The command line that runs one job of `sweep` alone, its index left as `JobArg::Index`.
+pub fn run_job_command(sweep: &Sweep, runs_dir: &Path) -> Vec<JobArg> {
+    let literal = |s: &str| JobArg::Literal(s.to_owned());
     let mut args = vec![
-        "run-job".to_owned(),
-        sweep.path.display().to_string(),
-        "--index".to_owned(),
-        index.to_string(),
+        literal("run-job"),
+        literal(&sweep.path.display().to_string()),
+        literal("--index"),
+        JobArg::Index,
+        literal("--runs-dir"),
+        literal(&runs_dir.display().to_string()),
     ];
-    args.extend(["--runs-dir".to_owned(), runs_dir.display().to_string()]);
-    args.extend(sweep.selection_args());
+    args.extend(sweep.selection_args().into_iter().map(JobArg::Literal));
     args
+}
+
+/// The command line that runs job `index` of `sweep` alone.
+pub fn run_job_args(sweep: &Sweep, index: usize, runs_dir: &Path) -> Vec<String> {
+    run_job_command(sweep, runs_dir)
+        .into_iter()
+        .map(|arg| match arg {
+            JobArg::Literal(s) => s,
+            JobArg::Index => index.to_string(),
+        })
+        .collect()
 }
 
 fn spawn(sweep: &Sweep, index: usize, runs_dir: &Path, log: &Path) -> Result<Child> {

@@ -7,7 +7,7 @@ use std::process::Command;
 use anyhow::{Context, Result, bail};
 
 use super::job::{JobState, job_dir, job_state};
-use super::launcher::run_job_args;
+use super::launcher::{JobArg, run_job_command};
 use super::spec::Sweep;
 
 #[derive(Clone, Debug, Default, clap::Args)]
@@ -49,7 +49,21 @@ fn absolute(path: &Path) -> Result<PathBuf> {
     std::path::absolute(path).with_context(|| format!("resolving {}", path.display()))
 }
 
-/// The sbatch script for the jobs of `sweep` not done, or None when all are done.
+/// `value`, refused with `key` if it holds a control character: in an `#SBATCH` line a
+/// newline would end the directive block and start a shell command.
+fn plain<'a>(key: &str, value: &'a str) -> Result<&'a str> {
+    match value.chars().find(|c| c.is_control()) {
+        Some(c) => {
+            bail!("{key}: {value:?} holds a control character ({c:?}), which cannot go into a Slurm script")
+        }
+        None => Ok(value),
+    }
+}
+
+/// The sbatch script for the jobs of `sweep` not done, or None when all are done. Every value
+/// that goes into a directive or names a file is refused if it holds a control character; the
+/// command is built from typed arguments, each shell-quoted, the array task's index the only
+/// expansion.
 pub fn sbatch_script(sweep: &Sweep, runs_dir: &Path, options: &SlurmOptions) -> Result<Option<String>> {
     let todo: Vec<usize> = sweep
         .jobs
@@ -65,10 +79,15 @@ pub fn sbatch_script(sweep: &Sweep, runs_dir: &Path, options: &SlurmOptions) -> 
     let exe = std::env::current_exe().context("finding the obslearn executable")?;
     let mut sweep_abs = sweep.clone();
     sweep_abs.path = absolute(&sweep.path)?;
-    let mut args = run_job_args(&sweep_abs, 0, &runs);
-    args[3] = "$SLURM_ARRAY_TASK_ID".to_owned();
+    plain("the sweep file", &sweep_abs.path.to_string_lossy())?;
+    plain("the sweep's name", &sweep.name)?;
+    plain("--runs-dir", &logs.to_string_lossy())?;
+    plain("the obslearn executable", &exe.to_string_lossy())?;
     let mut s = String::from("#!/bin/bash\n");
-    s.push_str(&format!("#SBATCH --job-name=obslearn-{}\n", sweep.name));
+    s.push_str(&format!(
+        "#SBATCH --job-name={}\n",
+        sbatch_quote(&format!("obslearn-{}", sweep.name))
+    ));
     let cap = options.max_parallel.map(|n| format!("%{n}")).unwrap_or_default();
     s.push_str(&format!("#SBATCH --array={}{cap}\n", array_spec(&todo)));
     s.push_str(&format!(
@@ -76,10 +95,13 @@ pub fn sbatch_script(sweep: &Sweep, runs_dir: &Path, options: &SlurmOptions) -> 
         options.cpus_per_task.max(1)
     ));
     if let Some(p) = &options.partition {
-        s.push_str(&format!("#SBATCH --partition={p}\n"));
+        s.push_str(&format!(
+            "#SBATCH --partition={}\n",
+            sbatch_quote(plain("--partition", p)?)
+        ));
     }
     if let Some(t) = &options.time {
-        s.push_str(&format!("#SBATCH --time={t}\n"));
+        s.push_str(&format!("#SBATCH --time={}\n", sbatch_quote(plain("--time", t)?)));
     }
     // `%` starts one of sbatch's file-name patterns; `%%` is a plain one.
     let logs = logs.to_string_lossy().replace('%', "%%");
@@ -88,7 +110,8 @@ pub fn sbatch_script(sweep: &Sweep, runs_dir: &Path, options: &SlurmOptions) -> 
         sbatch_quote(&format!("{logs}/%A_%a.out")),
         sbatch_quote(&format!("{logs}/%A_%a.err")),
     ));
-    for line in &sweep.sbatch {
+    for (i, line) in sweep.sbatch.iter().enumerate() {
+        let line = plain(&format!("sbatch[{i}] of {}", sweep.path.display()), line)?;
         s.push_str(&format!(
             "#SBATCH {}\n",
             line.trim_start_matches("#SBATCH").trim()
@@ -98,14 +121,10 @@ pub fn sbatch_script(sweep: &Sweep, runs_dir: &Path, options: &SlurmOptions) -> 
     // resume point and stop; resubmitted or requeued, the task resumes from it.
     s.push_str("#SBATCH --signal=B:USR1@120\n");
     s.push_str("# A preempted or timed-out task, resubmitted, resumes from its job's last resume point.\n");
-    let exe = exe.to_string_lossy();
-    let words = std::iter::once(shell_quote(&exe))
-        .chain(args.iter().map(|a| {
-            if a.starts_with('$') {
-                Ok(format!("\"{a}\""))
-            } else {
-                shell_quote(a)
-            }
+    let words = std::iter::once(shell_quote(&exe.to_string_lossy()))
+        .chain(run_job_command(&sweep_abs, &runs).iter().map(|arg| match arg {
+            JobArg::Literal(word) => shell_quote(word),
+            JobArg::Index => Ok("\"$SLURM_ARRAY_TASK_ID\"".to_owned()),
         }))
         .collect::<Result<Vec<_>>>()?;
     s.push_str(&format!("exec {}\n", words.join(" ")));

@@ -315,6 +315,66 @@ fn label_of(value: &Yaml) -> String {
     }
 }
 
+/// The columns of the tables a sweep writes (`results`), which an axis's own column (its name)
+/// must not shadow.
+pub const TABLE_COLUMNS: [&str; 22] = [
+    "job_id",
+    "seed",
+    "stage",
+    "level",
+    "global_step",
+    "stage_step",
+    "episode",
+    "steps_to_goal",
+    "success",
+    "return",
+    "teacher_masked",
+    "teacher_shown",
+    "episodes",
+    "mean_steps",
+    "success_rate",
+    "teacher_distance",
+    "teacher_in_window",
+    "first_sight_step",
+    "left_spawn_room",
+    "steps_after_teacher",
+    "stage_steps",
+    "bin",
+];
+
+/// `name`, which becomes a file or folder name (a sweep's, a profile's, a label's), refused
+/// where it would name another place: empty, `.` or `..`, a path separator, a control
+/// character.
+pub fn folder_name(what: &str, name: &str) -> Result<()> {
+    if name.is_empty() || name == "." || name == ".." {
+        bail!("{what} {name:?} cannot name a folder");
+    }
+    if let Some(c) = name.chars().find(|&c| c == '/' || c == '\\' || c.is_control()) {
+        bail!("{what} {name:?} holds {c:?}, which cannot go into a file name");
+    }
+    Ok(())
+}
+
+/// An axis's values, checked before any job runs: its name is not a table column's, each
+/// label can name a folder, and no two values share a label (figures would pool them).
+fn checked_axis(axis: &str, choices: Vec<Choice>) -> Result<Vec<Choice>> {
+    if TABLE_COLUMNS.contains(&axis) {
+        bail!(
+            "the axis `{axis}` would shadow the tables' own `{axis}` column; give it another name (a `{{label, set}}` axis sets any key under any name)"
+        );
+    }
+    for (i, choice) in choices.iter().enumerate() {
+        folder_name(&format!("the label of axis `{axis}`"), &choice.label)?;
+        if choices[..i].iter().any(|c| c.label == choice.label) {
+            bail!(
+                "two values of the axis `{axis}` have the label `{}`",
+                choice.label
+            );
+        }
+    }
+    Ok(choices)
+}
+
 fn choices(axis: &str, values: &Yaml) -> Result<Vec<Choice>> {
     let values = values
         .as_sequence()
@@ -505,11 +565,15 @@ pub fn load_sweep_with(path: &Path, profile: Option<&str>, overrides: &[String])
         .and_then(|s| s.to_str())
         .ok_or_else(|| anyhow!("{}: no file name", path.display()))?
         .to_owned();
+    folder_name("the sweep file's name", &name).map_err(|e| anyhow!("{}: {e}", path.display()))?;
     let base_path = path.parent().unwrap_or(Path::new(".")).join(&file.experiment);
     let base = load_experiment(&base_path)
         .with_context(|| format!("{}: the base experiment", at_line(path, &text, "experiment")))?;
 
     let profile_name = profile.map(str::to_owned).or(file.default_profile.clone());
+    for p in file.profiles.keys().chain(profile_name.as_ref()) {
+        folder_name("a profile", p).map_err(|e| anyhow!("{}: {e}", at_line(path, &text, "profiles")))?;
+    }
     let chosen = match &profile_name {
         None => None,
         Some(p) => Some(file.profiles.get(p).cloned().ok_or_else(|| {
@@ -550,7 +614,9 @@ pub fn load_sweep_with(path: &Path, profile: Option<&str>, overrides: &[String])
     let mut axis_choices = Vec::new();
     for (k, v) in &file.axes {
         let axis = label_of(k);
-        let c = choices(&axis, v).map_err(|e| anyhow!("{}: {e}", at_line(path, &text, &axis)))?;
+        let c = choices(&axis, v)
+            .and_then(|c| checked_axis(&axis, c))
+            .map_err(|e| anyhow!("{}: {e}", at_line(path, &text, &axis)))?;
         axes.push(axis);
         axis_choices.push(c);
     }

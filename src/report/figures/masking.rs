@@ -88,6 +88,11 @@ pub fn table(input: &Input) -> Result<Table> {
             );
         }
     }
+    // Step 0 of the masking stage is the network the stage before ended with: its last
+    // evaluation starts each curve, so the figure shows where masking began.
+    for ((label, seed), &(_, y)) in &before_final {
+        samples.push(label, seed, (0.0, y, 1.0));
+    }
     let style = |label: &str| (if label.contains("shown") { GREEN } else { RED }, true);
     let before_references = ["teacher shown", "teacher masked"]
         .into_iter()
@@ -116,7 +121,7 @@ pub fn table(input: &Input) -> Result<Table> {
             .map(|(i, probability)| (i as f64 * quarter, format!("p = {probability}")))
             .collect();
     }
-    let caption = "Teacher-masking curriculum: evaluation success with the teacher shown and masked during the masking stage, whose masking probability p changes at each dotted line; dashed: the same two evaluations at the end of the stage before; line: mean over seeds; band: 95% bootstrap interval over seeds.";
+    let caption = "Teacher-masking curriculum: evaluation success with the teacher shown and masked during the masking stage, whose masking probability p changes at each dotted line; step 0 and dashed: the same two evaluations at the end of the stage before (the network the stage starts from); line: mean over seeds; band: 95% bootstrap interval over seeds.";
     if let Some(stem) = input.stem {
         save(
             stem,

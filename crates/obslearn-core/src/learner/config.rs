@@ -46,7 +46,7 @@ impl Default for LearnerConfig {
             num_envs: 16,
             workers: 2,
             // t_max 5 (as the A3C paper's Atari runs) and beta 0.001: the lone-learner study
-            // (sweeps/lone_learner_study.yaml, reports/README.md). With t_max 20 and beta 0.01
+            // (sweeps/lone_learner_study.yaml, docs/studies.md). With t_max 20 and beta 0.01
             // a goal-blind LA-LSTM stayed at a uniform policy for about 400k steps of level 0
             // (local view); with these it leaves it after about 140k and ends near the blind tour.
             t_max: 5,
