@@ -755,7 +755,12 @@ pub fn collect(
                 sweep.overrides.join(" --set ")
             );
         }
-        for path in crate::shipped::publish(sweep, &c, runs_dir, results_dir)? {
+        for path in crate::shipped::publish(sweep, &c, runs_dir, results_dir, |lock| {
+            eprintln!(
+                "waiting for another publish into the same results (it holds {})",
+                lock.display()
+            )
+        })? {
             println!("published -> {}", path.display());
         }
     }

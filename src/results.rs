@@ -170,13 +170,16 @@ pub fn curves_frame(episodes: &DataFrame, stage_steps: u64) -> Result<DataFrame>
 /// Writes `frame` to `path` through a temporary file and a rename, so a reader never sees a
 /// partly written table under the final name.
 pub fn write_parquet(frame: &mut DataFrame, path: &Path) -> Result<()> {
-    crate::atomic::replace_file(path, |file| {
-        ParquetWriter::new(file)
-            .with_compression(ParquetCompression::Zstd(None))
-            .finish(frame)
-            .map(|_| ())
-            .map_err(|e| anyhow!("{e}"))
-    })
+    crate::atomic::replace_file(path, |file| write_parquet_to(frame, file))
+}
+
+/// `frame` as parquet into `out`, as every table of the project is written.
+pub fn write_parquet_to(frame: &mut DataFrame, out: impl std::io::Write) -> Result<()> {
+    ParquetWriter::new(out)
+        .with_compression(ParquetCompression::Zstd(None))
+        .finish(frame)
+        .map(|_| ())
+        .map_err(|e| anyhow!("{e}"))
 }
 
 pub fn read_parquet(path: &Path) -> Result<DataFrame> {

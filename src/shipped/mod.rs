@@ -11,11 +11,14 @@ use anyhow::{Context, Result, anyhow, bail};
 use polars::prelude::{ChunkCompareEq, DataFrame};
 use serde_json::{Value, json};
 
-use crate::results::{CURVE_BINS, read_parquet, write_parquet};
+use crate::results::{CURVE_BINS, read_parquet};
 use crate::sweep::Sweep;
 use crate::sweep::collect::{Collected, TablePaths};
 use crate::sweep::job::job_dir;
 use crate::sweep::spec::job_id;
+
+pub mod transaction;
+use transaction::NewFile;
 
 /// The folder of one profile's shipped results.
 pub fn profile_dir(results_dir: &Path, profile: Option<&str>) -> PathBuf {
@@ -54,9 +57,40 @@ pub fn read_manifest(results_dir: &Path, sweep: &Sweep) -> Result<Value> {
 
 /// The shipped tables of `sweep`; refuses tables whose jobs are not the sweep's own (a sweep
 /// file changed since they were published).
+///
+/// A publish stopped after its commit point is finished first; each table must match the
+/// SHA-256 its manifest names (older manifests, which name none, are read with a note).
 pub fn read(results_dir: &Path, sweep: &Sweep) -> Result<Shipped> {
+    let dir = profile_dir(results_dir, sweep.profile.as_deref());
+    let mut notes = Vec::new();
+    if transaction::interrupted(&dir, &sweep.name) {
+        let lock = transaction::lock(&dir, &sweep.name, |_| {})?;
+        if transaction::recover(&dir, &sweep.name, &lock)? {
+            notes.push(format!(
+                "an interrupted publish of {} into {} was finished (or, if stopped before its commit point, removed)",
+                sweep.name,
+                dir.display()
+            ));
+        }
+    }
     let manifest = read_manifest(results_dir, sweep)?;
-    let paths = TablePaths::new(&profile_dir(results_dir, sweep.profile.as_deref()), &sweep.name);
+    let paths = TablePaths::new(&dir, &sweep.name);
+    let manifest_file = manifest_path(results_dir, sweep);
+    let tables = [("curves", &paths.curves), ("evaluations", &paths.evaluations)];
+    match &manifest["tables"] {
+        Value::Null => notes.push(format!(
+            "{} names no SHA-256 of its tables (published by an older build): they are read unverified",
+            manifest_file.display()
+        )),
+        listed => {
+            for (kind, path) in tables {
+                let expected = listed[kind]["sha256"].as_str().ok_or_else(|| {
+                    anyhow!("{}: `tables.{kind}.sha256` is missing", manifest_file.display())
+                })?;
+                transaction::verify_table(path, expected, &manifest_file)?;
+            }
+        }
+    }
     let curves = read_parquet(&paths.curves)?;
     let evaluations = read_parquet(&paths.evaluations)?;
     // Ids under the arithmetic the results were made with: results of an older numerics
@@ -68,7 +102,6 @@ pub fn read(results_dir: &Path, sweep: &Sweep) -> Result<Shipped> {
             manifest_path(results_dir, sweep).display()
         ),
     };
-    let mut notes = Vec::new();
     if numerics != crate::learner::NUMERICS_VERSION {
         notes.push(format!(
             "the shipped results of {} were made with numerics version {numerics}, this build has {}: a rerun matches them statistically, not to the digit",
@@ -175,12 +208,20 @@ fn id_list(value: &Value) -> Option<BTreeSet<String>> {
 /// its top level joining them (distinct values, so mixed builds show; wall time and steps
 /// summed). A piece's manifest joins its job manifests: the sweep's wall time from the first
 /// job's start to the last one's end, and its machine steps/s.
+///
+/// It is a transaction (`transaction`): one publish into a results folder at a time (a second
+/// waits, `waiting` told the lock's path), and the tables and manifest change together or not
+/// at all, whatever stops it.
 pub fn publish(
     sweep: &Sweep,
     collected: &Collected,
     runs_dir: &Path,
     results_dir: &Path,
+    waiting: impl FnOnce(&Path),
 ) -> Result<Vec<PathBuf>> {
+    let dir = profile_dir(results_dir, sweep.profile.as_deref());
+    let lock = transaction::lock(&dir, &sweep.name, waiting)?;
+    transaction::recover(&dir, &sweep.name, &lock)?;
     // The whole sweep (a `--seeds` piece holds only some of its jobs).
     let mut whole = sweep.clone();
     if !sweep.piece_seeds.is_empty() {
@@ -334,20 +375,50 @@ pub fn publish(
         fields.remove("job_ids");
     }
 
-    let dir = profile_dir(results_dir, sweep.profile.as_deref());
-    fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let paths = TablePaths::new(&dir, &sweep.name);
-    write_parquet(&mut crate::results::concat(curves)?, &paths.curves)?;
-    write_parquet(&mut crate::results::concat(evaluations)?, &paths.evaluations)?;
+    let mut files = Vec::new();
+    for (frame, path) in [(curves, &paths.curves), (evaluations, &paths.evaluations)] {
+        let bytes = parquet_bytes(&mut crate::results::concat(frame)?)?;
+        let name = file_name(path);
+        manifest["tables"][table_kind(&name)] =
+            json!({ "file": name, "sha256": transaction::sha256_hex(&bytes) });
+        files.push(NewFile { name, bytes });
+    }
     let manifest_file = manifest_path(results_dir, sweep);
     let mut bytes = serde_json::to_vec_pretty(&manifest)?;
     bytes.push(b'\n');
-    fs::write(&manifest_file, bytes).with_context(|| format!("writing {}", manifest_file.display()))?;
+    files.push(NewFile {
+        name: file_name(&manifest_file),
+        bytes,
+    });
+    transaction::commit(&dir, &sweep.name, &files, &lock)?;
     Ok(vec![paths.curves, paths.evaluations, manifest_file])
 }
 
+/// A table as the bytes of its parquet file.
+fn parquet_bytes(frame: &mut DataFrame) -> Result<Vec<u8>> {
+    let mut bytes = Vec::new();
+    crate::results::write_parquet_to(frame, &mut bytes)?;
+    Ok(bytes)
+}
+
+fn file_name(path: &Path) -> String {
+    path.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+/// `curves` or `evaluations`, from a table's file name `<sweep>.<kind>.parquet`.
+fn table_kind(name: &str) -> &str {
+    name.trim_end_matches(".parquet")
+        .rsplit('.')
+        .next()
+        .unwrap_or(name)
+}
+
 /// The keys of a manifest that describe the whole sweep, not a piece of it.
-const SWEEP_KEYS: [&str; 7] = [
+const SWEEP_KEYS: [&str; 8] = [
+    "tables",
     "sweep",
     "profile",
     "jobs",
