@@ -2,6 +2,7 @@
 //! it. `main.rs` parses and calls [`run`]; tests parse the commands the docs show with
 //! [`Cli::try_parse_from`](clap::Parser::try_parse_from).
 
+use std::io::Write as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -584,6 +585,7 @@ fn at_least_one(text: &str) -> Result<usize, String> {
 /// Runs the parsed command; the exit status is what the command's outcome calls for
 /// (`verify`: 0 every check holds, 1 some check fails, 2 something could not be checked).
 pub fn run(cli: Cli) -> ExitCode {
+    output_errors_are_errors();
     // Only where jobs train: not for a dry run or a printed config.
     let viewer = match &cli.command {
         Command::Sweep {
@@ -831,9 +833,36 @@ pub fn run(cli: Cli) -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::FAILURE
-        }
+        Err(e) => match e.downcast_ref::<crate::commands::Interrupted>() {
+            Some(crate::commands::Interrupted(signal)) => ExitCode::from((128 + signal) as u8),
+            None => {
+                let _ = writeln!(std::io::stderr(), "error: {e:#}");
+                ExitCode::FAILURE
+            }
+        },
     }
+}
+
+/// Makes a failed write to stdout or stderr (a full disk, a closed pipe) end the command with
+/// its error, as every other failure does, rather than with a panic's message and backtrace.
+/// (A closed stdout needs nothing: Rust opens /dev/null in its place at start-up.)
+fn output_errors_are_errors() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let message = info
+            .payload()
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| info.payload().downcast_ref::<&str>().copied())
+            .unwrap_or("");
+        if let Some(stream) = ["stdout", "stderr"]
+            .into_iter()
+            .find(|s| message.starts_with(&format!("failed printing to {s}")))
+        {
+            let why = message.split(": ").last().unwrap_or(message);
+            let _ = writeln!(std::io::stderr(), "error: cannot write to {stream}: {why}");
+            std::process::exit(1);
+        }
+        default(info);
+    }));
 }

@@ -480,6 +480,7 @@ impl crate::sweep::launcher::SweepDisplay for SweepBars {
 
 pub fn run_sweep(sweep: &crate::sweep::Sweep, runs_dir: &Path, parallel: usize) -> Result<()> {
     ensure_writable(runs_dir)?;
+    crate::sweep::folder::claim_runs_folder(sweep, runs_dir)?;
     let started = std::time::Instant::now();
     let summary = crate::sweep::launcher::run_sweep(sweep, runs_dir, parallel, &SweepBars::new())?;
     println!(
@@ -494,6 +495,22 @@ pub fn run_sweep(sweep: &crate::sweep::Sweep, runs_dir: &Path, parallel: usize) 
     );
     for (index, why) in &summary.failed {
         println!("  job {index} failed: {why}");
+    }
+    if let Some(signal) = summary.stopped_by {
+        println!(
+            "stopped by {}: {} job(s) stopped with a resume point saved (jobs {}), {} not started; `{}` resumes the sweep",
+            crate::sweep::launcher::signal_name(signal),
+            summary.stopped.len(),
+            summary
+                .stopped
+                .iter()
+                .map(usize::to_string)
+                .collect::<Vec<_>>()
+                .join(", "),
+            summary.not_started,
+            sweep.command_line("sweep", runs_dir)
+        );
+        return Err(Interrupted(signal).into());
     }
     if summary.failed.is_empty() {
         // Every job is done here or by another launcher still at it.
@@ -512,6 +529,18 @@ pub fn run_sweep(sweep: &crate::sweep::Sweep, runs_dir: &Path, parallel: usize) 
     Ok(())
 }
 
+/// A command stopped by a signal; it exits with status 128 + the signal, as a shell reports it.
+#[derive(Debug)]
+pub struct Interrupted(pub i32);
+
+impl std::fmt::Display for Interrupted {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "stopped by {}", crate::sweep::launcher::signal_name(self.0))
+    }
+}
+
+impl std::error::Error for Interrupted {}
+
 /// `obslearn run-job`: one job alone, as a scheduler's array task runs it.
 pub fn run_job(
     sweep: &crate::sweep::Sweep,
@@ -521,6 +550,7 @@ pub fn run_job(
 ) -> Result<()> {
     use std::io::Write;
     ensure_writable(runs_dir)?;
+    crate::sweep::folder::claim_runs_folder(sweep, runs_dir)?;
     crate::sweep::job::stop_at_signals();
     let job = sweep.job(index)?;
     let bar = if progress_json {
@@ -546,10 +576,19 @@ pub fn run_job(
             bar.set_message(p.message());
         }
     };
-    let mut say = |m: String| eprintln!("job {index} ({}): {m}", job.id);
+    // To the log (never a panic on a full disk), and with the launcher to its display.
+    let mut say = |note: String| {
+        let _ = writeln!(std::io::stderr(), "job {index} ({}): {note}", job.id);
+        if progress_json {
+            let line = serde_json::to_string(&crate::sweep::job::JobNote { note }).expect("json");
+            let mut out = std::io::stdout().lock();
+            let _ = writeln!(out, "{line}").and_then(|()| out.flush());
+        }
+    };
     crate::sweep::job::run_job(sweep, job, runs_dir, &mut report, &mut say)?;
     bar.finish_and_clear();
-    eprintln!(
+    let _ = writeln!(
+        std::io::stderr(),
         "job {index} ({}) done: {}",
         job.id,
         crate::sweep::job::job_dir(runs_dir, sweep, job).display()
@@ -701,6 +740,7 @@ pub fn collect(
     publish: Option<&Path>,
     allow_incomplete: bool,
 ) -> Result<()> {
+    crate::sweep::folder::claim_runs_folder(sweep, runs_dir)?;
     let c = crate::sweep::collect::collect(sweep, runs_dir)?;
     println!(
         "{} episode rows -> {}",
@@ -778,6 +818,13 @@ pub fn record(
     output: &Path,
 ) -> Result<()> {
     use anyhow::Context;
+    if let Some(job) = crate::sweep::folder::job_folder_holding(output) {
+        anyhow::bail!(
+            "-o {}: inside the job folder {}, whose files are the job's own (checked against the hashes recorded when written); write the recording elsewhere",
+            output.display(),
+            job.display()
+        );
+    }
     // A checkpoint lives in runs/<sweep>/<job>/stage-K/checkpoint; the job folder holds config.json.
     let (job_dir, checkpoint) = if source.join("checkpoint.json").exists() {
         let job = source
@@ -945,6 +992,9 @@ pub fn submit_to_slurm(
     dry_run: bool,
 ) -> Result<()> {
     use crate::sweep::slurm::{Submission, submit};
+    if !dry_run {
+        crate::sweep::folder::claim_runs_folder(sweep, runs_dir)?;
+    }
     match submit(sweep, runs_dir, options, dry_run)? {
         Submission::NothingToSubmit => println!("every job of {} is done; nothing to submit", sweep.name),
         Submission::Script(script) => print!("{script}"),

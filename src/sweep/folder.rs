@@ -24,6 +24,51 @@ pub fn job_dir(runs_dir: &Path, sweep: &Sweep, job: &Job) -> PathBuf {
     runs_dir.join(&sweep.name).join(&job.id)
 }
 
+/// The file in a sweep's runs folder (`runs/<sweep>/`) that names the sweep file it belongs to.
+const SWEEP_FILE_MARK: &str = "sweep-file";
+
+/// Claims `runs_dir/<sweep>/` for `sweep`'s file, or refuses when another sweep file of the
+/// same name holds it: the two would share job folders and overwrite each other's collected
+/// tables. A claim whose file is gone (the checkout moved) passes to this one.
+pub fn claim_runs_folder(sweep: &Sweep, runs_dir: &Path) -> Result<()> {
+    let dir = runs_dir.join(&sweep.name);
+    let mark = dir.join(SWEEP_FILE_MARK);
+    let ours =
+        fs::canonicalize(&sweep.path).with_context(|| format!("resolving {}", sweep.path.display()))?;
+    if let Ok(text) = fs::read_to_string(&mark) {
+        let theirs = PathBuf::from(text.trim_end_matches('\n'));
+        if theirs == ours {
+            return Ok(());
+        }
+        if theirs.is_file() {
+            bail!(
+                "{} holds the jobs of {}, another sweep file named {}: their job folders and tables would mix; rename one of the two files, or give this one its own --runs-dir",
+                dir.display(),
+                theirs.display(),
+                sweep.name
+            );
+        }
+    }
+    fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    write_atomic(&mark, format!("{}\n", ours.display()).as_bytes())
+}
+
+/// The job folder `path` lies in, if any: the nearest folder above it that holds a job's
+/// `config.json` beside its progress or stages.
+pub fn job_folder_holding(path: &Path) -> Option<PathBuf> {
+    let absolute = std::path::absolute(path).ok()?;
+    absolute
+        .ancestors()
+        .skip(1)
+        .find(|dir| {
+            dir.join("config.json").is_file()
+                && (dir.join("progress.json").is_file()
+                    || dir.join("DONE").is_file()
+                    || stage_dir(dir, 0).is_dir())
+        })
+        .map(Path::to_owned)
+}
+
 pub fn stage_dir(dir: &Path, stage: usize) -> PathBuf {
     dir.join(format!("stage-{stage}"))
 }
@@ -54,6 +99,8 @@ pub enum JobState {
         stages: usize,
     },
     Failed(String),
+    /// Stopped by a signal at a resume point (`job::STOPPED`): the next run goes on from there.
+    Stopped(String),
     /// The folder holds a job with another config under this id (never mixed).
     Mismatch,
 }
@@ -69,13 +116,14 @@ impl std::fmt::Display for JobState {
                 "damaged (finished, but a file changed since it was written; {good}/{stages} stages intact, the next run redoes the rest)"
             ),
             JobState::Failed(why) => write!(f, "failed: {}", why.lines().next().unwrap_or("")),
+            JobState::Stopped(why) => write!(f, "stopped: {}", why.lines().next().unwrap_or("")),
             JobState::Mismatch => write!(f, "config mismatch"),
         }
     }
 }
 
 impl JobState {
-    /// One word for counts: pending, partial, done, failed, mismatch.
+    /// One word for counts: pending, partial, done, damaged, failed, stopped, mismatch.
     pub fn kind(&self) -> &'static str {
         match self {
             JobState::Pending => "pending",
@@ -83,6 +131,7 @@ impl JobState {
             JobState::Done => "done",
             JobState::Damaged { .. } => "damaged",
             JobState::Failed(_) => "failed",
+            JobState::Stopped(_) => "stopped",
             JobState::Mismatch => "mismatch",
         }
     }
@@ -142,6 +191,9 @@ pub fn job_state(dir: &Path, job: &Job) -> JobState {
     }
     if let Ok(why) = fs::read_to_string(dir.join("FAILED")) {
         return JobState::Failed(why);
+    }
+    if let Ok(why) = fs::read_to_string(dir.join(super::job::STOPPED)) {
+        return JobState::Stopped(why);
     }
     let done = verified_stages(dir, &mut |_| {}).map_or(0, |p| p.stages.len());
     if done == 0 {

@@ -47,6 +47,13 @@ pub struct JobProgress {
     pub recent_steps: f64,
 }
 
+/// A line a job run by a launcher writes on its stdout beside its progress: something the
+/// launcher shows the user (a damaged stage redone, stages copied), as the job's log has it.
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
+pub struct JobNote {
+    pub note: String,
+}
+
 impl JobProgress {
     /// The progress bar's message.
     pub fn message(&self) -> String {
@@ -111,7 +118,12 @@ pub fn run_job(
             if job_state(&dir, job) == JobState::Done {
                 return Ok(());
             }
-            say("the files of a finished stage changed since they were written; redoing the job from its last intact stage".into());
+            let mut why = Vec::new();
+            let _ = verified_stages(&dir, &mut |reason| why.push(reason));
+            say(format!(
+                "the files of a finished stage changed since they were written ({}); redoing the job from its last intact stage",
+                why.join("; ")
+            ));
             // The intact stages first, so that a run killed during the redo never counts the
             // damaged ones as finished.
             let intact = verified_stages(&dir, &mut |_| {})?;
@@ -125,6 +137,7 @@ pub fn run_job(
         )?;
     }
     let _ = fs::remove_file(dir.join("FAILED"));
+    let _ = fs::remove_file(dir.join(STOPPED));
     if read_progress(&dir).is_ok_and(|p| p.stages.is_empty()) && !dir.join(MID_STAGE).exists() {
         let _ = fs::remove_file(dir.join(reuse::COPIED_STAGES_FILE));
         match reuse::adopt_prefix(runs_dir, job, &dir) {
@@ -161,10 +174,20 @@ pub fn run_job(
         ))
     });
     if let Err(e) = &result {
-        write_atomic(&dir.join("FAILED"), format!("{e:#}\n").as_bytes())?;
+        // Stopped by a signal (a preemption, a Ctrl-C at the launcher) is no failure: it
+        // resumes from the point it saved.
+        let note = if preempted_by().is_some() {
+            STOPPED
+        } else {
+            "FAILED"
+        };
+        write_atomic(&dir.join(note), format!("{e:#}\n").as_bytes())?;
     }
     result
 }
+
+/// The note of a job stopped by a signal, with a resume point saved (`JobState::Stopped`).
+pub const STOPPED: &str = "STOPPED";
 
 /// Where the last panic happened (`file:line`), for the FAILED note: a caught panic's payload
 /// holds only its message.

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 
-use super::job::{JobProgress, JobState, is_running, job_dir, job_state, mark_failed};
+use super::job::{JobNote, JobProgress, JobState, is_running, job_dir, job_state, mark_failed};
 use super::reuse::{CopiedStages, adopt_twin};
 use super::spec::{Job, Sweep};
 
@@ -22,6 +22,69 @@ pub struct Summary {
     /// Being run by another process (another launcher on the same runs folder): left to it.
     pub elsewhere: usize,
     pub failed: Vec<(usize, String)>,
+    /// The signal (SIGINT, SIGTERM, SIGHUP) that stopped the sweep, if one did.
+    pub stopped_by: Option<i32>,
+    /// Jobs stopped part-way by it, each at its next update with a resume point saved.
+    pub stopped: Vec<usize>,
+    /// Jobs it left unstarted.
+    pub not_started: usize,
+}
+
+/// The signal that asked the sweep to stop, 0 for none.
+static STOP: std::sync::atomic::AtomicI32 = std::sync::atomic::AtomicI32::new(0);
+
+#[cfg(unix)]
+extern "C" fn on_stop(signal: libc::c_int) {
+    STOP.store(signal, std::sync::atomic::Ordering::SeqCst);
+    // A second one ends the sweep at once (its jobs with it).
+    // SAFETY: signal() is async-signal-safe.
+    unsafe {
+        libc::signal(signal, libc::SIG_DFL);
+    }
+}
+
+/// Makes SIGINT, SIGTERM and SIGHUP stop the sweep gracefully: no new job starts, and each
+/// running one is asked to stop at its next update with a resume point saved.
+fn stop_gracefully_at_signals() {
+    #[cfg(unix)]
+    for signal in [libc::SIGINT, libc::SIGTERM, libc::SIGHUP] {
+        // SAFETY: the handler only stores into an atomic and resets its own disposition.
+        unsafe {
+            libc::signal(signal, on_stop as *const () as libc::sighandler_t);
+        }
+    }
+}
+
+fn stop_requested() -> Option<i32> {
+    match STOP.load(std::sync::atomic::Ordering::SeqCst) {
+        0 => None,
+        signal => Some(signal),
+    }
+}
+
+/// Asks a job process to stop at its next update, saving a resume point (`job::stop_at_signals`).
+fn ask_to_stop(child: &Child) {
+    #[cfg(unix)]
+    // SAFETY: kill() with a pid this process started and has not reaped.
+    unsafe {
+        libc::kill(child.id() as libc::pid_t, libc::SIGTERM);
+    }
+}
+
+/// The conventional name of a signal.
+pub fn signal_name(signal: i32) -> &'static str {
+    match signal {
+        1 => "SIGHUP",
+        2 => "SIGINT",
+        3 => "SIGQUIT",
+        6 => "SIGABRT",
+        9 => "SIGKILL",
+        10 => "SIGUSR1",
+        11 => "SIGSEGV",
+        15 => "SIGTERM",
+        24 => "SIGXCPU",
+        _ => "another signal",
+    }
 }
 
 /// One argument of the command line that runs a job alone: a literal, or the job's index
@@ -75,6 +138,10 @@ fn spawn(sweep: &Sweep, index: usize, runs_dir: &Path, log: &Path) -> Result<Chi
         .arg("--progress-json")
         .stdout(Stdio::piped())
         .stderr(stderr);
+    // Its own process group: a Ctrl-C at the terminal reaches the launcher alone, which asks
+    // each job to stop with its resume point (a job killed by SIGINT would save none).
+    #[cfg(unix)]
+    std::os::unix::process::CommandExt::process_group(&mut command, 0);
     // A job dies with the launcher, so an interrupted sweep leaves no orphan writing results.
     // A launcher killed between the fork and the prctl sends no signal: the child checks that
     // its parent is still the launcher once the signal is armed.
@@ -162,11 +229,27 @@ pub fn run_sweep(
         skipped: summary.skipped,
         copied: summary.copied,
     });
+    stop_gracefully_at_signals();
     // Each running job's progress lines are read on a thread of this scope.
     std::thread::scope(|scope| -> Result<()> {
         let mut running: Vec<(&Job, Child, PathBuf, Instant, std::thread::ScopedJoinHandle<()>)> = Vec::new();
         let mut pending = queue.len();
         loop {
+            if let (Some(signal), None) = (stop_requested(), summary.stopped_by) {
+                summary.stopped_by = Some(signal);
+                summary.not_started = queue.len();
+                pending -= queue.len();
+                queue.clear();
+                for (_, child, ..) in &running {
+                    ask_to_stop(child);
+                }
+                display.say(format!(
+                    "{}: stopping the {} running job(s) at their next update, each saving a resume point ({} again stops at once)",
+                    signal_name(signal),
+                    running.len(),
+                    signal_name(signal)
+                ));
+            }
             while running.len() < parallel.max(1) && !queue.is_empty() {
                 let job = queue.pop_front().expect("non-empty");
                 let dir = job_dir(runs_dir, sweep, job);
@@ -205,6 +288,8 @@ pub fn run_sweep(
                     for line in BufReader::new(stdout).lines().map_while(Result::ok) {
                         if let Ok(p) = serde_json::from_str::<JobProgress>(&line) {
                             display.job_progress(job, &p);
+                        } else if let Ok(JobNote { note }) = serde_json::from_str(&line) {
+                            display.say(format!("job {} ({}): {note}", job.index, labels_line(job)));
                         }
                     }
                 });
@@ -249,6 +334,11 @@ pub fn run_sweep(
                             )
                         });
                         format!("{} steps in {wall:.0} s{copied}", job.config.total_steps())
+                    }
+                    // Asked to stop by the launcher: resumable, not failed.
+                    Ok(_) if summary.stopped_by.is_some() => {
+                        summary.stopped.push(job.index);
+                        "stopped, with a resume point saved (the sweep resumes it)".to_owned()
                     }
                     // Another launcher took the job between our check and our start.
                     Ok(_) if is_running(&dir) => {
@@ -324,8 +414,30 @@ fn failure_reason(dir: &Path, status: std::process::ExitStatus) -> String {
     let exit = describe_exit(status);
     match message {
         Some(message) => format!("{message} ({exit})"),
-        None => format!("no message ({exit})"),
+        None if disk_full(dir) => format!(
+            "it could write no message: the disk holding {} is full; free some space and run the sweep again, it resumes ({exit})",
+            dir.display()
+        ),
+        None => format!("no message in {} ({exit})", dir.join("stderr.log").display()),
     }
+}
+
+/// Whether the file system holding `dir` has no space left for this user.
+fn disk_full(dir: &Path) -> bool {
+    #[cfg(unix)]
+    {
+        use std::os::unix::ffi::OsStrExt;
+        let Ok(path) = std::ffi::CString::new(dir.as_os_str().as_bytes()) else {
+            return false;
+        };
+        let mut stats = std::mem::MaybeUninit::<libc::statvfs>::uninit();
+        // SAFETY: a NUL-terminated path and a buffer statvfs fills on success.
+        if unsafe { libc::statvfs(path.as_ptr(), stats.as_mut_ptr()) } == 0 {
+            // SAFETY: filled by the successful call.
+            return unsafe { stats.assume_init() }.f_bavail == 0;
+        }
+    }
+    false
 }
 
 /// "exit status 1", or "killed by signal 9 (SIGKILL)".
@@ -334,18 +446,7 @@ fn describe_exit(status: std::process::ExitStatus) -> String {
     {
         use std::os::unix::process::ExitStatusExt;
         if let Some(signal) = status.signal() {
-            let name = match signal {
-                1 => "SIGHUP",
-                2 => "SIGINT",
-                3 => "SIGQUIT",
-                6 => "SIGABRT",
-                9 => "SIGKILL",
-                11 => "SIGSEGV",
-                15 => "SIGTERM",
-                24 => "SIGXCPU",
-                _ => "another signal",
-            };
-            return format!("killed by signal {signal} ({name})");
+            return format!("killed by signal {signal} ({})", signal_name(signal));
         }
     }
     match status.code() {
