@@ -609,7 +609,10 @@ where
         let (title, body) = area.split_vertically(30);
         title
             .draw_text(
-                &format!("level {level}"),
+                &match level {
+                    Level::ROOMS9 => "rooms9 (19x19, drawn smaller)".to_owned(),
+                    level => format!("level {level}"),
+                },
                 &("sans-serif", 18).into_text_style(&title),
                 (80, 6),
             )

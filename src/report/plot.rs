@@ -207,9 +207,13 @@ fn draw_references<DB: DrawingBackend>(
     y_max: f64,
     labelled: bool,
 ) -> Result<()> {
-    let label_style = TextStyle::from(("sans-serif", 12).into_font())
-        .color(&GREY)
-        .pos(Pos::new(HPos::Right, VPos::Bottom));
+    let label_style = TextStyle::from(("sans-serif", 12).into_font()).color(&GREY);
+    // Labels go above their lines; of two lines too close for that, the lower one's goes below.
+    let end_x = x_max - 0.01 * (x_max - x_min);
+    let rows: Vec<i32> = references
+        .iter()
+        .map(|(_, y)| chart.backend_coord(&(end_x, *y)).1)
+        .collect();
     for (i, (label, y)) in references.iter().enumerate() {
         let (dash, gap) = if i == 0 { (3, 3) } else { (10, 5) };
         chart
@@ -221,12 +225,17 @@ fn draw_references<DB: DrawingBackend>(
             ))
             .map_err(err)?;
         if labelled {
-            let end = (x_max - 0.01 * (x_max - x_min), *y);
+            let lower_of_two_close = rows.iter().any(|&row| row < rows[i] && rows[i] - row < 16);
+            let side = if lower_of_two_close {
+                VPos::Top
+            } else {
+                VPos::Bottom
+            };
             chart
                 .draw_series(std::iter::once(Text::new(
                     reference_text(label, *y, y_max),
-                    end,
-                    label_style.clone(),
+                    (end_x, *y),
+                    label_style.pos(Pos::new(HPos::Right, side)),
                 )))
                 .map_err(err)?;
         }

@@ -9,7 +9,9 @@ use crate::report::{PURPLE, Table, column_strings, episode_panels, variant_style
 use crate::world::Channels;
 
 pub fn table(input: &Input) -> Result<Table> {
-    let title = "Appendix: negatively correlated (opposite-goal) teacher, global view";
+    // The paper promises these results "in the Appendix" but has none: this is the project's
+    // own extension, and the caption says so.
+    let title = "This project's extension (no figure in the paper): a negatively correlated (opposite-goal) teacher, global view";
     curve_figure(input, title, false, |e, channels, levels, table| {
         let teacher = column_strings(e, "teacher")?;
         // LA cannot see the teacher, so its jobs beside the opposite teacher are more seeds of
