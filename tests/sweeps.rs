@@ -1345,13 +1345,17 @@ fn train_runs_an_experiment_file_as_one_job() {
     let other = [&args[..2], &["--channels", "LA"], &args[4..]].concat();
     assert!(obslearn(&other).status.success());
     assert_eq!(
-        fs::read_dir(runs.join("train-global_view")).unwrap().count(),
+        fs::read_dir(runs.join("train-global_view"))
+            .unwrap()
+            .filter(|e| e.as_ref().unwrap().path().is_dir())
+            .count(),
         3,
         "seeds 3 and 4 of LAT, seed 3 of LA"
     );
     let la = fs::read_dir(runs.join("train-global_view"))
         .unwrap()
         .map(|e| e.unwrap().path())
+        .filter(|p| p.is_dir())
         .find(|p| {
             fs::read_to_string(p.join("config.json"))
                 .unwrap()

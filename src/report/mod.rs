@@ -400,7 +400,7 @@ fn panel(
     labelled.sort_by_key(|(label, _)| {
         let variant = label.split(' ').next().unwrap_or("");
         (
-            variant.parse::<Channels>().map_or(9, |c| c as usize),
+            variant.parse::<Channels>().map_or(9, Channels::paper_order),
             label.as_str(),
         )
     });
@@ -706,7 +706,12 @@ fn episode_panels(
 /// (variant, teacher shown) keys in the paper's order of variants, the teacher shown first.
 fn in_paper_order<V>(map: &BTreeMap<(String, String), V>) -> Vec<&(String, String)> {
     let mut keys: Vec<&(String, String)> = map.keys().collect();
-    keys.sort_by_key(|(c, s)| (c.parse::<Channels>().map_or(9, |c| c as usize), s != "true"));
+    keys.sort_by_key(|(c, s)| {
+        (
+            c.parse::<Channels>().map_or(9, Channels::paper_order),
+            s != "true",
+        )
+    });
     keys
 }
 

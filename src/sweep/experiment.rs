@@ -147,6 +147,25 @@ impl Experiment {
         if let Some((key, value, low, high)) = sizes.iter().find(|s| !(s.2..=s.3).contains(&s.1)) {
             return Err(format!("{key}: {value} is outside {low}..={high}"));
         }
+        if !(1..=1000).contains(&self.teacher.every) {
+            return Err(format!(
+                "teacher.every: {} is outside 1..=1000",
+                self.teacher.every
+            ));
+        }
+        if self.teacher.start == crate::world::TeacherStart::OutOfView
+            && let Some(stage) = self
+                .curriculum
+                .iter()
+                .find(|s| !out_of_view_room(s.level, self.local_radius))
+        {
+            return Err(format!(
+                "teacher.start: out_of_view: on level {}, a learner's {}x{} window can cover all but one floor cell, leaving the teacher nowhere to start",
+                stage.level,
+                2 * self.local_radius + 1,
+                2 * self.local_radius + 1
+            ));
+        }
         if !(0.0..=1.0).contains(&self.teacher.noise) {
             return Err(format!(
                 "teacher.noise: {} is not a probability",
@@ -269,3 +288,19 @@ impl Experiment {
 /// The most memory a job may need (estimated by `Experiment::check_memory`): far beyond any
 /// run of the paper's (tens of MB), within a large machine's.
 const MAX_JOB_BYTES: u64 = 64 << 30;
+
+/// Whether on `level`, from every spawn cell, at least two floor cells lie outside the window
+/// of `radius` (so a teacher starting out of view has a cell other than the goal).
+fn out_of_view_room(level: crate::world::Level, radius: usize) -> bool {
+    let layout = crate::world::Layout::new(level);
+    layout.spawn_cells.iter().all(|&spawn| {
+        let (sr, sc) = layout.row_col(spawn);
+        (0..layout.cells())
+            .filter(|&c| {
+                let (r, col) = layout.row_col(c);
+                !layout.wall[c] && (r.abs_diff(sr) > radius || col.abs_diff(sc) > radius)
+            })
+            .count()
+            >= 2
+    })
+}

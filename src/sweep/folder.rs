@@ -24,6 +24,9 @@ pub fn job_dir(runs_dir: &Path, sweep: &Sweep, job: &Job) -> PathBuf {
     runs_dir.join(&sweep.name).join(&job.id)
 }
 
+/// The note of a job stopped by a signal, with a resume point saved (`JobState::Stopped`).
+pub const STOPPED: &str = "STOPPED";
+
 /// The file in a sweep's runs folder (`runs/<sweep>/`) that names the sweep file it belongs to.
 const SWEEP_FILE_MARK: &str = "sweep-file";
 
@@ -192,7 +195,7 @@ pub fn job_state(dir: &Path, job: &Job) -> JobState {
     if let Ok(why) = fs::read_to_string(dir.join("FAILED")) {
         return JobState::Failed(why);
     }
-    if let Ok(why) = fs::read_to_string(dir.join(super::job::STOPPED)) {
+    if let Ok(why) = fs::read_to_string(dir.join(STOPPED)) {
         return JobState::Stopped(why);
     }
     let done = verified_stages(dir, &mut |_| {}).map_or(0, |p| p.stages.len());

@@ -18,7 +18,7 @@ pub use super::folder::{
     stored_labels,
 };
 use super::folder::{
-    config_matches, files_under, lock, read_progress, sha256_file, stored_config, verified_stages,
+    STOPPED, config_matches, files_under, lock, read_progress, sha256_file, stored_config, verified_stages,
     write_atomic,
 };
 use super::reuse::{self, CopiedStages};
@@ -185,9 +185,6 @@ pub fn run_job(
     }
     result
 }
-
-/// The note of a job stopped by a signal, with a resume point saved (`JobState::Stopped`).
-pub const STOPPED: &str = "STOPPED";
 
 /// Where the last panic happened (`file:line`), for the FAILED note: a caught panic's payload
 /// holds only its message.

@@ -91,7 +91,8 @@ pub fn evaluate(
             let (lr, lc) = layout.row_col(env.learner);
             let (tr, tc) = layout.row_col(env.teacher);
             let (dr, dc) = (lr.abs_diff(tr), lc.abs_diff(tc));
-            let seen = dr <= radius && dc <= radius;
+            // A teacher that has left the board (`TeacherAtGoal::Vanish`) is seen nowhere.
+            let seen = env.teacher_present() && dr <= radius && dc <= radius;
             let e = &mut behaviour[b];
             e.steps += 1;
             e.distance += (dr + dc) as u64;

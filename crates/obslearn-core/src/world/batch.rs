@@ -60,7 +60,7 @@ impl BatchEnv {
     /// Starts a fresh episode in every environment.
     pub fn reset_all(&mut self) {
         for env in &mut self.envs {
-            env.reset(&self.layout, &self.config.teacher, self.mask_probability);
+            env.reset(&self.layout, &self.config, self.mask_probability);
         }
         self.redraw();
     }
@@ -149,12 +149,7 @@ impl BatchEnv {
             .zip(&mut self.shown)
             .zip(self.obs.chunks_mut(len));
         for (i, ((env, shown), obs)) in items.enumerate() {
-            let result = env.step(
-                &self.layout,
-                &self.config.teacher,
-                self.config.step_limit,
-                actions[i],
-            );
+            let result = env.step(&self.layout, &self.config, actions[i]);
             self.rewards[i] = result.reward;
             self.dones[i] = result.done;
             if result.done {
@@ -166,7 +161,7 @@ impl BatchEnv {
                     final_learner: env.learner,
                     final_teacher: env.teacher,
                 });
-                env.reset(&self.layout, &self.config.teacher, self.mask_probability);
+                env.reset(&self.layout, &self.config, self.mask_probability);
             }
             self.writer.update(&self.layout, env, obs, shown);
         }

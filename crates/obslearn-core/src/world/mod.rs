@@ -11,6 +11,6 @@ pub mod reference;
 pub mod rng;
 
 pub use batch::{BatchEnv, EpisodeResult};
-pub use config::{Channels, TeacherConfig, TeacherGoal, TeacherStart, View, WorldConfig};
+pub use config::{Channels, TeacherAtGoal, TeacherConfig, TeacherGoal, TeacherStart, View, WorldConfig};
 pub use layout::{ACTIONS, Layout, Level};
 pub use rng::Rng;

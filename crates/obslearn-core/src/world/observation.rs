@@ -5,7 +5,7 @@
 use super::config::{View, WorldConfig};
 use super::env::Env;
 use super::layout::Layout;
-use super::planes::{GOAL, LEARNER, PLANE_TABLE, PLANES, Plane, TEACHER};
+use super::planes::{GOAL, LEARNER, PLANE_TABLE, PLANES, Plane, TEACHER, WALLS};
 
 /// Shape `[planes, height, width]` of one observation.
 pub fn shape(config: &WorldConfig, layout: &Layout) -> [usize; 3] {
@@ -59,8 +59,8 @@ impl ObservationWriter {
         let shown = &self.shown_planes;
         [
             None, // walls are written once, see `write_full`
-            Some(env.learner),
-            (shown[TEACHER] && !env.teacher_masked).then_some(env.teacher),
+            shown[LEARNER].then_some(env.learner),
+            (shown[TEACHER] && !env.teacher_masked && env.teacher_present()).then_some(env.teacher),
             shown[GOAL].then(|| env.goal(layout)),
         ]
     }
@@ -69,7 +69,7 @@ impl ObservationWriter {
     pub fn write_full(&self, layout: &Layout, env: &Env, obs: &mut [f32], shown: &mut Shown) {
         obs.fill(0.0);
         *shown = Shown::default();
-        if self.view == View::Global {
+        if self.view == View::Global && self.shown_planes[WALLS] {
             for (o, &w) in obs[..self.plane_len].iter_mut().zip(&layout.wall) {
                 *o = f32::from(u8::from(w));
             }
@@ -117,7 +117,8 @@ impl ObservationWriter {
                 let inside = r >= 0 && c >= 0 && (r as usize) < layout.height && (c as usize) < layout.width;
                 let cell = inside.then(|| r as usize * layout.width + c as usize);
                 let i = wr * side + wc;
-                walls[i] = f32::from(u8::from(cell.is_none_or(|cell| layout.wall[cell])));
+                let wall = self.shown_planes[WALLS] && cell.is_none_or(|cell| layout.wall[cell]);
+                walls[i] = f32::from(u8::from(wall));
                 if let Some(cell) = cell {
                     for plane in [LEARNER, TEACHER, GOAL] {
                         if targets[plane] == Some(cell) {

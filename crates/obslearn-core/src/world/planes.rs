@@ -29,6 +29,7 @@ pub const PLANE_TABLE: [Plane; PLANES] = [
     },
 ];
 pub const PLANES: usize = 4;
+pub const WALLS: usize = 0;
 pub const LEARNER: usize = 1;
 pub const TEACHER: usize = 2;
 pub const GOAL: usize = 3;
