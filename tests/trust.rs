@@ -271,3 +271,23 @@ fn a_redone_stage_says_why_where_the_user_looks() {
         "the reason is not on the terminal: {output}"
     );
 }
+
+#[test]
+fn a_job_whose_log_cannot_be_written_still_runs_and_reports() {
+    let runs = tempfile::tempdir().unwrap();
+    let sweep = obslearn::sweep::load_sweep(&repo().join("sweeps/smoke.yaml"), None).unwrap();
+    let job = &sweep.jobs[0];
+    let dir = obslearn::sweep::job::job_dir(runs.path(), &sweep, job);
+    std::fs::create_dir_all(&dir).unwrap();
+    // Every write to the job's log fails as on a full disk.
+    std::os::unix::fs::symlink("/dev/full", dir.join("stderr.log")).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_obslearn"))
+        .args(["sweep", "sweeps/smoke.yaml", "--seeds", "1", "--runs-dir"])
+        .arg(runs.path())
+        .current_dir(repo())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{text}");
+    assert!(dir.join("DONE").is_file(), "{text}");
+}
