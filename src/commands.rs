@@ -550,7 +550,8 @@ pub fn run_job(
 ) -> Result<()> {
     use std::io::Write;
     ensure_writable(runs_dir)?;
-    crate::sweep::folder::claim_runs_folder(sweep, runs_dir)?;
+    // No claim here: the launcher or the Slurm submit made it, and a cluster's nodes may see
+    // the sweep file under another path than the login node.
     crate::sweep::job::stop_at_signals();
     let job = sweep.job(index)?;
     let bar = if progress_json {
@@ -873,6 +874,10 @@ pub fn record(
     if let Some(view) = view {
         experiment.view = view;
     }
+    experiment.curriculum = vec![stage.clone()];
+    experiment
+        .validate()
+        .map_err(|e| anyhow::anyhow!("{}: {e}", source.display()))?;
     let world = experiment.world(&stage);
     let device = crate::learner::backend::device(experiment.backend)?;
     let obs_shape = BatchEnv::new(world.clone(), 1, 0).obs_shape();

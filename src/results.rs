@@ -182,6 +182,13 @@ pub fn write_parquet_to(frame: &mut DataFrame, out: impl std::io::Write) -> Resu
         .map_err(|e| anyhow!("{e}"))
 }
 
+/// A parquet table from its file's bytes (`path` names it in errors).
+pub fn parquet_from_bytes(bytes: Vec<u8>, path: &Path) -> Result<DataFrame> {
+    ParquetReader::new(std::io::Cursor::new(bytes))
+        .finish()
+        .map_err(|e| anyhow!("{}: not a readable parquet table: {e}", path.display()))
+}
+
 pub fn read_parquet(path: &Path) -> Result<DataFrame> {
     let file = File::open(path).with_context(|| format!("opening {}", path.display()))?;
     ParquetReader::new(file)

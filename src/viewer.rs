@@ -91,7 +91,9 @@ fn rerun_program() -> PathBuf {
     std::env::var_os(RERUN_PROGRAM_VARIABLE).map_or_else(|| PathBuf::from("rerun"), PathBuf::from)
 }
 
-/// `rerun` with `args`, ended with this process (on Linux) so that no viewer outlives it.
+/// `rerun` with `args`, ended with this process (on Linux). rerun-sdk's `rerun` is a Python
+/// wrapper that starts the viewer as its own child: a Ctrl-C reaches both (one process
+/// group), and a caller that stops `obslearn view` otherwise ends its process group.
 fn rerun_command(args: &[std::ffi::OsString]) -> Command {
     let mut command = Command::new(rerun_program());
     command.args(args);
@@ -120,12 +122,12 @@ fn spawn(mut command: Command) -> Result<Child> {
     })
 }
 
-/// A free TCP port on the loopback interface.
-fn free_port() -> Result<u16> {
-    Ok(TcpListener::bind((Ipv4Addr::LOCALHOST, 0))
-        .context("finding a free port")?
-        .local_addr()?
-        .port())
+/// A free TCP port on the loopback interface, held until the listener is dropped (so that two
+/// ports chosen one after the other differ).
+fn free_port() -> Result<(TcpListener, u16)> {
+    let listener = TcpListener::bind((Ipv4Addr::LOCALHOST, 0)).context("finding a free port")?;
+    let port = listener.local_addr()?.port();
+    Ok((listener, port))
 }
 
 /// The address of the web viewer on `web_port` showing what the gRPC server on `grpc_port`
@@ -148,12 +150,11 @@ pub fn view(request: &ViewRequest, mut announce: impl FnMut(&str)) -> Result<()>
         }
         return Ok(());
     }
-    let web_port = if request.port == 0 {
-        free_port()?
-    } else {
-        request.port
-    };
-    let grpc_port = free_port()?;
+    let web = (request.port == 0).then(free_port).transpose()?;
+    let web_port = web.as_ref().map_or(request.port, |(_, port)| *port);
+    let (grpc, grpc_port) = free_port()?;
+    // Released for rerun to take, both chosen.
+    drop((web, grpc));
     for flag in [
         "--serve-web".to_owned(),
         "--bind".to_owned(),

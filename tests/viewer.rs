@@ -107,20 +107,29 @@ struct Served {
 
 impl Drop for Served {
     fn drop(&mut self) {
-        // The viewer is ended with `obslearn view` (PR_SET_PDEATHSIG).
-        let _ = self.child.kill();
+        // `obslearn view` runs in a process group of its own, with rerun's Python wrapper and
+        // the viewer under it: end the whole group, so that no server outlives the test.
+        // SAFETY: signals to the group of a child this test started.
+        unsafe {
+            libc::kill(-(self.child.id() as i32), libc::SIGTERM);
+        }
+        std::thread::sleep(std::time::Duration::from_millis(500));
+        unsafe {
+            libc::kill(-(self.child.id() as i32), libc::SIGKILL);
+        }
         let _ = self.child.wait();
     }
 }
 
 fn serve(path: &Path) -> Served {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_obslearn"))
+    let mut command = Command::new(env!("CARGO_BIN_EXE_obslearn"));
+    command
         .args(["view", "--web", "--port", "0"])
         .arg(path)
         .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .unwrap();
+        .stderr(Stdio::inherit());
+    std::os::unix::process::CommandExt::process_group(&mut command, 0);
+    let mut child = command.spawn().unwrap();
     let stdout = BufReader::new(child.stdout.take().unwrap());
     let url = stdout
         .lines()

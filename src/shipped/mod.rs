@@ -11,7 +11,7 @@ use anyhow::{Context, Result, anyhow, bail};
 use polars::prelude::{ChunkCompareEq, DataFrame};
 use serde_json::{Value, json};
 
-use crate::results::{CURVE_BINS, read_parquet};
+use crate::results::CURVE_BINS;
 use crate::sweep::Sweep;
 use crate::sweep::collect::{Collected, TablePaths};
 use crate::sweep::job::job_dir;
@@ -63,7 +63,7 @@ pub fn read_manifest(results_dir: &Path, sweep: &Sweep) -> Result<Value> {
 pub fn read(results_dir: &Path, sweep: &Sweep) -> Result<Shipped> {
     let dir = profile_dir(results_dir, sweep.profile.as_deref());
     let mut notes = Vec::new();
-    if transaction::interrupted(&dir, &sweep.name) {
+    let _lock = if transaction::interrupted(&dir, &sweep.name) {
         let lock = transaction::lock(&dir, &sweep.name, |_| {})?;
         if transaction::recover(&dir, &sweep.name, &lock)? {
             notes.push(format!(
@@ -72,27 +72,44 @@ pub fn read(results_dir: &Path, sweep: &Sweep) -> Result<Shipped> {
                 dir.display()
             ));
         }
-    }
+        Some(lock)
+    } else if dir.is_dir() {
+        transaction::lock_shared(&dir, &sweep.name)
+    } else {
+        None
+    };
+    read_unlocked(results_dir, sweep, notes)
+}
+
+/// `read` for a caller that holds the results' lock (a publish).
+fn read_unlocked(results_dir: &Path, sweep: &Sweep, mut notes: Vec<String>) -> Result<Shipped> {
+    let dir = profile_dir(results_dir, sweep.profile.as_deref());
     let manifest = read_manifest(results_dir, sweep)?;
     let paths = TablePaths::new(&dir, &sweep.name);
     let manifest_file = manifest_path(results_dir, sweep);
-    let tables = [("curves", &paths.curves), ("evaluations", &paths.evaluations)];
-    match &manifest["tables"] {
-        Value::Null => notes.push(format!(
-            "{} names no SHA-256 of its tables (published by an older build): they are read unverified",
-            manifest_file.display()
-        )),
-        listed => {
-            for (kind, path) in tables {
+    // Each table read once: the bytes checked are the bytes parsed.
+    let mut tables = Vec::new();
+    for (kind, path) in [("curves", &paths.curves), ("evaluations", &paths.evaluations)] {
+        let bytes = fs::read(path).with_context(|| format!("opening {}", path.display()))?;
+        match &manifest["tables"] {
+            Value::Null => {}
+            listed => {
                 let expected = listed[kind]["sha256"].as_str().ok_or_else(|| {
                     anyhow!("{}: `tables.{kind}.sha256` is missing", manifest_file.display())
                 })?;
-                transaction::verify_table(path, expected, &manifest_file)?;
+                transaction::verify_table(path, &bytes, expected, &manifest_file)?;
             }
         }
+        tables.push(crate::results::parquet_from_bytes(bytes, path)?);
     }
-    let curves = read_parquet(&paths.curves)?;
-    let evaluations = read_parquet(&paths.evaluations)?;
+    if manifest["tables"].is_null() {
+        notes.push(format!(
+            "{} names no SHA-256 of its tables (published by an older build): they are read unverified",
+            manifest_file.display()
+        ));
+    }
+    let evaluations = tables.pop().expect("two tables");
+    let curves = tables.pop().expect("two tables");
     // Ids under the arithmetic the results were made with: results of an older numerics
     // version still draw (with a note), results of another config never do.
     let numerics = match manifest["numerics_version"].as_array().map(Vec::as_slice) {
@@ -238,7 +255,7 @@ pub fn publish(
     // job replaces them, whatever made them.
     let leaves_out = whole.jobs.iter().any(|j| !done_here.contains(&j.id));
     let earlier = if leaves_out && manifest_path(results_dir, sweep).exists() {
-        let shipped = read(results_dir, &whole).context(format!(
+        let shipped = read_unlocked(results_dir, &whole, Vec::new()).context(format!(
             "the shipped results this publish would add to are not of the sweep as it expands now: publish every job of it afresh, or remove {}/{}.* first",
             profile_dir(results_dir, sweep.profile.as_deref()).display(),
             sweep.name

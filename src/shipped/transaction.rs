@@ -95,6 +95,20 @@ pub fn lock(dir: &Path, sweep: &str, waiting: impl FnOnce(&Path)) -> Result<Publ
     Ok(PublishLock { _file: file })
 }
 
+/// A shared lock on `sweep`'s results in `dir`, for a reader: it waits for a publish under way
+/// and keeps one from starting while it reads. `None` where no lock can be taken (no such
+/// folder, a read-only checkout): the reader then relies on the tables' hashes alone.
+pub fn lock_shared(dir: &Path, sweep: &str) -> Option<PublishLock> {
+    let file = File::options()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(Places::new(dir, sweep).lock)
+        .ok()?;
+    file.lock_shared().ok()?;
+    Some(PublishLock { _file: file })
+}
+
 /// Finishes a publish of `sweep` into `dir` that was stopped after its commit point, and
 /// removes one stopped before it; returns whether there was one. Call it holding the lock.
 pub fn recover(dir: &Path, sweep: &str, _lock: &PublishLock) -> Result<bool> {
@@ -180,9 +194,10 @@ pub fn interrupted(dir: &Path, sweep: &str) -> bool {
     places.staging.exists() || places.commit.exists()
 }
 
-/// Refuses `table` if its SHA-256 is not `expected`, naming the table and its manifest.
-pub fn verify_table(table: &Path, expected: &str, manifest: &Path) -> Result<()> {
-    let actual = sha256_of_file(table)?;
+/// Refuses the bytes of `table` if their SHA-256 is not `expected`, naming the table and its
+/// manifest.
+pub fn verify_table(table: &Path, bytes: &[u8], expected: &str, manifest: &Path) -> Result<()> {
+    let actual = sha256_hex(bytes);
     if actual != expected {
         bail!(
             "{} does not match its manifest {} (SHA-256 {actual}, the manifest says {expected}): the table was changed after it was published; restore it (`git checkout -- {}`) or publish again",

@@ -38,7 +38,13 @@ pub fn claim_runs_folder(sweep: &Sweep, runs_dir: &Path) -> Result<()> {
     let mark = dir.join(SWEEP_FILE_MARK);
     let ours =
         fs::canonicalize(&sweep.path).with_context(|| format!("resolving {}", sweep.path.display()))?;
-    if let Ok(text) = fs::read_to_string(&mark) {
+    let read_mark = || fs::read_to_string(&mark).ok().filter(|text| !text.is_empty());
+    // A mark just created by another launcher may not hold its path yet.
+    let written = read_mark().or_else(|| {
+        std::thread::sleep(Duration::from_millis(100));
+        read_mark()
+    });
+    if let Some(text) = written {
         let theirs = PathBuf::from(text.trim_end_matches('\n'));
         if theirs == ours {
             return Ok(());
@@ -53,7 +59,19 @@ pub fn claim_runs_folder(sweep: &Sweep, runs_dir: &Path) -> Result<()> {
         }
     }
     fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    write_atomic(&mark, format!("{}\n", ours.display()).as_bytes())
+    let claim = format!("{}\n", ours.display());
+    if mark.exists() {
+        // A stale claim (its file is gone): this file takes the folder over.
+        return write_atomic(&mark, claim.as_bytes());
+    }
+    // Of two launchers claiming at once, one creates the mark; the other reads it, and is
+    // refused if it is another file's.
+    match File::create_new(&mark) {
+        Ok(mut file) => std::io::Write::write_all(&mut file, claim.as_bytes())
+            .with_context(|| format!("writing {}", mark.display())),
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => claim_runs_folder(sweep, runs_dir),
+        Err(e) => Err(e).with_context(|| format!("creating {}", mark.display())),
+    }
 }
 
 /// The job folder `path` lies in, if any: the nearest folder above it that holds a job's

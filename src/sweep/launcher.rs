@@ -45,11 +45,18 @@ extern "C" fn on_stop(signal: libc::c_int) {
 
 /// Makes SIGINT, SIGTERM and SIGHUP stop the sweep gracefully: no new job starts, and each
 /// running one is asked to stop at its next update with a resume point saved.
+/// A signal ignored when the sweep started (`nohup` ignores SIGHUP, a shell's `&` SIGINT)
+/// stays ignored: the sweep goes on as it was asked to.
 fn stop_gracefully_at_signals() {
     #[cfg(unix)]
     for signal in [libc::SIGINT, libc::SIGTERM, libc::SIGHUP] {
-        // SAFETY: the handler only stores into an atomic and resets its own disposition.
+        // SAFETY: sigaction with a null new action only reads the disposition; the handler
+        // only stores into an atomic and resets its own disposition.
         unsafe {
+            let mut old: libc::sigaction = std::mem::zeroed();
+            if libc::sigaction(signal, std::ptr::null(), &mut old) == 0 && old.sa_sigaction == libc::SIG_IGN {
+                continue;
+            }
             libc::signal(signal, on_stop as *const () as libc::sighandler_t);
         }
     }
@@ -336,7 +343,7 @@ pub fn run_sweep(
                         format!("{} steps in {wall:.0} s{copied}", job.config.total_steps())
                     }
                     // Asked to stop by the launcher: resumable, not failed.
-                    Ok(_) if summary.stopped_by.is_some() => {
+                    Ok(_) if summary.stopped_by.is_some() && dir.join(super::folder::STOPPED).is_file() => {
                         summary.stopped.push(job.index);
                         "stopped, with a resume point saved (the sweep resumes it)".to_owned()
                     }

@@ -35,6 +35,8 @@ with sync_playwright() as p:
         ],
     )
     page = browser.new_page(viewport={"width": 1600, "height": 1000})
+    # Generous limits: a loaded CI machine renders WebGL in software slowly.
+    page.set_default_timeout(180_000)
     page.goto(url)
     started = time.time()
     # The viewer loads its wasm, connects, then receives the recording: let it settle.
