@@ -126,8 +126,8 @@ fn bad_input_names_file_line_and_key() {
         ),
         (
             GOOD_EXPERIMENT,
-            "experiment: exp.yaml\naxes:\n  channels: [LA, LTA]\n",
-            &["sweep.yaml", "line 3", "channels", "LTA"],
+            "experiment: exp.yaml\naxes:\n  channels: [LA, LAX]\n",
+            &["sweep.yaml", "line 3", "channels", "LAX"],
         ),
         (
             "view: global\nchannels: LAT\ncurriculum:\n  - { level: 1, steps: -5 }\n",
