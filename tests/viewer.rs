@@ -194,6 +194,29 @@ fn words_on(png_file: &Path) -> String {
     String::from_utf8_lossy(&ocr.stdout).to_lowercase()
 }
 
+/// The screenshot is not blank: more than the viewer's chrome drawn.
+fn assert_not_blank(rgb: &[[u8; 3]], shot: &Path) {
+    let distinct: std::collections::HashSet<[u8; 3]> = rgb.iter().copied().collect();
+    assert!(
+        distinct.len() > 50,
+        "{} colours: a blank page? {}",
+        distinct.len(),
+        shot.display()
+    );
+}
+
+/// Each of `names` is read on the screenshot.
+fn assert_on_screen(shot: &Path, names: &[&str]) {
+    let words = words_on(shot);
+    for name in names {
+        assert!(
+            words.contains(name),
+            "`{name}` not on screen ({}); read: {words}",
+            shot.display()
+        );
+    }
+}
+
 #[test]
 fn an_episode_recording_shows_its_world_and_views_in_the_web_viewer() {
     if !browser_ready() {
@@ -206,14 +229,7 @@ fn an_episode_recording_shows_its_world_and_views_in_the_web_viewer() {
     let shot = screenshot(&served.url, "episode-recording");
     let (width, height, rgb) = pixels(&shot);
     assert_eq!((width, height), (1600, 1000));
-    // Not blank: the page holds more than the viewer's chrome.
-    let distinct: std::collections::HashSet<[u8; 3]> = rgb.iter().copied().collect();
-    assert!(
-        distinct.len() > 50,
-        "{} colours: a blank page? {}",
-        distinct.len(),
-        shot.display()
-    );
+    assert_not_blank(&rgb, &shot);
     // The world view is drawn: the layout's walls and the learner in the recording's colours
     // (recording::grid_image), over a few hundred pixels each (a 13x13 grid scaled up).
     let walls = count_near(&rgb, [60, 60, 70]);
@@ -229,14 +245,7 @@ fn an_episode_recording_shows_its_world_and_views_in_the_web_viewer() {
         shot.display()
     );
     // The recording's views, named on screen.
-    let words = words_on(&shot);
-    for view in ["world", "episodes", "policy", "value"] {
-        assert!(
-            words.contains(view),
-            "`{view}` not on screen ({}); read: {words}",
-            shot.display()
-        );
-    }
+    assert_on_screen(&shot, &["world", "episodes", "policy", "value"]);
 }
 
 #[test]
@@ -245,31 +254,19 @@ fn a_jobs_training_curves_show_in_the_web_viewer() {
         return;
     }
     let job = smoke_job();
-    let training: Vec<PathBuf> = std::fs::read_dir(job.join("training"))
+    // The recordings `obslearn view JOB_DIR` opens: the stages', then the training curves.
+    let training: Vec<PathBuf> = obslearn::viewer::recordings_in(job)
         .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|e| e == "rrd"))
+        .into_iter()
+        .filter(|p| p.parent().is_some_and(|d| d.ends_with("training")))
         .collect();
     assert_eq!(training.len(), 1, "{training:?}");
     let served = serve(&training[0]);
     let shot = screenshot(&served.url, "training-curves");
     let (_, _, rgb) = pixels(&shot);
-    let distinct: std::collections::HashSet<[u8; 3]> = rgb.iter().copied().collect();
-    assert!(
-        distinct.len() > 50,
-        "{} colours: a blank page? {}",
-        distinct.len(),
-        shot.display()
-    );
+    assert_not_blank(&rgb, &shot);
     // A plot per metric (recording::training_blueprint), named on screen.
-    let words = words_on(&shot);
-    for metric in ["entropy", "success", "loss", "norm"] {
-        assert!(
-            words.contains(metric),
-            "`{metric}` not on screen ({}); read: {words}",
-            shot.display()
-        );
-    }
+    assert_on_screen(&shot, &["entropy", "success", "loss", "norm"]);
 }
 
 #[test]
