@@ -99,6 +99,9 @@ fn smoke_job() -> &'static Path {
     .1
 }
 
+/// One browser at a time: two software-rendered viewers on a 2-core machine starve each other.
+static ONE_BROWSER: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 /// `obslearn view PATH --web --port 0` running, and the address it printed.
 struct Served {
     child: Child,
@@ -143,15 +146,17 @@ fn serve(path: &Path) -> Served {
     Served { child, url }
 }
 
-/// The screenshot of `url` in headless Chromium, kept under target/viewer-screenshots/NAME.png.
-fn screenshot(url: &str, name: &str) -> PathBuf {
+/// The screenshot of `url` in headless Chromium once `words` are read on it (or after three
+/// minutes), kept under target/viewer-screenshots/NAME.png.
+fn screenshot(url: &str, name: &str, words: &[&str]) -> PathBuf {
     let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("../viewer-screenshots");
     std::fs::create_dir_all(&dir).unwrap();
     let out = dir.join(format!("{name}.png"));
     let started = Instant::now();
     let shot = Command::new("python3")
         .arg(repo().join("tests/viewer/screenshot.py"))
-        .args([url, out.to_str().unwrap(), "90"])
+        .args([url, out.to_str().unwrap(), "180"])
+        .args(words)
         .env("OBSLEARN_CHROMIUM", chromium())
         .output()
         .unwrap();
@@ -161,7 +166,11 @@ fn screenshot(url: &str, name: &str) -> PathBuf {
         started.elapsed(),
         String::from_utf8_lossy(&shot.stderr)
     );
-    eprintln!("screenshot: {}", out.display());
+    eprintln!(
+        "screenshot: {} ({})",
+        out.display(),
+        String::from_utf8_lossy(&shot.stderr).trim()
+    );
     out
 }
 
@@ -225,8 +234,10 @@ fn an_episode_recording_shows_its_world_and_views_in_the_web_viewer() {
     let job = smoke_job();
     let stage = job.join("stage-0/recording.rrd");
     assert!(stage.is_file(), "{} has no episode recording", job.display());
+    let views = ["world", "episodes", "policy", "value"];
+    let _one_browser = ONE_BROWSER.lock().unwrap_or_else(|e| e.into_inner());
     let served = serve(&stage);
-    let shot = screenshot(&served.url, "episode-recording");
+    let shot = screenshot(&served.url, "episode-recording", &views);
     let (width, height, rgb) = pixels(&shot);
     assert_eq!((width, height), (1600, 1000));
     assert_not_blank(&rgb, &shot);
@@ -245,7 +256,7 @@ fn an_episode_recording_shows_its_world_and_views_in_the_web_viewer() {
         shot.display()
     );
     // The recording's views, named on screen.
-    assert_on_screen(&shot, &["world", "episodes", "policy", "value"]);
+    assert_on_screen(&shot, &views);
 }
 
 #[test]
@@ -261,12 +272,14 @@ fn a_jobs_training_curves_show_in_the_web_viewer() {
         .filter(|p| p.parent().is_some_and(|d| d.ends_with("training")))
         .collect();
     assert_eq!(training.len(), 1, "{training:?}");
+    let metrics = ["entropy", "success", "loss", "norm"];
+    let _one_browser = ONE_BROWSER.lock().unwrap_or_else(|e| e.into_inner());
     let served = serve(&training[0]);
-    let shot = screenshot(&served.url, "training-curves");
+    let shot = screenshot(&served.url, "training-curves", &metrics);
     let (_, _, rgb) = pixels(&shot);
     assert_not_blank(&rgb, &shot);
     // A plot per metric (recording::training_blueprint), named on screen.
-    assert_on_screen(&shot, &["entropy", "success", "loss", "norm"]);
+    assert_on_screen(&shot, &metrics);
 }
 
 #[test]

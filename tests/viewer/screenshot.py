@@ -1,22 +1,39 @@
 """Opens rerun's web viewer at URL in headless Chromium (the system's, driven by playwright),
 waits until the recording has rendered, and saves a screenshot to OUT.png.
 
-Usage: python3 screenshot.py URL OUT.png [SECONDS]
+Usage: python3 screenshot.py URL OUT.png SECONDS [WORD ...]
 
-Rendered: two screenshots a few seconds apart that are equal and show the recording's
-panels (the viewer's welcome page, or a page still loading, changes or stays blank). The
-screenshot is of what a person would see; the test that calls this reads it.
+Rendered: the WORDs (the recording's view names) are read on the screenshot by tesseract,
+and two screenshots a few seconds apart are equal. Equal screenshots alone do not do: a
+viewer that has connected but not yet received the recording shows the same empty panels
+for as long as it waits. After SECONDS the last screenshot is saved as it is; the test that
+calls this reads it and says what is missing.
 """
 import hashlib
 import os
+import subprocess
 import sys
+import tempfile
 import time
 
 from playwright.sync_api import sync_playwright
 
 url, out = sys.argv[1], sys.argv[2]
-limit = float(sys.argv[3]) if len(sys.argv) > 3 else 90.0
+limit = float(sys.argv[3])
+words = [w.lower() for w in sys.argv[4:]]
 chromium = os.environ.get("OBSLEARN_CHROMIUM", "/usr/bin/chromium")
+
+
+def words_read(png):
+    """Whether every WORD is read on the screenshot."""
+    with tempfile.NamedTemporaryFile(suffix=".png") as f:
+        f.write(png)
+        f.flush()
+        text = subprocess.run(
+            ["tesseract", f.name, "-"], capture_output=True, text=True, check=True
+        ).stdout.lower()
+    return all(w in text for w in words)
+
 
 with sync_playwright() as p:
     browser = p.chromium.launch(
@@ -37,18 +54,19 @@ with sync_playwright() as p:
     page = browser.new_page(viewport={"width": 1600, "height": 1000})
     # Generous limits: a loaded CI machine renders WebGL in software slowly.
     page.set_default_timeout(180_000)
-    page.goto(url)
     started = time.time()
-    # The viewer loads its wasm, connects, then receives the recording: let it settle.
-    time.sleep(8)
+    page.goto(url)
+    # The viewer loads its wasm, connects, then receives the recording.
+    time.sleep(5)
     last = None
     while True:
         shot = page.screenshot()
         digest = hashlib.sha256(shot).hexdigest()
-        if digest == last or time.time() - started > limit:
+        if (digest == last and words_read(shot)) or time.time() - started > limit:
             break
         last = digest
         time.sleep(3)
+    print(f"screenshot after {time.time() - started:.0f} s", file=sys.stderr)
     with open(out, "wb") as f:
         f.write(shot)
     browser.close()
