@@ -252,6 +252,28 @@ enum Command {
         #[arg(long, value_delimiter = ',', value_name = "SEED,...")]
         seeds: Vec<u64>,
     },
+    /// Learning curves of any sweep, yours or the paper's: one curve per value of an axis
+    /// (--by), one panel per value of another (--facet), the band a 95% bootstrap interval
+    /// over seeds, the level's oracle and blind tour where a panel is on one level. Writes
+    /// SVG, PNG and a CSV of final values, by default into plots/ of the profile's figures
+    /// folder (reports/plots/ for the shipped paper results, reports/runs/P/plots/ for runs).
+    Plot {
+        #[command(flatten)]
+        analysis: crate::report::by_axis::Analysis,
+        /// Draw here instead.
+        #[arg(long)]
+        output_dir: Option<PathBuf>,
+    },
+    /// Final values of any sweep's curves (mean over the last 10% of training, then over
+    /// seeds, with a 95% bootstrap interval), one row per value of --by in each --facet
+    /// panel, then the difference between every two rows of a panel with its interval.
+    Table {
+        #[command(flatten)]
+        analysis: crate::report::by_axis::Analysis,
+        /// Also write the table as CSV to this file.
+        #[arg(long, value_name = "FILE")]
+        csv: Option<PathBuf>,
+    },
     /// Open recordings in rerun's viewer (`pip install rerun-sdk==0.36.3`): the native one
     /// where a display is there; with --web, or with no display, rerun's web viewer served on
     /// this machine, whose address is printed (Ctrl-C stops it).
@@ -779,6 +801,11 @@ pub fn run(cli: Cli) -> ExitCode {
             sweeps_dir,
             seeds,
         } => crate::commands::compare(&runs_dir, &results_dir, &sweeps_dir, profile.as_deref(), &seeds),
+        Command::Plot {
+            analysis,
+            output_dir,
+        } => crate::commands::plot(&analysis, output_dir.as_deref()),
+        Command::Table { analysis, csv } => crate::commands::table(&analysis, csv.as_deref()),
         Command::Reference { json } => crate::commands::print_reference(json),
         Command::Bench {
             command:

@@ -1167,3 +1167,94 @@ fn print_comparison(report: &crate::report::compare::Report) -> bool {
     println!("{compared} curves compared, {differ} differ by more than seed noise");
     compared > 0 && differ == 0
 }
+
+/// The first line of `plot` and `table`: what they read.
+fn print_analysed(grouped: &crate::report::by_axis::Grouped) {
+    println!(
+        "{} from {} at {}",
+        grouped.sweep,
+        grouped.source.describe(),
+        grouped
+            .profile
+            .as_deref()
+            .map_or("no profile".to_owned(), |p| format!("the {p} profile"))
+    );
+    print_notes(&grouped.notes);
+}
+
+/// `obslearn plot`: a sweep's curves grouped by its axes, drawn to SVG, PNG and CSV.
+pub fn plot(analysis: &crate::report::by_axis::Analysis, output_dir: Option<&Path>) -> Result<()> {
+    let grouped = analysis.group()?;
+    print_analysed(&grouped);
+    let folder = output_dir
+        .map(Path::to_owned)
+        .unwrap_or_else(|| crate::report::by_axis::Analysis::default_folder(&grouped));
+    let files = analysis.draw(&grouped, &folder)?;
+    for file in files {
+        println!("{}", file.display());
+    }
+    Ok(())
+}
+
+/// `obslearn table`: each curve's final value and the differences between them, printed (and
+/// written as CSV to `csv`).
+pub fn table(analysis: &crate::report::by_axis::Analysis, csv: Option<&Path>) -> Result<()> {
+    use crate::report::by_axis::{differences, table_csv};
+    let grouped = analysis.group()?;
+    print_analysed(&grouped);
+    let diffs = differences(&grouped.table);
+    println!(
+        "{} at the end of training: per job the mean over the last 10% of its training, then the mean over jobs with a 95% bootstrap interval",
+        analysis.metric.label()
+    );
+    let interval = |mean: f64, low: f64, high: f64| format!("{mean:.3} [{low:.3}, {high:.3}]");
+    let mut panels: Vec<&str> = grouped.table.0.iter().map(|r| r.panel.as_str()).collect();
+    panels.dedup();
+    for panel in panels {
+        println!("\n{panel}");
+        let rows: Vec<_> = grouped.table.0.iter().filter(|r| r.panel == panel).collect();
+        let width = rows
+            .iter()
+            .map(|r| r.curve.len())
+            .chain([analysis.by.len()])
+            .max()
+            .unwrap_or(0);
+        println!("  {:width$}  final (n jobs)", analysis.by);
+        for r in rows {
+            let v = &r.value;
+            println!(
+                "  {:width$}  {} (n={})",
+                r.curve,
+                interval(v.mean, v.ci_low, v.ci_high),
+                v.seeds
+            );
+        }
+        let panel_diffs: Vec<_> = diffs.iter().filter(|d| d.panel == panel).collect();
+        if panel_diffs.is_empty() {
+            continue;
+        }
+        let names: Vec<String> = panel_diffs
+            .iter()
+            .map(|d| format!("{} - {}", d.curve, d.versus))
+            .collect();
+        let width = names.iter().map(String::len).max().unwrap_or(0);
+        println!("  difference");
+        for (d, name) in panel_diffs.iter().zip(&names) {
+            let verdict = if d.ci_low > 0.0 || d.ci_high < 0.0 {
+                "  (the interval excludes 0)"
+            } else {
+                ""
+            };
+            println!(
+                "  {name:width$}  {}{verdict}",
+                interval(d.mean, d.ci_low, d.ci_high)
+            );
+        }
+    }
+    if let Some(path) = csv {
+        let text = table_csv(&grouped.table, &diffs)?;
+        crate::atomic::replace_file(path, |file| Ok(std::io::Write::write_all(file, text.as_bytes())?))?;
+        println!("\n{}", path.display());
+    }
+    Ok(())
+}

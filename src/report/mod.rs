@@ -5,6 +5,7 @@
 //! reference`. A CSV beside each figure gives the final value of every curve (mean over the
 //! last 10% of training, then over seeds: mean, min, max, bootstrap interval, IQM).
 
+pub mod by_axis;
 pub mod compare;
 pub mod diff;
 pub mod figures;

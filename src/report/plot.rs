@@ -83,9 +83,14 @@ fn curve_style(curve: &Curve) -> ShapeStyle {
     }
 }
 
-/// Rows and columns for `n` panels: four as a 2x2 grid (as the paper's figure 4), else a row.
+/// Rows and columns for `n` panels: four as a 2x2 grid (as the paper's figure 4), up to
+/// three in a row, more in rows of three.
 pub fn grid(n: usize) -> (usize, usize) {
-    if n == 4 { (2, 2) } else { (1, n.max(1)) }
+    match n {
+        4 => (2, 2),
+        0..=3 => (1, n.max(1)),
+        _ => (n.div_ceil(3), 3),
+    }
 }
 
 /// The pixel size of `n` curve panels laid out by `grid`.
