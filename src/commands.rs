@@ -705,11 +705,19 @@ pub fn next_steps(sweep: &crate::sweep::Sweep, runs_dir: &Path, left: usize) -> 
             "  figure:  obslearn report --figure {figure}{other}{profile} --runs-dir {runs}"
         ));
     }
-    if figures.is_empty() {
+    // Any sweep: its curves by its first axis (the paper's sweeps too).
+    if let Some(axis) = sweep.axes.first() {
+        let file = crate::provenance::shell_line([sweep.path.to_string_lossy().as_ref()]);
+        let facet = sweep
+            .axes
+            .get(1)
+            .map(|f| format!(" --facet {f}"))
+            .unwrap_or_default();
         lines.push(format!(
-            "  (no figure of the paper is drawn from this sweep; `obslearn diff {}/<id> {}/<id>` compares two of its jobs)",
-            runs_dir.join(&sweep.name).display(),
-            runs_dir.join(&sweep.name).display()
+            "  curves:  obslearn plot {file} --by {axis}{facet}{profile} --runs-dir {runs}"
+        ));
+        lines.push(format!(
+            "  table:   obslearn table {file} --by {axis}{facet}{profile} --runs-dir {runs}"
         ));
     }
     lines
@@ -1222,13 +1230,14 @@ pub fn table(analysis: &crate::report::by_axis::Analysis, csv: Option<&Path>) ->
         println!("  {:width$}  final (n jobs)", analysis.by);
         for r in rows {
             let v = &r.value;
-            println!(
-                "  {:width$}  {} (n={})",
-                r.curve,
-                interval(v.mean, v.ci_low, v.ci_high),
-                v.seeds
-            );
+            let value = if v.seeds < 2 {
+                format!("{:.3}", v.mean)
+            } else {
+                interval(v.mean, v.ci_low, v.ci_high)
+            };
+            println!("  {:width$}  {value} (n={})", r.curve, v.seeds);
         }
+        let jobs = |curve: &str| grouped.table.get(panel, curve).map_or(0, |r| r.value.seeds);
         let panel_diffs: Vec<_> = diffs.iter().filter(|d| d.panel == panel).collect();
         if panel_diffs.is_empty() {
             continue;
@@ -1240,6 +1249,10 @@ pub fn table(analysis: &crate::report::by_axis::Analysis, csv: Option<&Path>) ->
         let width = names.iter().map(String::len).max().unwrap_or(0);
         println!("  difference");
         for (d, name) in panel_diffs.iter().zip(&names) {
+            if jobs(&d.curve) < 2 || jobs(&d.versus) < 2 {
+                println!("  {name:width$}  {:.3} (one job a side: no interval)", d.mean);
+                continue;
+            }
             let verdict = if d.ci_low > 0.0 || d.ci_high < 0.0 {
                 "  (the interval excludes 0)"
             } else {

@@ -907,7 +907,10 @@ fn overrides_on_the_command_line() {
         "learner.bta=1",
     ]);
     let e = String::from_utf8_lossy(&typo.stderr);
-    assert!(!typo.status.success() && e.contains("did you mean `beta`"), "{e}");
+    assert!(
+        !typo.status.success() && e.contains("unknown field `bta`") && e.contains("`beta`"),
+        "{e}"
+    );
     let infinite = obslearn(&[
         "sweep",
         "sweeps/smoke.yaml",
@@ -1398,7 +1401,10 @@ fn train_runs_an_experiment_file_as_one_job() {
     assert!(!save.status.success() && e.contains("--save"), "{e}");
     let typo = obslearn(&["train", "experiments/global_view.yaml", "--set", "learner.bta=1"]);
     let e = String::from_utf8_lossy(&typo.stderr);
-    assert!(!typo.status.success() && e.contains("did you mean `beta`"), "{e}");
+    assert!(
+        !typo.status.success() && e.contains("unknown field `bta`") && e.contains("`beta`"),
+        "{e}"
+    );
 }
 
 /// A sweep run in pieces on two machines (`--seeds`), each piece published into the same
@@ -1556,4 +1562,35 @@ fn an_axis_added_after_the_jobs_ran_relabels_them() {
         let setting = table.column("setting").unwrap().str().unwrap();
         assert!(table.height() > 0 && (0..setting.len()).all(|i| setting.get(i) == Some("smoke_t_max")));
     }
+}
+
+/// `teacher.every` and `teacher.at_goal` are left out of configs at their defaults (so no
+/// paper job id moved), yet `--set` and an axis's `set` reach them, and they change the ids.
+#[test]
+fn keys_left_out_at_their_default_can_be_set() {
+    let ids = |set: &[&str]| {
+        let out = obslearn(&[&["sweep", "sweeps/smoke.yaml", "--dry-run"], set].concat());
+        assert!(
+            out.status.success(),
+            "{set:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let plain = ids(&[]);
+    for set in ["teacher.every=2", "teacher.at_goal=vanish"] {
+        assert_ne!(ids(&["--set", set]), plain, "{set} changed no job id");
+    }
+    let typo = obslearn(&[
+        "sweep",
+        "sweeps/smoke.yaml",
+        "--dry-run",
+        "--set",
+        "teacher.evry=2",
+    ]);
+    let e = String::from_utf8_lossy(&typo.stderr);
+    assert!(
+        !typo.status.success() && e.contains("unknown field `evry`") && e.contains("`every`"),
+        "{e}"
+    );
 }
