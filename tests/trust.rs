@@ -156,15 +156,25 @@ fn a_full_stdout_is_an_error_not_a_panic() {
 fn ctrl_c_stops_a_sweep_with_its_jobs_resumable() {
     let runs = tempfile::tempdir().unwrap();
     let long = ["--set", "curriculum.0.steps=2e6"];
-    let sweep = Command::new(env!("CARGO_BIN_EXE_obslearn"))
+    let mut command = Command::new(env!("CARGO_BIN_EXE_obslearn"));
+    command
         .args(["sweep", "sweeps/smoke.yaml", "--runs-dir"])
         .arg(runs.path())
         .args(long)
         .current_dir(repo())
         .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+        .stderr(Stdio::piped());
+    // A sweep keeps a signal it was started ignoring ignored (nohup), and a shell without job
+    // control starts its background commands with SIGINT ignored: start this one as a
+    // terminal would, with SIGINT at its default, whoever started the tests.
+    // SAFETY: only async-signal-safe calls between fork and exec.
+    unsafe {
+        std::os::unix::process::CommandExt::pre_exec(&mut command, || {
+            libc::signal(libc::SIGINT, libc::SIG_DFL);
+            Ok(())
+        });
+    }
+    let sweep = command.spawn().unwrap();
     // Until both running jobs have saved a resume point (an evaluation, every 6,400 steps).
     let deadline = Instant::now() + Duration::from_secs(120);
     let resumable = || {
