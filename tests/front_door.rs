@@ -351,3 +351,92 @@ fn committed_figure_tables_and_results_pages_are_a_fresh_draw() {
         assert!(compared >= 8, "{folder}: only {compared} files compared");
     }
 }
+
+/// The keys the typed configs know at one level, read from the error an unknown key gets
+/// (serde lists every field, those left out of configs at their default too).
+fn keys_known(error: &str) -> Vec<String> {
+    let expected = error
+        .rsplit_once("expected")
+        .unwrap_or_else(|| panic!("no list of keys in: {error}"))
+        .1;
+    expected
+        .split('`')
+        .skip(1)
+        .step_by(2)
+        .map(str::to_owned)
+        .collect()
+}
+
+/// docs/experiment-file.md has a row for every key of the experiment and sweep files, so the
+/// page cannot fall behind the code: each level of the configs is probed with an unknown key.
+#[test]
+fn the_experiment_file_page_documents_every_key() {
+    let page = std::fs::read_to_string(repo().join("docs/experiment-file.md")).unwrap();
+    let documented =
+        |key: &str| page.contains(&format!("| `{key}` |")) || page.contains(&format!("| `{key}."));
+    let dir = tempfile::tempdir().unwrap();
+    let base = "view: global\nchannels: LAT\n";
+    // (where the probe goes, the prefix its level's keys are documented with)
+    let experiment_levels = [
+        (
+            format!("{base}curriculum: [{{level: 0, steps: 100}}]\nzz_probe: 1\n"),
+            "",
+        ),
+        (
+            format!("{base}curriculum: [{{level: 0, steps: 100}}]\nteacher: {{zz_probe: 1}}\n"),
+            "teacher.",
+        ),
+        (
+            format!("{base}curriculum: [{{level: 0, steps: 100}}]\nevaluation: {{zz_probe: 1}}\n"),
+            "evaluation.",
+        ),
+        (
+            format!("{base}curriculum: [{{level: 0, steps: 100, zz_probe: 1}}]\n"),
+            "",
+        ),
+        (
+            format!("{base}curriculum: [{{level: 0, steps: 100}}]\nlearner: {{zz_probe: 1}}\n"),
+            "",
+        ),
+        (
+            format!("{base}curriculum: [{{level: 0, steps: 100}}]\nlearner: {{network: {{zz_probe: 1}}}}\n"),
+            "network.",
+        ),
+    ];
+    let (mut missing, mut probed) = (Vec::new(), 0);
+    for (i, (text, prefix)) in experiment_levels.iter().enumerate() {
+        let file = dir.path().join(format!("probe{i}.yaml"));
+        std::fs::write(&file, text).unwrap();
+        let error = format!("{:#}", obslearn::sweep::spec::load_experiment(&file).unwrap_err());
+        for key in keys_known(&error) {
+            probed += 1;
+            if !documented(&format!("{prefix}{key}")) {
+                missing.push(format!("{prefix}{key}"));
+            }
+        }
+    }
+    std::fs::write(
+        dir.path().join("exp.yaml"),
+        format!("{base}curriculum: [{{level: 0, steps: 100}}]\n"),
+    )
+    .unwrap();
+    for sweep in [
+        "experiment: exp.yaml\nseeds: [1]\nzz_probe: 1\n",
+        "experiment: exp.yaml\nseeds: [1]\nprofiles: {p: {zz_probe: 1}}\n",
+    ] {
+        let file = dir.path().join("probe.yaml");
+        std::fs::write(&file, sweep).unwrap();
+        let error = format!("{:#}", obslearn::sweep::load_sweep(&file, None).unwrap_err());
+        let keys = keys_known(&error);
+        probed += keys.len();
+        missing.extend(keys.into_iter().filter(|k| !documented(k)));
+    }
+    assert!(
+        probed > 40,
+        "{probed} keys probed: the errors no longer list them?"
+    );
+    assert!(
+        missing.is_empty(),
+        "docs/experiment-file.md has no row for: {missing:?}"
+    );
+}
