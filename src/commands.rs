@@ -618,8 +618,13 @@ pub fn train_experiment(sweep: &crate::sweep::Sweep, runs_dir: &Path) -> Result<
     );
     for (k, stage) in job.config.curriculum.iter().enumerate() {
         let table = crate::results::read_parquet(&stage_dir(&dir, k).join(EVALUATIONS_FILE))?;
-        for (shown, steps, success) in crate::results::last_evaluation(&table)? {
-            let teacher = match shown {
+        for crate::results::Evaluated {
+            teacher_shown,
+            mean_steps: steps,
+            success_rate: success,
+        } in crate::results::last_evaluation(&table)?
+        {
+            let teacher = match teacher_shown {
                 true if job.config.channels.shows_teacher() => ", teacher shown",
                 true => "",
                 false => ", teacher hidden",

@@ -98,9 +98,17 @@ pub fn column_f64(df: &DataFrame, name: &str) -> Result<Vec<f64>> {
     Ok((0..ca.len()).map(|i| ca.get(i).unwrap_or(f64::NAN)).collect())
 }
 
-/// The last evaluation in one stage's evaluations table: `(teacher shown, mean steps to goal,
-/// success rate)` of each condition evaluated at its last step.
-pub fn last_evaluation(table: &DataFrame) -> Result<Vec<(bool, f64, f64)>> {
+/// One condition of an evaluation (the teacher shown or masked).
+#[derive(Clone, Copy, Debug)]
+pub struct Evaluated {
+    pub teacher_shown: bool,
+    pub mean_steps: f64,
+    pub success_rate: f64,
+}
+
+/// The last evaluation in one stage's evaluations table: each condition evaluated at its last
+/// step.
+pub fn last_evaluation(table: &DataFrame) -> Result<Vec<Evaluated>> {
     let (step, steps, success) = (
         column_f64(table, "global_step")?,
         column_f64(table, "mean_steps")?,
@@ -108,10 +116,19 @@ pub fn last_evaluation(table: &DataFrame) -> Result<Vec<(bool, f64, f64)>> {
     );
     let shown = table.column("teacher_shown")?.bool()?;
     let last = step.iter().copied().fold(f64::MIN, f64::max);
-    Ok((0..table.height())
+    (0..table.height())
         .filter(|&i| step[i] == last)
-        .map(|i| (shown.get(i).unwrap_or(true), steps[i], success[i]))
-        .collect())
+        .map(|i| {
+            let shown = shown
+                .get(i)
+                .ok_or_else(|| anyhow!("an evaluation row without `teacher_shown`"))?;
+            Ok(Evaluated {
+                teacher_shown: shown,
+                mean_steps: steps[i],
+                success_rate: success[i],
+            })
+        })
+        .collect()
 }
 
 /// One stage's episodes binned by stage step: bin `k` holds the episodes that ended in

@@ -57,8 +57,8 @@ fn final_evaluation(dir: &Path, stages: usize) -> Result<Option<Final>> {
     let last = crate::results::last_evaluation(&table)?;
     let at = |teacher_shown: bool| {
         last.iter()
-            .find(|(shown, ..)| *shown == teacher_shown)
-            .map(|&(_, steps, success)| (steps, success))
+            .find(|e| e.teacher_shown == teacher_shown)
+            .map(|e| (e.mean_steps, e.success_rate))
     };
     Ok(at(true).map(|(steps_shown, success_shown)| Final {
         steps_shown,

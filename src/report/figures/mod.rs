@@ -53,8 +53,15 @@ fn curve_figure(
     let channels = column_strings(e, "channels")?;
     let levels: Vec<Level> = column_strings(e, "level")?
         .iter()
-        .map(|l| l.parse().unwrap_or(Level::L1))
-        .collect();
+        .map(|l| {
+            l.parse().map_err(|_| {
+                anyhow::anyhow!(
+                    "{}: the curves table holds an unknown level `{l}`",
+                    input.sweep_file.display()
+                )
+            })
+        })
+        .collect::<Result<_>>()?;
     let mut table = Table::default();
     let panels = panels(e, &channels, &levels, &mut table)?;
     let seeds = table.0.iter().map(|r| r.value.seeds).max().unwrap_or(0);
