@@ -232,7 +232,9 @@ enum Command {
         allow_incomplete: bool,
     },
     /// Put every curve's final value from your runs beside the shipped one, with each seed
-    /// spread, and name the curves that differ by more than seed noise (exit status 1 if any).
+    /// spread, and say of each: identical, within seed noise, DIFFERS (Welch's t-test,
+    /// Holm-corrected over every curve tested), or that one seed a side cannot be judged.
+    /// Exit status 1 if any curve differs.
     Compare {
         /// quick or paper (each sweep's default_profile if absent).
         #[arg(long)]
@@ -248,7 +250,8 @@ enum Command {
         sweeps_dir: PathBuf,
         /// Only these seeds, on both sides: your runs are a piece of the sweeps (`sweep
         /// --seeds`), compared with the shipped runs of the same seeds. On a CPU with the same
-        /// gemm kernels they match to the digit; with one seed there is no spread to allow for.
+        /// gemm kernels they match to the digit; a piece of one seed is judged with the spread
+        /// of the shipped sweep's seeds.
         #[arg(long, value_delimiter = ',', value_name = "SEED,...")]
         seeds: Vec<u64>,
     },

@@ -1150,18 +1150,17 @@ fn print_comparison(report: &crate::report::compare::Report) -> bool {
         "{:<9} {:<44} {:<22} {:>25} {:>25}",
         "figure", "panel", "curve", "shipped: mean +- sd", "yours: mean +- sd"
     );
-    let (mut compared, mut differ) = (0, 0);
+    use crate::report::compare::{ALPHA, Verdict};
+    let count = |v: Verdict| report.comparisons.iter().filter(|c| c.verdict == v).count();
     for c in &report.comparisons {
         let yours = c.yours.as_ref().map_or("not in your runs".to_owned(), value);
-        let verdict = if c.yours.is_none() {
-            ""
-        } else if c.differs() {
-            differ += 1;
-            "  DIFFERS"
-        } else {
-            ""
+        let p = c.p_value.map(|p| format!(", p {p:.3}")).unwrap_or_default();
+        let verdict = match c.verdict {
+            Verdict::Identical => "  identical".to_owned(),
+            Verdict::WithinNoise | Verdict::Missing => String::new(),
+            Verdict::Differs => format!("  DIFFERS{p}"),
+            Verdict::CannotJudge => "  one seed a side: cannot tell from seed noise".to_owned(),
         };
-        compared += usize::from(c.yours.is_some());
         println!(
             "{:<9} {:<44} {:<22} {:>25} {:>25}{verdict}",
             c.figure,
@@ -1177,8 +1176,16 @@ fn print_comparison(report: &crate::report::compare::Report) -> bool {
             why.lines().next().unwrap_or("")
         );
     }
-    println!("{compared} curves compared, {differ} differ by more than seed noise");
-    compared > 0 && differ == 0
+    let compared = report.comparisons.len() - count(Verdict::Missing);
+    let tested = report.comparisons.iter().filter(|c| c.p_value.is_some()).count();
+    println!(
+        "{compared} curves compared: {} identical, {} within seed noise, {} differ, {} cannot be judged (one seed a side). Seed noise: Welch's t-test, Holm-corrected over the {tested} curves tested at {ALPHA}; where neither side has any spread, more than 1% apart differs.",
+        count(Verdict::Identical),
+        count(Verdict::WithinNoise),
+        count(Verdict::Differs),
+        count(Verdict::CannotJudge),
+    );
+    compared > 0 && count(Verdict::Differs) == 0
 }
 
 /// The first line of `plot` and `table`: what they read.

@@ -291,7 +291,9 @@ fn every_figure_is_drawn_with_its_table() {
         .map(|f| table(&out, f).len())
         .sum();
     assert!(
-        text.contains(&format!("{compared} curves compared, 0 differ")),
+        text.contains(&format!(
+            "{compared} curves compared: {compared} identical, 0 within seed noise, 0 differ, 0 cannot be judged"
+        )),
         "{compared} curves: {text}"
     );
     // A piece of one seed against the shipped runs of that seed: like with like, every curve
@@ -301,7 +303,10 @@ fn every_figure_is_drawn_with_its_table() {
     assert!(piece.status.success(), "{piece_text}");
     let two_seeds = text.lines().filter(|l| l.contains("(n=2)")).count();
     assert!(two_seeds > 0 && !piece_text.contains("(n=2)"), "{piece_text}");
-    assert!(piece_text.contains(" 0 differ"), "{piece_text}");
+    assert!(
+        piece_text.contains(" 0 differ") && piece_text.contains("0 cannot be judged"),
+        "{piece_text}"
+    );
     let manifest: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(results.join("default/global_view.manifest.json")).unwrap(),
     )

@@ -12,6 +12,7 @@ pub mod figures;
 pub mod layout_figure;
 pub mod page;
 pub mod plot;
+pub mod stats;
 pub mod verify;
 
 use std::collections::BTreeMap;
