@@ -55,6 +55,14 @@ fn diff_hash() -> Option<String> {
         .then(|| String::from_utf8_lossy(&out.stdout).trim().to_owned())
 }
 
+/// The version Cargo.lock resolves the package `name` to (the first, where it holds several).
+fn locked_version(lock: &str, name: &str) -> Option<String> {
+    let entry = format!("name = \"{name}\"\nversion = \"");
+    let start = lock.find(&entry)? + entry.len();
+    let end = start + lock[start..].find('"')?;
+    Some(lock[start..end].to_owned())
+}
+
 fn main() {
     for path in SOURCES.iter().chain(&[".git/HEAD", ".git/index"]) {
         println!("cargo:rerun-if-changed={path}");
@@ -70,4 +78,14 @@ fn main() {
     println!("cargo:rustc-env=OBSLEARN_LOCK_HASH={lock}");
     let diff = if dirty == "true" { diff_hash() } else { None };
     println!("cargo:rustc-env=OBSLEARN_DIFF_HASH={}", diff.unwrap_or_default());
+    // The versions of the crates that make the numbers and the files, as built.
+    let lock = std::fs::read_to_string("Cargo.lock").unwrap_or_default();
+    for (crate_name, variable) in [
+        ("burn", "OBSLEARN_BURN_VERSION"),
+        ("polars", "OBSLEARN_POLARS_VERSION"),
+        ("rerun", "OBSLEARN_RERUN_VERSION"),
+    ] {
+        let version = locked_version(&lock, crate_name).unwrap_or_else(|| "unknown".into());
+        println!("cargo:rustc-env={variable}={version}");
+    }
 }

@@ -102,12 +102,30 @@ pub fn describe() -> Value {
         "cargo_lock": LOCK_HASH,
         "numerics_version": crate::learner::NUMERICS_VERSION,
         "features": features(),
-        "burn": "0.22.1",
-        "polars": "0.55.2",
-        "rerun": "0.36.3",
+        // From Cargo.lock, at build time (build.rs).
+        "burn": env!("OBSLEARN_BURN_VERSION"),
+        "polars": env!("OBSLEARN_POLARS_VERSION"),
+        "rerun": env!("OBSLEARN_RERUN_VERSION"),
         "cpu": cpu_model(),
         "gemm_kernels": gemm_kernels(),
         "host": hostname(),
         "command_line": command_line(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    /// The crate versions a manifest records are the ones Cargo.lock holds.
+    #[test]
+    fn crate_versions_come_from_the_lock() {
+        let lock = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/Cargo.lock")).unwrap();
+        let described = super::describe();
+        for name in ["burn", "polars", "rerun"] {
+            let entry = format!(
+                "name = \"{name}\"\nversion = \"{}\"",
+                described[name].as_str().unwrap()
+            );
+            assert!(lock.contains(&entry), "{name}: {}", described[name]);
+        }
+    }
 }
