@@ -907,10 +907,7 @@ fn overrides_on_the_command_line() {
         "learner.bta=1",
     ]);
     let e = String::from_utf8_lossy(&typo.stderr);
-    assert!(
-        !typo.status.success() && e.contains("unknown field `bta`") && e.contains("`beta`"),
-        "{e}"
-    );
+    assert!(!typo.status.success() && e.contains("did you mean `beta`"), "{e}");
     let infinite = obslearn(&[
         "sweep",
         "sweeps/smoke.yaml",
@@ -1401,10 +1398,7 @@ fn train_runs_an_experiment_file_as_one_job() {
     assert!(!save.status.success() && e.contains("--save"), "{e}");
     let typo = obslearn(&["train", "experiments/global_view.yaml", "--set", "learner.bta=1"]);
     let e = String::from_utf8_lossy(&typo.stderr);
-    assert!(
-        !typo.status.success() && e.contains("unknown field `bta`") && e.contains("`beta`"),
-        "{e}"
-    );
+    assert!(!typo.status.success() && e.contains("did you mean `beta`"), "{e}");
 }
 
 /// A sweep run in pieces on two machines (`--seeds`), each piece published into the same
@@ -1590,7 +1584,7 @@ fn keys_left_out_at_their_default_can_be_set() {
     ]);
     let e = String::from_utf8_lossy(&typo.stderr);
     assert!(
-        !typo.status.success() && e.contains("unknown field `evry`") && e.contains("`every`"),
+        !typo.status.success() && e.contains("did you mean `every`"),
         "{e}"
     );
 }

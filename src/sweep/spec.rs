@@ -265,13 +265,6 @@ fn set_path(config: &mut Json, path: &str, value: Json) -> Result<()> {
         let last = i + 1 == parts.len();
         node = match node {
             Json::Object(map) => {
-                // A key left out of configs at its default (`teacher.every`) is not in the
-                // map: the last key is set as given, and the typed config then refuses one it
-                // does not know, naming the keys it does.
-                if last {
-                    map.insert((*part).to_owned(), value);
-                    return Ok(());
-                }
                 if !map.contains_key(*part) {
                     let known: Vec<&String> = map.keys().collect();
                     let nearest = known
@@ -280,6 +273,10 @@ fn set_path(config: &mut Json, path: &str, value: Json) -> Result<()> {
                         .map(|k| format!("did you mean `{k}`? "))
                         .unwrap_or_default();
                     bail!("unknown key `{part}` ({nearest}known here: {known:?})");
+                }
+                if last {
+                    map.insert((*part).to_owned(), value);
+                    return Ok(());
                 }
                 map.get_mut(*part).expect("checked")
             }

@@ -4,5 +4,6 @@
 //! re-exports all three, so `obslearn::world` and `obslearn::learner` are these.
 
 pub mod atomic;
+pub mod keys;
 pub mod learner;
 pub mod world;

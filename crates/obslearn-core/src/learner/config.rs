@@ -174,30 +174,7 @@ pub enum FastPath {
     Off,
 }
 
-thread_local! {
-    static EVERY_KEY: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
-}
-
-/// For `#[serde(skip_serializing_if = "left_out_at_default")]`: a key added after job ids were
-/// first published is left out of a config's serialisation at its default, so that no earlier
-/// job's id changes. Inside `with_every_key` it is written like any other.
-pub fn left_out_at_default<T: Default + PartialEq>(value: &T) -> bool {
-    !EVERY_KEY.get() && *value == T::default()
-}
-
-/// `serialise()` with every key written, those `left_out_at_default` too: the keys the axes
-/// and `--set` may set.
-pub fn with_every_key<T>(serialise: impl FnOnce() -> T) -> T {
-    /// Puts the flag back however `serialise` ends, a panic included.
-    struct Restore(bool);
-    impl Drop for Restore {
-        fn drop(&mut self) {
-            EVERY_KEY.set(self.0);
-        }
-    }
-    let _restore = Restore(EVERY_KEY.replace(true));
-    serialise()
-}
+pub use crate::keys::{left_out_at_default, with_every_key};
 
 impl Default for NetworkConfig {
     fn default() -> Self {

@@ -192,7 +192,7 @@ fn default_teacher_at_goal() -> TeacherAtGoal {
 }
 
 fn stays_at_goal(at_goal: &TeacherAtGoal) -> bool {
-    *at_goal == TeacherAtGoal::Stay
+    !crate::keys::writing_every_key() && *at_goal == TeacherAtGoal::Stay
 }
 
 fn one_step() -> u32 {
@@ -200,7 +200,7 @@ fn one_step() -> u32 {
 }
 
 fn every_step(every: &u32) -> bool {
-    *every == 1
+    !crate::keys::writing_every_key() && *every == 1
 }
 
 impl Default for TeacherConfig {
