@@ -97,10 +97,14 @@ fn validate_train(args: &TrainArgs) -> Result<()> {
     if !(1..=max_steps).contains(&args.steps) {
         bail!("--steps: {} is outside 1..={max_steps}", args.steps);
     }
-    args.learner.validate().map_err(|message| {
-        let (key, why) = message.split_once(':').unwrap_or(("", &message));
-        let flag = key.rsplit('.').next().unwrap_or(key).replace('_', "-");
-        anyhow::anyhow!("--{flag}:{why}")
+    args.learner.validate().map_err(|invalid| {
+        let flag = invalid
+            .key
+            .rsplit('.')
+            .next()
+            .unwrap_or(&invalid.key)
+            .replace('_', "-");
+        anyhow::anyhow!("--{flag}: {}", invalid.why)
     })
 }
 

@@ -1,5 +1,7 @@
 //! An experiment: one fully described training run (`experiments/*.yaml`).
 
+use obslearn_core::invalid;
+use obslearn_core::keys::InvalidKey;
 use serde::{Deserialize, Serialize};
 
 use crate::learner::{Backend, LearnerConfig};
@@ -126,9 +128,9 @@ impl Experiment {
     }
 
     /// Checks what the types cannot; each message names the offending key.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidKey> {
         if self.curriculum.is_empty() {
-            return Err("curriculum: needs at least one stage".into());
+            return Err(invalid!("curriculum", "needs at least one stage"));
         }
         // (key, value, lowest, highest): far beyond any sensible run, so that a typo is refused
         // with its key instead of aborting or never ending every job.
@@ -145,11 +147,12 @@ impl Experiment {
             ("evaluation.every", self.evaluation.every, 1, MAX_STAGE_STEPS),
         ];
         if let Some((key, value, low, high)) = sizes.iter().find(|s| !(s.2..=s.3).contains(&s.1)) {
-            return Err(format!("{key}: {value} is outside {low}..={high}"));
+            return Err(invalid!("{key}", "{value} is outside {low}..={high}"));
         }
         if !(1..=1000).contains(&self.teacher.every) {
-            return Err(format!(
-                "teacher.every: {} is outside 1..=1000",
+            return Err(invalid!(
+                "teacher.every",
+                "{} is outside 1..=1000",
                 self.teacher.every
             ));
         }
@@ -159,16 +162,18 @@ impl Experiment {
                 .iter()
                 .find(|s| !out_of_view_room(s.level, self.local_radius))
         {
-            return Err(format!(
-                "teacher.start: out_of_view: on level {}, a learner's {}x{} window can cover all but one floor cell, leaving the teacher nowhere to start",
+            return Err(invalid!(
+                "teacher.start",
+                "out_of_view: on level {}, a learner's {}x{} window can cover all but one floor cell, leaving the teacher nowhere to start",
                 stage.level,
                 2 * self.local_radius + 1,
                 2 * self.local_radius + 1
             ));
         }
         if !(0.0..=1.0).contains(&self.teacher.noise) {
-            return Err(format!(
-                "teacher.noise: {} is not a probability",
+            return Err(invalid!(
+                "teacher.noise",
+                "{} is not a probability",
                 self.teacher.noise
             ));
         }
@@ -176,35 +181,39 @@ impl Experiment {
         let mut shape = None;
         for (i, stage) in self.curriculum.iter().enumerate() {
             if stage.learn && stage.steps == 0 {
-                return Err(format!(
-                    "curriculum[{i}].steps: a learning stage needs a positive number of steps"
+                return Err(invalid!(
+                    "curriculum[{i}].steps",
+                    "a learning stage needs a positive number of steps"
                 ));
             }
             if let Some(p) = stage.masking.iter().find(|p| !(0.0..=1.0).contains(*p)) {
-                return Err(format!("curriculum[{i}].masking: {p} is not a probability"));
+                return Err(invalid!("curriculum[{i}].masking", "{p} is not a probability"));
             }
             if i == 0 && !stage.learn {
-                return Err(
-                    "curriculum[0].learn: the first stage must learn (there is nothing to evaluate yet)"
-                        .into(),
-                );
+                return Err(invalid!(
+                    "curriculum[0].learn",
+                    "the first stage must learn (there is nothing to evaluate yet)"
+                ));
             }
             if stage.steps > MAX_STAGE_STEPS {
-                return Err(format!(
-                    "curriculum[{i}].steps: {} is more than {MAX_STAGE_STEPS}",
+                return Err(invalid!(
+                    "curriculum[{i}].steps",
+                    "{} is more than {MAX_STAGE_STEPS}",
                     stage.steps
                 ));
             }
             if let Some(limit) = stage.step_limit.filter(|l| !(1..=MAX_STEP_LIMIT).contains(l)) {
-                return Err(format!(
-                    "curriculum[{i}].step_limit: {limit} is outside 1..={MAX_STEP_LIMIT}"
+                return Err(invalid!(
+                    "curriculum[{i}].step_limit",
+                    "{limit} is outside 1..={MAX_STEP_LIMIT}"
                 ));
             }
             let world = self.world(stage);
             let this = crate::world::observation::shape(&world, &crate::world::Layout::new(stage.level));
             if (stage.carry || !stage.learn) && shape.is_some_and(|s| s != this) {
-                return Err(format!(
-                    "curriculum[{i}]: level {} gives observations of shape {this:?}, which a network built for {:?} cannot take; use the local view or `carry: false`",
+                return Err(invalid!(
+                    "curriculum[{i}]",
+                    "level {} gives observations of shape {this:?}, which a network built for {:?} cannot take; use the local view or `carry: false`",
                     stage.level,
                     shape.unwrap()
                 ));
@@ -225,7 +234,7 @@ impl Experiment {
     /// within bounds can still multiply past any machine (a wide network on many environments),
     /// which would abort every job on its first allocation. The message leads with the key of
     /// the largest part, so that its line is found.
-    fn check_memory(&self) -> Result<(), String> {
+    fn check_memory(&self) -> Result<(), InvalidKey> {
         let l = &self.learner;
         let n = &l.network;
         let mut largest = [0u64; 3];
@@ -276,8 +285,9 @@ impl Experiment {
             .zip(keys)
             .max_by_key(|(bytes, _)| **bytes)
             .expect("three parts");
-        Err(format!(
-            "{key}: the run would need about {:.0} GiB, {:.0} of them here, over the bound of {:.0} GiB per job",
+        Err(invalid!(
+            "{key}",
+            "the run would need about {:.0} GiB, {:.0} of them here, over the bound of {:.0} GiB per job",
             gib(total),
             gib(*part),
             gib(MAX_JOB_BYTES)

@@ -6,6 +6,7 @@ use std::fs;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, anyhow, bail};
+use obslearn_core::keys::InvalidKey;
 use serde::Deserialize;
 use serde_json::Value as Json;
 use serde_norway::{Mapping, Value as Yaml};
@@ -215,13 +216,12 @@ fn yaml_error(file: &Path, e: serde_path_to_error::Error<serde_norway::Error>) -
     }
 }
 
-/// A validation message (`key.path: what`) with the line of its top-level key.
-fn validation_error(file: &Path, text: &str, message: &str) -> anyhow::Error {
-    let key = message.split(':').next().unwrap_or("");
-    let top = key.split(['[', '.']).next().unwrap_or(key);
+/// A value out of its bounds, with the line of its top-level key.
+fn validation_error(file: &Path, text: &str, invalid: &InvalidKey) -> anyhow::Error {
+    let top = invalid.key.split(['[', '.', ' ']).next().unwrap_or(&invalid.key);
     match line_of(text, top) {
-        Some(line) => anyhow!("{}: line {line}: {message}", file.display()),
-        None => anyhow!("{}: {message}", file.display()),
+        Some(line) => anyhow!("{}: line {line}: {invalid}", file.display()),
+        None => anyhow!("{}: {invalid}", file.display()),
     }
 }
 

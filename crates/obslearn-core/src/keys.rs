@@ -31,3 +31,25 @@ pub fn with_every_key<T>(serialise: impl FnOnce() -> T) -> T {
 pub fn writing_every_key() -> bool {
     EVERY_KEY.get()
 }
+
+/// A config value outside its bounds: the key (dotted from the file's top, e.g. `learner.beta`,
+/// `curriculum[1].steps`) and why, so that a caller names the key's line or flag without
+/// reading the message.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{key}: {why}")]
+pub struct InvalidKey {
+    pub key: String,
+    pub why: String,
+}
+
+/// `invalid!("learner.{key}", "{value} is outside ...", args...)`: an [`InvalidKey`], both
+/// parts formatted.
+#[macro_export]
+macro_rules! invalid {
+    ($key:literal, $($why:tt)+) => {
+        $crate::keys::InvalidKey {
+            key: format!($key),
+            why: format!($($why)+),
+        }
+    };
+}

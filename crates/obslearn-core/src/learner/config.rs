@@ -2,6 +2,9 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::invalid;
+use crate::keys::InvalidKey;
+
 /// How actor-learners share parameters.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
@@ -74,7 +77,7 @@ const MAX_STRIDE: usize = 4;
 
 impl LearnerConfig {
     /// Checks every key against its bounds; the message names the key (`learner.` prefixed).
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidKey> {
         let n = &self.network;
         // (key, value, lowest, highest)
         let sizes = [
@@ -88,11 +91,12 @@ impl LearnerConfig {
             ("network.hidden", n.hidden, 1, MAX_WIDTH),
         ];
         if let Some((key, value, low, high)) = sizes.iter().find(|s| !(s.2..=s.3).contains(&s.1)) {
-            return Err(format!("learner.{key}: {value} is outside {low}..={high}"));
+            return Err(invalid!("learner.{key}", "{value} is outside {low}..={high}"));
         }
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
-            return Err(format!(
-                "learner.learning_rate: {} must be positive and finite",
+            return Err(invalid!(
+                "learner.learning_rate",
+                "{} must be positive and finite",
                 self.learning_rate
             ));
         }
@@ -139,7 +143,7 @@ impl LearnerConfig {
         ];
         // A NaN fails every comparison, so it fails its bound too.
         match bounds.iter().find(|b| !b.2) {
-            Some((key, value, _, why)) => Err(format!("learner.{key}: {value} {why}")),
+            Some((key, value, _, why)) => Err(invalid!("learner.{key}", "{value} {why}")),
             None => Ok(()),
         }
     }
