@@ -35,13 +35,20 @@ fn centre(layout: &Layout, cell: usize) -> [f32; 2] {
     [c as f32 + 0.5, r as f32 + 0.5]
 }
 
-/// The canvas as RGB: walls dark, visited cells tinted, goal gold, teacher green, learner red.
-fn grid_image(layout: &Layout, visited: &[bool], goal: usize, learner: usize, teacher: usize) -> Vec<u8> {
+/// The canvas as RGB: walls dark, visited cells tinted, goal gold, teacher green (where it is
+/// on the board: `None` once it has left, `teacher.at_goal: vanish`), learner red.
+fn grid_image(
+    layout: &Layout,
+    visited: &[bool],
+    goal: usize,
+    learner: usize,
+    teacher: Option<usize>,
+) -> Vec<u8> {
     let mut rgb = Vec::with_capacity(layout.cells() * 3);
     for (cell, &seen) in visited.iter().enumerate() {
         let color = if cell == learner {
             [220, 40, 40]
-        } else if cell == teacher {
+        } else if Some(cell) == teacher {
             [40, 170, 60]
         } else if cell == goal {
             [235, 180, 20]
@@ -63,17 +70,18 @@ struct Logger<'a> {
 }
 
 impl Logger<'_> {
+    /// The board now; `teacher_present` false once the teacher has left it (its point is
+    /// cleared, its path stays).
     fn positions(
         &self,
         learner_path: &[usize],
         teacher_path: &[usize],
+        teacher_present: bool,
         visited: &[bool],
         goal: usize,
     ) -> Result<()> {
-        let (learner, teacher) = (
-            *learner_path.last().expect("a position"),
-            *teacher_path.last().expect("a position"),
-        );
+        let learner = *learner_path.last().expect("a position");
+        let teacher = teacher_present.then(|| *teacher_path.last().expect("a position"));
         let size = [self.layout.width as u32, self.layout.height as u32];
         self.rec.log(
             "world/grid",
@@ -85,12 +93,15 @@ impl Logger<'_> {
                 .with_radii([0.35])
                 .with_colors([[220, 40, 40]]),
         )?;
-        self.rec.log(
-            "world/teacher",
-            &Points2D::new([centre(self.layout, teacher)])
-                .with_radii([0.3])
-                .with_colors([[40, 170, 60]]),
-        )?;
+        match teacher {
+            Some(teacher) => self.rec.log(
+                "world/teacher",
+                &Points2D::new([centre(self.layout, teacher)])
+                    .with_radii([0.3])
+                    .with_colors([[40, 170, 60]]),
+            )?,
+            None => self.rec.log("world/teacher", &rerun::Clear::flat())?,
+        }
         for (entity, path, color) in [
             ("world/learner_path", learner_path, [220, 40, 40]),
             ("world/teacher_path", teacher_path, [40, 170, 60]),
@@ -199,10 +210,11 @@ pub fn record_episodes(
         let (mut learner_path, mut teacher_path) = (vec![state.learner], vec![state.teacher]);
         let mut visited = vec![false; layout.cells()];
         visited[state.learner] = true;
+        let mut teacher_present = state.teacher_present();
         logger.rec.set_time_sequence("episode", summary.episodes as i64);
         loop {
             logger.rec.set_time_sequence("step", step);
-            logger.positions(&learner_path, &teacher_path, &visited, goal)?;
+            logger.positions(&learner_path, &teacher_path, teacher_present, &visited, goal)?;
             let obs = actor.env.observations();
             for (p, Plane { letter: name, .. }) in PLANE_TABLE.iter().enumerate() {
                 let plane: Vec<u8> = obs[p * h * w..(p + 1) * h * w]
@@ -231,7 +243,9 @@ pub fn record_episodes(
                 teacher_path.push(done.final_teacher);
                 visited[done.final_learner] = true;
                 logger.rec.set_time_sequence("step", step);
-                logger.positions(&learner_path, &teacher_path, &visited, goal)?;
+                // The episode's last state is not kept once it ends: a teacher still on the
+                // board before the last step is drawn where it ended.
+                logger.positions(&learner_path, &teacher_path, teacher_present, &visited, goal)?;
                 let outcome = if done.success {
                     "reached the goal"
                 } else {
@@ -258,6 +272,7 @@ pub fn record_episodes(
             let now = &actor.env.envs()[0];
             learner_path.push(now.learner);
             teacher_path.push(now.teacher);
+            teacher_present = now.teacher_present();
             visited[now.learner] = true;
         }
     }
@@ -456,5 +471,25 @@ impl TrainingCurves {
             viewer.flush_with_timeout(std::time::Duration::from_secs(5))?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A teacher that has left the board (`teacher.at_goal: vanish`) is not drawn.
+    #[test]
+    fn a_teacher_off_the_board_is_not_drawn() {
+        let layout = Layout::new(crate::world::Level::L1);
+        let visited = vec![false; layout.cells()];
+        let (goal, learner) = (layout.goal_sites[0], layout.spawn_cells[0]);
+        let teacher = layout.spawn_cells[1];
+        let green = |rgb: &[u8]| rgb.chunks(3).filter(|p| *p == [40, 170, 60]).count();
+        assert_eq!(
+            green(&grid_image(&layout, &visited, goal, learner, Some(teacher))),
+            1
+        );
+        assert_eq!(green(&grid_image(&layout, &visited, goal, learner, None)), 0);
     }
 }
