@@ -253,16 +253,31 @@ pub fn print_job_table(sweep: &crate::sweep::Sweep, runs_dir: &Path) -> usize {
         sweep.jobs.len(),
         piece_note(sweep)
     );
+    // Each label column as wide as its longest value or name, at least 10.
+    let columns: Vec<&str> = sweep.axes.iter().map(String::as_str).chain(["seed"]).collect();
+    let widths: Vec<usize> = columns
+        .iter()
+        .enumerate()
+        .map(|(k, axis)| {
+            sweep
+                .jobs
+                .iter()
+                .filter_map(|j| j.labels.get(k).map(|(_, v)| v.len()))
+                .chain([axis.len(), 10])
+                .max()
+                .unwrap_or(10)
+        })
+        .collect();
     let mut header = format!("{:>5}  {:<12}", "index", "id");
-    for axis in sweep.axes.iter().map(String::as_str).chain(["seed"]) {
-        header.push_str(&format!("  {axis:<10}"));
+    for (axis, width) in columns.iter().zip(&widths) {
+        header.push_str(&format!("  {axis:<width$}"));
     }
     println!("{header}  {:>10}  stages  state", "steps");
     let mut counts = std::collections::BTreeMap::new();
     for job in &sweep.jobs {
         let mut line = format!("{:>5}  {:<12}", job.index, job.id);
-        for (_, value) in &job.labels {
-            line.push_str(&format!("  {value:<10}"));
+        for ((_, value), width) in job.labels.iter().zip(&widths) {
+            line.push_str(&format!("  {value:<width$}"));
         }
         let stages: Vec<String> = job
             .config
