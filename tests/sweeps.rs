@@ -715,9 +715,20 @@ fn a_sweep_survives_its_binary_being_replaced() {
     fs::copy(env!("CARGO_BIN_EXE_obslearn"), &exe).unwrap();
     let runs = dir.join("runs");
     let child = start_smoke(&exe, &runs);
-    // As `cargo build` does while a sweep runs: the file goes away before the second round.
-    std::thread::sleep(Duration::from_millis(500));
+    // As `cargo build` does while a sweep runs: the file goes away once the first round of
+    // jobs runs, before the second round starts.
+    let deadline = std::time::Instant::now() + Duration::from_secs(120);
+    while held_job_locks(&runs) == 0 {
+        assert!(std::time::Instant::now() < deadline, "no job started");
+        std::thread::sleep(Duration::from_millis(10));
+    }
     fs::remove_file(&exe).unwrap();
+    let done_before = fs::read_dir(runs.join("smoke"))
+        .unwrap()
+        .flatten()
+        .filter(|e| e.path().join("DONE").is_file())
+        .count();
+    assert!(done_before < 4, "every job was done before the binary went away");
     let out = child.wait_with_output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stdout).contains("4 done"));
