@@ -227,7 +227,7 @@ fn checkpoint_round_trip_and_shape_mismatch() {
         seed: 1,
         threads: 1,
         backend: Backend::Flex,
-        save: Some(dir.clone()),
+        save: Some(dir.to_path_buf()),
         evaluation_episodes: 8,
     };
     let summary = train(&args, false).unwrap();

@@ -12,15 +12,16 @@ use polars::prelude::*;
 mod common;
 use common::{obslearn, repo, scratch};
 
-/// The local and the cluster runs folders of a Slurm test, which runs only under
-/// `.ci/slurm-test.sh`.
-fn slurm_dirs(name: &str) -> (PathBuf, PathBuf) {
+/// The test's folder, and in it the local and the cluster runs folders of a Slurm test, which
+/// runs only under `.ci/slurm-test.sh`.
+fn slurm_dirs(name: &str) -> (common::Scratch, PathBuf, PathBuf) {
     assert!(
         std::env::var("OBSLEARN_SLURM").is_ok(),
         "run through .ci/slurm-test.sh"
     );
     let root = scratch(name);
-    (root.join("local"), root.join("cluster"))
+    let (local, cluster) = (root.join("local"), root.join("cluster"));
+    (root, local, cluster)
 }
 
 /// The array job id that `obslearn sweep --launcher slurm` printed.
@@ -48,7 +49,7 @@ fn wait_for_array(id: &str, deadline: Instant) {
 #[test]
 #[ignore = "needs a running Slurm; run through .ci/slurm-test.sh"]
 fn slurm_array_matches_a_local_run() {
-    let (local, cluster) = slurm_dirs("slurm");
+    let (_root, local, cluster) = slurm_dirs("slurm");
     let sweep = load_sweep(&repo().join("sweeps/smoke.yaml"), None).unwrap();
 
     let out = obslearn(&[
@@ -111,7 +112,7 @@ fn slurm_array_matches_a_local_run() {
 #[test]
 #[ignore = "needs a running Slurm; run through .ci/slurm-test.sh"]
 fn a_requeued_task_resumes_mid_stage() {
-    let (local, cluster) = slurm_dirs("slurm-requeue");
+    let (_root, local, cluster) = slurm_dirs("slurm-requeue");
     // One job, long enough to be caught mid-stage, with a resume point every 6400 steps.
     let set = [
         "--set",

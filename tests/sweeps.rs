@@ -827,7 +827,8 @@ fn a_killed_job_is_named_by_its_signal() {
 /// The Slurm script survives awkward paths: `bash -n` accepts it and the runs folder is one word.
 #[test]
 fn slurm_script_quotes_awkward_paths() {
-    let runs = scratch("slurm runs").join("it's here");
+    let dir = scratch("slurm runs");
+    let runs = dir.join("it's here");
     let out = obslearn(&[
         "sweep",
         "sweeps/smoke.yaml",

@@ -9,12 +9,39 @@ pub fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-/// An empty folder of this test process under the system's temp dir.
-pub fn scratch(name: &str) -> PathBuf {
+/// An empty folder under the system's temp dir, named for the test (`name`) and this process:
+/// removed when dropped, unless the test is failing, when it is kept and its path printed.
+pub fn scratch(name: &str) -> Scratch {
     let dir = std::env::temp_dir().join(format!("obslearn-test-{name}-{}", std::process::id()));
     let _ = fs::remove_dir_all(&dir);
     fs::create_dir_all(&dir).unwrap();
-    dir
+    Scratch(dir)
+}
+
+/// A test's folder (`scratch`).
+pub struct Scratch(PathBuf);
+
+impl std::ops::Deref for Scratch {
+    type Target = std::path::Path;
+    fn deref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl AsRef<std::path::Path> for Scratch {
+    fn as_ref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            eprintln!("kept the failing test's folder {}", self.0.display());
+        } else {
+            let _ = fs::remove_dir_all(&self.0);
+        }
+    }
 }
 
 /// Runs the built `obslearn` binary in the repository root.
