@@ -729,8 +729,9 @@ pub fn next_steps(sweep: &crate::sweep::Sweep, runs_dir: &Path, left: usize) -> 
             "  figure:  obslearn report --figure {figure}{other}{profile} --runs-dir {runs}"
         ));
     }
-    // Any sweep: its curves by its first axis (the paper's sweeps too).
-    if let Some(axis) = sweep.axes.first() {
+    // Any sweep: its curves by its first axis (the paper's sweeps too). plot and table read
+    // the jobs without `--set` overrides, so they are not offered for a sweep that has any.
+    if let Some(axis) = sweep.axes.first().filter(|_| sweep.overrides.is_empty()) {
         let file = crate::provenance::shell_line([sweep.path.to_string_lossy().as_ref()]);
         let facet = sweep
             .axes
@@ -1178,7 +1179,7 @@ fn print_comparison(report: &crate::report::compare::Report) -> bool {
             Verdict::Identical => "  identical".to_owned(),
             Verdict::WithinNoise | Verdict::Missing => String::new(),
             Verdict::Differs => format!("  DIFFERS{p}"),
-            Verdict::CannotJudge => "  one seed a side: cannot tell from seed noise".to_owned(),
+            Verdict::CannotJudge => "  too few seeds: cannot tell from seed noise".to_owned(),
         };
         println!(
             "{:<9} {:<44} {:<22} {:>25} {:>25}{verdict}",
@@ -1198,7 +1199,7 @@ fn print_comparison(report: &crate::report::compare::Report) -> bool {
     let compared = report.comparisons.len() - count(Verdict::Missing);
     let tested = report.comparisons.iter().filter(|c| c.p_value.is_some()).count();
     println!(
-        "{compared} curves compared: {} identical, {} within seed noise, {} differ, {} cannot be judged (one seed a side). Seed noise: Welch's t-test, Holm-corrected over the {tested} curves tested at {ALPHA}; where neither side has any spread, more than 1% apart differs.",
+        "{compared} curves compared: {} identical, {} within seed noise, {} differ, {} cannot be judged (too few seeds). Seed noise: Welch's t-test, Holm-corrected over the {tested} curves tested at {ALPHA}; where neither side has any spread, more than 1% apart differs.",
         count(Verdict::Identical),
         count(Verdict::WithinNoise),
         count(Verdict::Differs),

@@ -198,6 +198,17 @@ impl Analysis {
             cell.jobs.entry(job).or_default().push((x, ys[i], weights[i]));
             cells.levels.entry(f).or_default().insert(levels[i].clone());
         }
+        if let Some(unknown) = cells
+            .levels
+            .values()
+            .flatten()
+            .find(|l| l.parse::<Level>().is_err())
+        {
+            bail!(
+                "{}: the curves table holds an unknown level `{unknown}`",
+                self.sweep.display()
+            );
+        }
         Ok(cells)
     }
 
@@ -223,7 +234,7 @@ impl Analysis {
                 let cell = cells.curves.get(&(f, b))?;
                 let (points, value) = cell.points_and_final();
                 table.row(&title, label, &value, points.clone());
-                let (color, bold) = if self.by == "channels" {
+                let (color, bold) = if paper_colours(&self.by, by_values) {
                     variant_style(label)
                 } else {
                     (PALETTE[b % PALETTE.len()], false)
@@ -287,6 +298,16 @@ impl Analysis {
             .map(|e| stem.with_extension(e))
             .collect())
     }
+}
+
+/// Whether a `--by` axis's curves take the paper's colours (red alone, green with the
+/// teacher, bold where the goal shows): a channels axis whose values are variants the colours
+/// tell apart. Otherwise (`[LAT, AT]` would draw two identical lines) the palette's.
+fn paper_colours(by: &str, values: &[String]) -> bool {
+    let styles: Vec<_> = values.iter().map(|v| variant_style(v)).collect();
+    by == "channels"
+        && values.iter().all(|v| v.parse::<crate::world::Channels>().is_ok())
+        && styles.iter().enumerate().all(|(i, s)| !styles[..i].contains(s))
 }
 
 /// Colours of curves that are not the paper's variants, told apart at a glance.
@@ -394,7 +415,8 @@ fn stage_offsets(loaded: &Loaded) -> BTreeMap<(String, usize), f64> {
 }
 
 /// The difference between two curves' final values (`curve` minus `versus`), with its 95%
-/// percentile-bootstrap interval (each side's jobs resampled on their own).
+/// percentile-bootstrap interval (each side's jobs resampled on their own; none, NaN, where a
+/// side has one job).
 #[derive(Clone, Debug)]
 pub struct Difference {
     pub panel: String,
@@ -429,6 +451,10 @@ fn difference(a: &FinalValue, b: &FinalValue) -> (f64, f64, f64) {
     if xs.is_empty() || ys.is_empty() {
         return (f64::NAN, f64::NAN, f64::NAN);
     }
+    // One job on a side: a difference, but no interval over seeds.
+    if xs.len() < 2 || ys.len() < 2 {
+        return (a.mean - b.mean, f64::NAN, f64::NAN);
+    }
     // A fixed stream per pair of sizes, so a table always reads the same.
     let mut rng = Rng::derive(0, "difference", (xs.len() * 1000 + ys.len()) as u64);
     let mut resample = |v: &[f64]| (0..v.len()).map(|_| v[rng.below(v.len())]).sum::<f64>() / v.len() as f64;
@@ -444,13 +470,16 @@ fn difference(a: &FinalValue, b: &FinalValue) -> (f64, f64, f64) {
 /// row per difference (`kind` difference, `versus` the curve subtracted; no seed count).
 pub fn table_csv(table: &Table, differences: &[Difference]) -> Result<String> {
     use polars::prelude::*;
-    let finals = table.0.iter().map(|r| Difference {
-        panel: r.panel.clone(),
-        curve: r.curve.clone(),
-        versus: String::new(),
-        mean: r.value.mean,
-        ci_low: r.value.ci_low,
-        ci_high: r.value.ci_high,
+    let finals = table.0.iter().map(|r| {
+        let interval = r.value.seeds >= 2;
+        Difference {
+            panel: r.panel.clone(),
+            curve: r.curve.clone(),
+            versus: String::new(),
+            mean: r.value.mean,
+            ci_low: if interval { r.value.ci_low } else { f64::NAN },
+            ci_high: if interval { r.value.ci_high } else { f64::NAN },
+        }
     });
     let rows: Vec<(Difference, Option<u32>)> = finals
         .zip(table.0.iter().map(|r| Some(r.value.seeds as u32)))

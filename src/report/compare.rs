@@ -17,7 +17,7 @@ pub enum Verdict {
     /// over every curve tested, or within 1% where neither side has any spread.
     WithinNoise,
     Differs,
-    /// One seed a side and no shipped spread to judge seed noise by.
+    /// Too few seeds: one on a side, and no shipped spread over seeds to judge noise by.
     CannotJudge,
     /// Not in your runs.
     Missing,
@@ -65,15 +65,19 @@ impl Comparison {
     }
 
     /// Welch's test of the two sides; with fewer than two seeds on a side, a t-test with the
-    /// shipped curve's spread over all its seeds (df its seeds - 1), where it has one.
+    /// shipped curve's spread over all its seeds (df its seeds - 1): the whole sweep's for a
+    /// piece, else the shipped side's own, where it has one.
     fn test(&self) -> Option<f64> {
         let (a, b) = (&self.shipped, self.yours.as_ref()?);
         if let Some(p) = stats::welch_p((a.mean, b.mean), (a.std(), b.std()), (a.seeds, b.seeds)) {
             return Some(p);
         }
-        let spread = self.spread.as_ref().filter(|s| s.seeds >= 2 && s.std() > 0.0)?;
         if a.seeds >= 2 && b.seeds >= 2 {
             // Both sides without spread: judged by the 1% rule, not a test.
+            return None;
+        }
+        let spread = self.spread.as_ref().unwrap_or(a);
+        if spread.seeds < 2 || spread.std() <= 0.0 {
             return None;
         }
         let se = spread.std() * (1.0 / a.seeds as f64 + 1.0 / b.seeds as f64).sqrt();
@@ -89,12 +93,12 @@ impl Comparison {
             return Verdict::Missing;
         };
         let a = &self.shipped;
-        if a.per_seed == b.per_seed {
-            return Verdict::Identical;
-        }
-        // A curve without a final value on one side (an unfinished job) is not a match.
+        // A curve without a final value on a side (an unfinished job) is not a match.
         if !a.mean.is_finite() || !b.mean.is_finite() {
             return Verdict::Differs;
+        }
+        if a.per_seed == b.per_seed {
+            return Verdict::Identical;
         }
         match self.p_value {
             Some(_) if rejected => Verdict::Differs,
@@ -246,7 +250,15 @@ mod tests {
             judged(vec![9.16], vec![8.99], Some(five.clone())),
             Verdict::WithinNoise
         );
-        assert_eq!(judged(vec![9.16], vec![12.0], Some(five)), Verdict::Differs);
+        assert_eq!(
+            judged(vec![9.16], vec![12.0], Some(five.clone())),
+            Verdict::Differs
+        );
+        // One seed of yours against the shipped seeds: judged with the shipped side's spread.
+        assert_eq!(judged(five.clone(), vec![9.0], None), Verdict::WithinNoise);
+        assert_eq!(judged(five, vec![12.0], None), Verdict::Differs);
+        // Neither side has a final value: not a match.
+        assert_eq!(judged(vec![], vec![], None), Verdict::Differs);
     }
 
     #[test]
