@@ -1269,7 +1269,6 @@ pub fn table(analysis: &crate::report::by_axis::Analysis, csv: Option<&Path>) ->
             };
             println!("  {:width$}  {value} (n={})", r.curve, v.seeds);
         }
-        let jobs = |curve: &str| grouped.table.get(panel, curve).map_or(0, |r| r.value.seeds);
         let panel_diffs: Vec<_> = diffs.iter().filter(|d| d.panel == panel).collect();
         if panel_diffs.is_empty() {
             continue;
@@ -1281,7 +1280,8 @@ pub fn table(analysis: &crate::report::by_axis::Analysis, csv: Option<&Path>) ->
         let width = names.iter().map(String::len).max().unwrap_or(0);
         println!("  difference");
         for (d, name) in panel_diffs.iter().zip(&names) {
-            if jobs(&d.curve) < 2 || jobs(&d.versus) < 2 {
+            // `differences` gives no interval where a side has one job.
+            if d.ci_low.is_nan() {
                 println!("  {name:width$}  {:.3} (one job a side: no interval)", d.mean);
                 continue;
             }

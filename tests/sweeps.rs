@@ -911,15 +911,15 @@ fn overrides_on_the_command_line() {
         text.contains("steps: 1000") && text.contains("beta: 0.05"),
         "{text}"
     );
-    let typo = obslearn(&[
-        "sweep",
-        "sweeps/smoke.yaml",
-        "--dry-run",
-        "--set",
-        "learner.bta=1",
-    ]);
-    let e = String::from_utf8_lossy(&typo.stderr);
-    assert!(!typo.status.success() && e.contains("did you mean `beta`"), "{e}");
+    // A typo names the nearest key, also among those left out of configs at their default.
+    for (typo, meant) in [("learner.bta=1", "beta"), ("teacher.evry=2", "every")] {
+        let out = obslearn(&["sweep", "sweeps/smoke.yaml", "--dry-run", "--set", typo]);
+        let e = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success() && e.contains(&format!("did you mean `{meant}`")),
+            "{e}"
+        );
+    }
     let infinite = obslearn(&[
         "sweep",
         "sweeps/smoke.yaml",
@@ -1571,7 +1571,8 @@ fn an_axis_added_after_the_jobs_ran_relabels_them() {
 }
 
 /// `teacher.every` and `teacher.at_goal` are left out of configs at their defaults (so no
-/// paper job id moved), yet `--set` and an axis's `set` reach them, and they change the ids.
+/// paper job id moved), yet `--set` and an axis's `set` reach them, and they change the ids
+/// (their typos: `overrides_on_the_command_line`).
 #[test]
 fn keys_left_out_at_their_default_can_be_set() {
     let ids = |set: &[&str]| {
@@ -1587,16 +1588,4 @@ fn keys_left_out_at_their_default_can_be_set() {
     for set in ["teacher.every=2", "teacher.at_goal=vanish"] {
         assert_ne!(ids(&["--set", set]), plain, "{set} changed no job id");
     }
-    let typo = obslearn(&[
-        "sweep",
-        "sweeps/smoke.yaml",
-        "--dry-run",
-        "--set",
-        "teacher.evry=2",
-    ]);
-    let e = String::from_utf8_lossy(&typo.stderr);
-    assert!(
-        !typo.status.success() && e.contains("did you mean `every`"),
-        "{e}"
-    );
 }
