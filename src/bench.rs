@@ -138,15 +138,24 @@ pub fn bench_windows(dir: &Path, world: &WorldConfig) -> anyhow::Result<()> {
     Ok(())
 }
 
-pub fn bench_world(batch: usize, runs: usize) {
+/// `obslearn bench world`: the default levels and views, or each of `levels` in both views.
+pub fn bench_world(batch: usize, runs: usize, levels: &[Level]) {
     println!("world throughput, batch {batch}, one thread, median of {runs} runs (random actions):");
     println!("{:<8} {:<7} {:<6} {:>16}", "level", "view", "vars", "env-steps/s");
-    for (level, view) in [
-        (Level::L1, View::Global),
-        (Level::L3, View::Global),
-        (Level::L3, View::Local),
-        (Level::ROOMS9, View::Local),
-    ] {
+    let rows: Vec<(Level, View)> = if levels.is_empty() {
+        vec![
+            (Level::L1, View::Global),
+            (Level::L3, View::Global),
+            (Level::L3, View::Local),
+            (Level::ROOMS9, View::Local),
+        ]
+    } else {
+        levels
+            .iter()
+            .flat_map(|&level| [(level, View::Global), (level, View::Local)])
+            .collect()
+    };
+    for (level, view) in rows {
         let config = WorldConfig::new(level, view, Channels::LAGT);
         let rate = world_steps_per_second(&config, batch, 20_000, runs);
         println!(
@@ -158,7 +167,12 @@ pub fn bench_world(batch: usize, runs: usize) {
         );
     }
     let defaults = crate::learner::LearnerConfig::default();
-    for level in [Level::L3, Level::ROOMS9] {
+    let window_levels = if levels.is_empty() {
+        vec![Level::L3, Level::ROOMS9]
+    } else {
+        levels.to_vec()
+    };
+    for level in window_levels {
         let config = WorldConfig::new(level, View::Local, Channels::LAGT);
         let (envs, t_max) = (defaults.num_envs, defaults.t_max);
         for steps in [t_max, 4 * t_max] {
@@ -226,7 +240,7 @@ pub fn bench_conv(runs: usize) -> anyhow::Result<()> {
 
     crate::learner::backend::set_threads(1)?;
     let config = crate::learner::LearnerConfig::default();
-    let (name, world) = &bench_worlds()[0];
+    let (name, world) = &bench_worlds(&[])[0];
     let [planes, h, w] = BatchEnv::new(world.clone(), 1, 0).obs_shape();
     let net = &config.network;
     let device = Device::flex().autodiff();
@@ -357,6 +371,8 @@ pub struct TrainBench {
     pub side_timeout: std::time::Duration,
     /// Be obslearn's side of a side-by-side round for this row (`WORLD:MEMORY`).
     pub synced_row: Option<String>,
+    /// Measure these levels, each in both views, instead of global level 1 and local level 3.
+    pub levels: Vec<Level>,
 }
 
 /// One measured configuration of `bench train`.
@@ -367,15 +383,30 @@ pub struct TrainRow {
     pub steps_per_second: f64,
 }
 
-/// The worlds `bench train` measures: global view level 1 and local view level 3.
-fn bench_worlds() -> [(&'static str, WorldConfig); 2] {
-    [
-        (
-            "global-l1",
-            WorldConfig::new(Level::L1, View::Global, Channels::LAGT),
-        ),
-        ("local", WorldConfig::new(Level::L3, View::Local, Channels::LAGT)),
-    ]
+/// The worlds `bench train` measures: global view level 1 and local view level 3, or each
+/// of `levels` in both views.
+fn bench_worlds(levels: &[Level]) -> Vec<(String, WorldConfig)> {
+    if levels.is_empty() {
+        return vec![
+            (
+                "global-l1".into(),
+                WorldConfig::new(Level::L1, View::Global, Channels::LAGT),
+            ),
+            (
+                "local".into(),
+                WorldConfig::new(Level::L3, View::Local, Channels::LAGT),
+            ),
+        ];
+    }
+    levels
+        .iter()
+        .flat_map(|&level| {
+            [View::Global, View::Local].map(|view| {
+                let name = format!("{}-{level}", format!("{view:?}").to_lowercase());
+                (name, WorldConfig::new(level, view, Channels::LAGT))
+            })
+        })
+        .collect()
 }
 
 const BENCH_MEMORIES: [usize; 2] = [0, 32];
@@ -398,10 +429,10 @@ fn bench_learner(bench: &TrainBench, memory: usize) -> crate::learner::LearnerCo
 fn obslearn_rows(bench: &TrainBench) -> anyhow::Result<Vec<TrainRow>> {
     crate::learner::backend::set_threads(bench.threads)?;
     let mut rows = Vec::new();
-    for (name, world) in bench_worlds() {
+    for (name, world) in bench_worlds(&bench.levels) {
         for memory in BENCH_MEMORIES {
             rows.push(TrainRow {
-                world: name.into(),
+                world: name.clone(),
                 memory,
                 steps_per_second: train_steps_per_second(
                     &world,
@@ -444,7 +475,11 @@ fn pytorch_rows_command(bench: &TrainBench, python: &str) -> std::process::Comma
         format!("--steps={}", bench.steps),
         format!("--batch={}", bench.num_envs),
     ];
-    args.extend(bench_worlds().iter().map(|(name, world)| shape_arg(name, world)));
+    args.extend(
+        bench_worlds(&bench.levels)
+            .iter()
+            .map(|(name, world)| shape_arg(name, world)),
+    );
     args.extend(BENCH_MEMORIES.map(|memory| format!("--memory={memory}")));
     pytorch_command(python, args)
 }
@@ -530,6 +565,9 @@ pub fn bench_train(bench: &TrainBench) -> anyhow::Result<()> {
         };
         return side_by_side(bench, python);
     }
+    if !bench.levels.is_empty() && bench.jobs > 1 {
+        anyhow::bail!("--level measures one job at a time; leave out --jobs");
+    }
     let ours = if bench.jobs == 1 {
         obslearn_rows(bench)?
     } else {
@@ -599,7 +637,7 @@ fn side_by_side(bench: &TrainBench, python: &str) -> anyhow::Result<()> {
         "{:<12} {:>8} {:>12} {:>12} {:>8} {:>14}",
         "world", "memory", "obslearn", "pytorch", "ratio", "range"
     );
-    for (name, world) in bench_worlds() {
+    for (name, world) in bench_worlds(&[]) {
         for memory in BENCH_MEMORIES {
             let (mut ours, mut theirs, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
             for _ in 0..bench.runs {
@@ -618,7 +656,7 @@ fn side_by_side(bench: &TrainBench, python: &str) -> anyhow::Result<()> {
                         "--synced".into(),
                         format!("--seconds={}", bench.seconds),
                         format!("--batch={}", bench.num_envs),
-                        shape_arg(name, &world),
+                        shape_arg(&name, &world),
                         format!("--memory={memory}"),
                     ],
                 );
@@ -772,7 +810,7 @@ fn synced_row(bench: &TrainBench, row: &str) -> anyhow::Result<()> {
         .split_once(':')
         .and_then(|(name, memory)| Some((name, memory.parse::<usize>().ok()?)))
         .ok_or_else(|| anyhow::anyhow!("a row is WORLD:MEMORY, e.g. local:32, not `{row}`"))?;
-    let Some((name, world)) = bench_worlds().into_iter().find(|(known, _)| *known == name) else {
+    let Some((name, world)) = bench_worlds(&[]).into_iter().find(|(known, _)| *known == name) else {
         anyhow::bail!("no bench world `{name}`");
     };
     backend::set_threads(1)?;

@@ -93,6 +93,10 @@ enum Command {
         /// Print JSON instead of a table.
         #[arg(long)]
         json: bool,
+        /// These levels instead of the built-in ones: a built-in level or a map (`corridor` for
+        /// levels/corridor.txt, or a path); repeatable.
+        #[arg(long)]
+        level: Vec<Level>,
     },
     /// Train one learner. With an experiment file, run it as one job (evaluations, checkpoints,
     /// resume, tables: a sweep's job of one); without one, a quick look at one level from the
@@ -310,7 +314,8 @@ struct TrainFlags {
     /// An experiment file (e.g. experiments/local_view.yaml), run as one job in
     /// `--runs-dir`/train-<file name>/<id>. Run again, it resumes, or says it is done.
     experiment: Option<PathBuf>,
-    /// Level of every stage [1].
+    /// Level of every stage [1]: 0, 1, 2, 3, rooms9, or a map (`corridor` for
+    /// levels/corridor.txt, or a path).
     #[arg(long)]
     level: Option<Level>,
     /// [global]
@@ -464,7 +469,7 @@ enum Launcher {
 enum WorldCommand {
     /// Print a level's layout and a sample observation as text.
     Show {
-        /// 0, 1, 2, 3 or rooms9.
+        /// 0, 1, 2, 3, rooms9, or a map (`corridor` for levels/corridor.txt, or a path).
         #[arg(long, default_value = "1")]
         level: Level,
         #[arg(long, value_enum, default_value_t = View::Global)]
@@ -478,6 +483,8 @@ enum WorldCommand {
     },
     /// Draw a level's layout (walls, goal sites, spawn room) as PNG or SVG.
     Render {
+        /// A built-in level (0, 1, 2, 3, rooms9) or a map (`corridor` for levels/corridor.txt,
+        /// or a path).
         #[arg(long, default_value = "1")]
         level: Level,
         /// Output file, .png or .svg.
@@ -544,6 +551,11 @@ enum BenchCommand {
         /// One side of a --side-by-side round: `WORLD:MEMORY`.
         #[arg(long, hide = true, group = "rounds")]
         synced_row: Option<String>,
+        /// Measure this level in both views instead of global level 1 and local level 3: a
+        /// built-in level or a map (`corridor` for levels/corridor.txt, or a path). Repeat it to
+        /// compare levels in one run, e.g. `--level 3 --level level3` (a map drawing level 3).
+        #[arg(long, conflicts_with_all = ["side_by_side", "synced_row"])]
+        level: Vec<Level>,
     },
     /// The network's two convolutions (global level 1 shapes) as burn's `Conv2d` and as the
     /// model's gather-and-matmul `Conv3x3`, forward and forward+backward, one thread.
@@ -562,9 +574,10 @@ enum BenchCommand {
         /// `--level` with `--channels`, beside random actions.
         #[arg(long)]
         policy: Option<PathBuf>,
-        /// With --policy.
-        #[arg(long, default_value = "3")]
-        level: Level,
+        /// The level of --policy (default 3); without it, measure this level (a built-in one or
+        /// a map) in both views instead of the default table; repeatable.
+        #[arg(long)]
+        level: Vec<Level>,
         /// With --policy.
         #[arg(long, default_value = "LAT")]
         channels: Channels,
@@ -809,7 +822,7 @@ pub fn run(cli: Cli) -> ExitCode {
             output_dir,
         } => crate::commands::plot(&analysis, output_dir.as_deref()),
         Command::Table { analysis, csv } => crate::commands::table(&analysis, csv.as_deref()),
-        Command::Reference { json } => crate::commands::print_reference(json),
+        Command::Reference { json, level } => crate::commands::print_reference(json, &level),
         Command::Bench {
             command:
                 BenchCommand::Train {
@@ -826,6 +839,7 @@ pub fn run(cli: Cli) -> ExitCode {
                     seconds,
                     side_timeout,
                     synced_row,
+                    level,
                 },
         } => crate::bench::bench_train(&crate::bench::TrainBench {
             threads,
@@ -840,6 +854,7 @@ pub fn run(cli: Cli) -> ExitCode {
             seconds,
             side_timeout,
             synced_row,
+            levels: level,
         }),
         Command::Bench {
             command: BenchCommand::Conv { runs },
@@ -854,9 +869,19 @@ pub fn run(cli: Cli) -> ExitCode {
                     channels,
                 },
         } => match policy {
-            Some(dir) => crate::bench::bench_windows(&dir, &WorldConfig::new(level, View::Local, channels)),
+            Some(dir) => {
+                let level = match level[..] {
+                    [] => Level::L3,
+                    [one] => one,
+                    _ => {
+                        let _ = writeln!(std::io::stderr(), "error: --policy takes one --level");
+                        return ExitCode::FAILURE;
+                    }
+                };
+                crate::bench::bench_windows(&dir, &WorldConfig::new(level, View::Local, channels))
+            }
             None => {
-                crate::bench::bench_world(batch, runs);
+                crate::bench::bench_world(batch, runs, &level);
                 Ok(())
             }
         },

@@ -22,7 +22,10 @@ pub fn world_show(level: Level, view: View, channels: Channels, seed: u64) {
         layout.doors.len(),
         config.step_limit
     );
-    println!("legend: # wall, . free, s spawn room (0,0), o goal site, + door\n");
+    println!(
+        "legend (a map's characters, so the layout can be saved as one): {}\n",
+        crate::world::map::ALPHABET
+    );
     println!("{}", layout.to_text());
     let state = &env.envs()[0];
     let (lr, lc) = layout.row_col(state.learner);
@@ -46,22 +49,38 @@ pub fn world_render(level: Level, output: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Prints the oracle and blind-tour steps to goal of every level.
-pub fn print_reference(json: bool) -> Result<()> {
-    let refs: Vec<_> = Level::ALL.into_iter().map(reference).collect();
+/// Prints the oracle and blind-tour steps to goal of `levels` (every built-in level if none).
+pub fn print_reference(json: bool, levels: &[Level]) -> Result<()> {
+    let levels = if levels.is_empty() {
+        &Level::ALL[..]
+    } else {
+        levels
+    };
+    let refs: Vec<_> = levels.iter().copied().map(reference).collect();
     if json {
         println!("{}", serde_json::to_string_pretty(&refs)?);
         return Ok(());
     }
-    println!("expected steps to goal (spawn uniform in room (0,0), goal uniform over the other sites)");
-    println!("{:<8} {:>8} {:>12}", "level", "oracle", "blind tour");
-    for r in refs {
-        let tour = r.blind_tour.map_or("-".to_owned(), |t| format!("{t:.3}"));
-        println!("{:<8} {:>8.3} {:>12}", r.level.to_string(), r.oracle, tour);
+    println!(
+        "expected steps to goal (spawn uniform over the spawn cells, goal uniform over the other sites)"
+    );
+    println!("{:<12} {:>8} {:>14}", "level", "oracle", "blind tour");
+    for r in &refs {
+        let tour = match (r.blind_tour, r.blind_tour_at_most) {
+            (Some(exact), _) => format!("{exact:.3}"),
+            (None, Some(bound)) => format!("<= {bound:.3}"),
+            (None, None) => "-".to_owned(),
+        };
+        println!("{:<12} {:>8.3} {:>14}", r.level.to_string(), r.oracle, tour);
     }
     println!(
         "oracle: sees the goal, walks a shortest path. blind tour: goal hidden, perfect memory,\nvisits the sites in the order that minimises expected arrival time (exact subset DP)."
     );
+    if refs.iter().any(|r| r.blind_tour.is_none()) {
+        println!(
+            "<= : too many sites for the exact DP; the expected steps of a good order (nearest site first,\nthen improved by moving sites), so the best blind tour takes at most this."
+        );
+    }
     Ok(())
 }
 

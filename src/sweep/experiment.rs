@@ -170,6 +170,20 @@ impl Experiment {
                 2 * self.local_radius + 1
             ));
         }
+        if self.teacher.goal == crate::world::TeacherGoal::Opposite
+            && let Some((stage, (row, col))) = self.curriculum.iter().find_map(|s| {
+                let layout = crate::world::Layout::new(s.level);
+                let lone = (0..layout.goal_sites.len()).find(|&site| layout.opposite_site[site] == site)?;
+                Some((s.level, layout.row_col(layout.goal_sites[lone])))
+            })
+        {
+            return Err(invalid!(
+                "teacher.goal",
+                "opposite: on level {stage}, the goal site at line {}, column {} of the map has no other site in its room (doors bound rooms), so the teacher would walk to the goal itself",
+                row + 1,
+                col + 1
+            ));
+        }
         if !(0.0..=1.0).contains(&self.teacher.noise) {
             return Err(invalid!(
                 "teacher.noise",

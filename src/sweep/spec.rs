@@ -13,6 +13,7 @@ use serde_norway::{Mapping, Value as Yaml};
 use sha2::{Digest, Sha256};
 
 use super::experiment::Experiment;
+use crate::world::map;
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -230,7 +231,8 @@ pub fn load_experiment(path: &Path) -> Result<Experiment> {
     let text = fs::read_to_string(path)
         .with_context(|| format!("cannot read experiment file {}", path.display()))?;
     let de = serde_norway::Deserializer::from_str(&text);
-    let experiment: Experiment = serde_path_to_error::deserialize(de).map_err(|e| yaml_error(path, e))?;
+    let experiment: Experiment = map::reading_from(folder_of(path), || serde_path_to_error::deserialize(de))
+        .map_err(|e| yaml_error(path, e))?;
     experiment
         .validate()
         .map_err(|e| validation_error(path, &text, &e))?;
@@ -308,6 +310,14 @@ struct Choice {
 
 fn label_of(value: &Yaml) -> String {
     match value {
+        // A map level (`{map: levels/corridor.txt}`) by the name it will have.
+        Yaml::Mapping(m) if m.contains_key("map") => match (m.get("name"), m.get("map")) {
+            (Some(name), _) => label_of(name),
+            (None, Some(Yaml::String(map))) if !map.contains('\n') => Path::new(map)
+                .file_stem()
+                .map_or_else(|| map.clone(), |s| s.to_string_lossy().into_owned()),
+            _ => "map".to_owned(),
+        },
         Yaml::String(s) => s.clone(),
         Yaml::Number(n) => n.to_string(),
         Yaml::Bool(b) => b.to_string(),
@@ -552,6 +562,16 @@ pub fn load_sweep(path: &Path, profile: Option<&str>) -> Result<Sweep> {
 /// job after its profile and axes, as the last word; they are part of the config, so they
 /// change job ids, and the result is validated like the file itself.
 pub fn load_sweep_with(path: &Path, profile: Option<&str>, overrides: &[String]) -> Result<Sweep> {
+    // Maps the axes name are found from the sweep file's folder.
+    map::reading_from(folder_of(path), || expand_sweep(path, profile, overrides))
+}
+
+/// The folder of `file`, from which the map files it names are looked for.
+fn folder_of(file: &Path) -> &Path {
+    file.parent().unwrap_or(Path::new("."))
+}
+
+fn expand_sweep(path: &Path, profile: Option<&str>, overrides: &[String]) -> Result<Sweep> {
     let parsed = overrides
         .iter()
         .map(|o| parse_override(o))

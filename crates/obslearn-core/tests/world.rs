@@ -249,7 +249,7 @@ fn brute_force(level: Level) -> (f64, f64) {
         .lines()
         .enumerate()
         .flat_map(|(r, l)| l.chars().enumerate().map(move |(c, ch)| (r, c, ch)))
-        .filter(|&(_, _, ch)| ch == 'o' || ch == 's')
+        .filter(|&(_, _, ch)| matches!(ch, 'g' | 's' | 'S'))
         .map(|(r, c, _)| (r, c))
         .collect();
     let sites: HashSet<(usize, usize)> = text
@@ -258,7 +258,7 @@ fn brute_force(level: Level) -> (f64, f64) {
         .flat_map(|(r, l)| {
             l.chars()
                 .enumerate()
-                .filter(|&(_, ch)| ch == 'o')
+                .filter(|&(_, ch)| matches!(ch, 'g' | 'S'))
                 .map(move |(c, _)| (r, c))
         })
         .collect();
@@ -334,5 +334,75 @@ fn reference_grows_with_the_level() {
     for r in &refs {
         assert!(r.blind_tour.unwrap() > r.oracle);
     }
-    assert!(reference(Level::ROOMS9).blind_tour.is_none());
+    let rooms9 = reference(Level::ROOMS9);
+    assert!(rooms9.blind_tour.is_none());
+    assert!(rooms9.blind_tour_at_most.unwrap() > rooms9.oracle);
+}
+
+/// The bound is a bound (never below the exact tour) and a close one, where both are known.
+#[test]
+fn the_blind_tour_bound_is_at_most_a_little_above_the_exact_tour() {
+    for level in [Level::L0, Level::L1, Level::L2, Level::L3] {
+        let layout = Layout::new(level);
+        let exact = obslearn_core::world::reference::blind_tour(&layout).unwrap();
+        let bound = obslearn_core::world::reference::blind_tour_bound(&layout);
+        assert!(
+            bound >= exact - 1e-9 && bound <= 1.05 * exact,
+            "{level}: {bound} against {exact}"
+        );
+    }
+}
+
+/// Level 3 drawn as a map plays the same episodes as `level: 3`: the same spawns, goals,
+/// teacher paths and observations from the same seed, in both views.
+#[test]
+fn a_map_drawing_level_3_plays_the_same_episodes_as_level_3() {
+    use obslearn_core::world::map::MapLevel;
+    let map = MapLevel::parse("level3-drawn", &Layout::new(Level::L3).to_text(), 100).unwrap();
+    let drawn = Level::from_map(map).unwrap();
+    for view in [View::Global, View::Local] {
+        let mut builtin = BatchEnv::new(WorldConfig::new(Level::L3, view, Channels::LAGT), 8, 11);
+        let mut from_map = BatchEnv::new(WorldConfig::new(drawn, view, Channels::LAGT), 8, 11);
+        let mut rng = Rng::derive(3, "actions", 0);
+        let mut episodes = 0;
+        for _ in 0..2_000 {
+            let actions: Vec<usize> = (0..8).map(|_| rng.below(4)).collect();
+            builtin.step(&actions);
+            from_map.step(&actions);
+            assert_eq!(builtin.observations(), from_map.observations(), "{view:?}");
+            assert_eq!(builtin.finished(), from_map.finished(), "{view:?}");
+            episodes += builtin.finished().len();
+        }
+        assert!(episodes > 100, "{episodes} episodes");
+    }
+}
+
+/// A map's `t` cells are where a teacher starting "in the spawn room" starts, and its
+/// opposite site is the farthest of the same room.
+#[test]
+fn a_map_places_the_teacher_on_its_t_cells_and_finds_opposite_sites() {
+    use obslearn_core::world::map::MapLevel;
+    use obslearn_core::world::{TeacherGoal, TeacherStart};
+    let text = "#########\n#Ss....g#\n#.......#\n#tt...g.#\n#########\n";
+    let level = Level::from_map(MapLevel::parse("t-cells", text, 50).unwrap()).unwrap();
+    let layout = Layout::new(level);
+    let t_cells: Vec<usize> = [(3, 1), (3, 2)].iter().map(|&(r, c)| r * 9 + c).collect();
+    assert_eq!(layout.teacher_cells, t_cells);
+    let mut world = WorldConfig::new(level, View::Global, Channels::LAT);
+    assert_eq!(world.step_limit, 50);
+    world.teacher.start = TeacherStart::SpawnRoom;
+    world.teacher.goal = TeacherGoal::Opposite;
+    let batch = BatchEnv::new(world, 64, 5);
+    for env in batch.envs() {
+        assert!(
+            t_cells.contains(&env.teacher),
+            "teacher at {:?}",
+            layout.row_col(env.teacher)
+        );
+    }
+    // Sites in row-major order (one room): (1,1), (1,7), (3,6); the farthest of each (7 steps
+    // from (1,1) to (3,6), 6 to (1,7), 3 between the other two).
+    let sites: Vec<(usize, usize)> = layout.goal_sites.iter().map(|&s| layout.row_col(s)).collect();
+    assert_eq!(sites, vec![(1, 1), (1, 7), (3, 6)]);
+    assert_eq!(layout.opposite_site, vec![2, 0, 0]);
 }

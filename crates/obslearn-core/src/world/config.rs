@@ -139,7 +139,8 @@ pub enum TeacherGoal {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum TeacherStart {
-    /// A uniform cell of the spawn room other than the goal.
+    /// A uniform cell of the spawn room other than the goal (on a map: of its teacher start
+    /// cells `t`, or of its spawn cells where it marks none).
     SpawnRoom,
     /// The learner's own cell.
     OnLearner,

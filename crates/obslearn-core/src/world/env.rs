@@ -72,12 +72,12 @@ impl Env {
         self.teacher = match teacher.start {
             TeacherStart::OnLearner => self.learner,
             TeacherStart::SpawnRoom => {
-                let goal_in_spawn = layout.spawn_cells.contains(&goal);
+                let goal_in_spawn = layout.teacher_cells.contains(&goal);
                 let mut k = self
                     .rng
-                    .below(layout.spawn_cells.len() - usize::from(goal_in_spawn));
+                    .below(layout.teacher_cells.len() - usize::from(goal_in_spawn));
                 *layout
-                    .spawn_cells
+                    .teacher_cells
                     .iter()
                     .find(|&&c| {
                         if c == goal {
@@ -87,7 +87,7 @@ impl Env {
                         k = k.wrapping_sub(1);
                         hit
                     })
-                    .expect("a spawn cell other than the goal")
+                    .expect("a teacher start cell other than the goal (`MapCells::check`)")
             }
             TeacherStart::Anywhere => self.floor_cell(layout, |cell| cell != goal),
             TeacherStart::OutOfView => {
@@ -100,7 +100,7 @@ impl Env {
         };
         self.teacher_site = match teacher.goal {
             TeacherGoal::Same => self.goal_site,
-            TeacherGoal::Opposite => Layout::opposite_site(self.goal_site),
+            TeacherGoal::Opposite => layout.opposite_site[self.goal_site],
         };
         self.steps = 0;
         self.teacher_gone = false;
@@ -225,7 +225,7 @@ mod tests {
         let mut env = Env::new(Rng::new(11));
         for _ in 0..200 {
             env.reset(&layout, &teacher, 0.0);
-            let target = layout.goal_sites[Layout::opposite_site(env.goal_site)];
+            let target = layout.goal_sites[layout.opposite_site[env.goal_site]];
             for _ in 0..40 {
                 env.teacher = teacher_move(&layout, &mut env.rng, env.teacher, env.teacher_site, 0.0);
             }

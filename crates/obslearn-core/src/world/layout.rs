@@ -4,13 +4,15 @@ use std::collections::VecDeque;
 use std::fmt;
 use std::str::FromStr;
 
+use super::map::{self, MapCells, MapLevel};
+
 /// Free cells per room side; walls are one cell thick, so a room takes `ROOM + 1` cells.
 pub const ROOM: usize = 5;
 const PITCH: usize = ROOM + 1;
 
 /// The four moves, in the order of the policy's outputs.
 pub const ACTIONS: usize = 4;
-const MOVES: [(isize, isize); ACTIONS] = [(-1, 0), (1, 0), (0, -1), (0, 1)];
+pub(super) const MOVES: [(isize, isize); ACTIONS] = [(-1, 0), (1, 0), (0, -1), (0, 1)];
 pub const ACTION_NAMES: [&str; ACTIONS] = ["up", "down", "left", "right"];
 
 /// A level as data: its room grid and the rooms open in it. A new level is one entry of
@@ -70,9 +72,16 @@ const LEVELS: [LevelSpec; 5] = [
     },
 ];
 
-/// One of `LEVELS`, by its place there.
+/// A level: one of `LEVELS`, by its place there, or a map read from text (`map.rs`), by its
+/// place in the map registry after them. Small and `Copy` either way.
 #[derive(Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub struct Level(u8);
+pub struct Level(u16);
+
+/// What a level is drawn from.
+enum Source {
+    Builtin(&'static LevelSpec),
+    Map(&'static MapLevel),
+}
 
 impl Level {
     pub const L0: Level = Level(0);
@@ -80,62 +89,139 @@ impl Level {
     pub const L2: Level = Level(2);
     pub const L3: Level = Level(3);
     pub const ROOMS9: Level = Level(4);
+    /// The built-in levels.
     pub const ALL: [Level; LEVELS.len()] = {
         let mut all = [Level(0); LEVELS.len()];
         let mut i = 0;
         while i < all.len() {
-            all[i] = Level(i as u8);
+            all[i] = Level(i as u16);
             i += 1;
         }
         all
     };
 
-    fn spec(self) -> &'static LevelSpec {
-        &LEVELS[usize::from(self.0)]
+    fn source(self) -> Source {
+        match LEVELS.get(usize::from(self.0)) {
+            Some(spec) => Source::Builtin(spec),
+            None => Source::Map(map::registered(usize::from(self.0) - LEVELS.len())),
+        }
+    }
+
+    /// The built-in level named `name`.
+    pub fn builtin(name: &str) -> Option<Level> {
+        Level::ALL
+            .into_iter()
+            .find(|l| LEVELS[usize::from(l.0)].name == name)
+    }
+
+    /// The level of a checked map (the same level for the same map, however often read).
+    pub fn from_map(map: MapLevel) -> Result<Level, String> {
+        let index = map::register(map)? + LEVELS.len();
+        u16::try_from(index)
+            .map(Level)
+            .map_err(|_| "too many maps in one run".to_owned())
+    }
+
+    /// The map the level is drawn from; `None` for a built-in level.
+    pub fn map(self) -> Option<&'static MapLevel> {
+        match self.source() {
+            Source::Builtin(_) => None,
+            Source::Map(map) => Some(map),
+        }
     }
 
     /// Default episode step limit.
     pub fn default_step_limit(self) -> u32 {
-        self.spec().step_limit
+        match self.source() {
+            Source::Builtin(spec) => spec.step_limit,
+            Source::Map(map) => map.step_limit,
+        }
     }
 
-    /// The levels' names, for messages: "0, 1, 2, 3 or rooms9".
-    fn names() -> String {
+    /// What a level may be, for messages.
+    fn expected() -> String {
         let names: Vec<&str> = LEVELS.iter().map(|l| l.name).collect();
-        let (last, rest) = names.split_last().expect("levels");
-        format!("{} or {last}", rest.join(", "))
+        format!(
+            "{} or a map: `{{map: NAME}}` for levels/NAME.txt, `{{map: PATH}}`, or the map's text",
+            names.join(", ")
+        )
+    }
+
+    /// The level a map reference names (a map's name or file, `{map: ...}`'s value), read and
+    /// checked; or the map itself, written over several lines.
+    fn from_reference(map: &str, name: Option<&str>, step_limit: Option<u32>) -> Result<Level, String> {
+        let map = if map.contains('\n') {
+            MapLevel::parse(
+                name.unwrap_or("map"),
+                map,
+                step_limit.unwrap_or(map::DEFAULT_STEP_LIMIT),
+            )
+            .map_err(|e| format!("the map `{}`: {e}", name.unwrap_or("map")))?
+        } else {
+            map::load(map, name, step_limit)?
+        };
+        Level::from_map(map)
     }
 }
 
 impl fmt::Display for Level {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.spec().name)
+        match self.source() {
+            Source::Builtin(spec) => f.write_str(spec.name),
+            Source::Map(map) => f.write_str(&map.name),
+        }
     }
 }
 
 impl fmt::Debug for Level {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "Level({})", self.spec().name)
+        write!(f, "Level({self})")
     }
 }
 
 impl FromStr for Level {
     type Err = String;
+    /// A built-in level's name, a map read before by its name, or a map file (`corridor` for
+    /// levels/corridor.txt, or a path).
     fn from_str(s: &str) -> Result<Self, String> {
-        Level::ALL
-            .into_iter()
-            .find(|l| l.spec().name == s)
-            .ok_or_else(|| format!("unknown level `{s}` (expected {})", Level::names()))
+        if let Some(level) = Level::builtin(s) {
+            return Ok(level);
+        }
+        if let Some(index) = map::find(s) {
+            return Ok(Level((index + LEVELS.len()) as u16));
+        }
+        Level::from_reference(s, None, None)
+            .map_err(|e| format!("unknown level `{s}` (expected {}): {e}", Level::expected()))
     }
+}
+
+/// A map level as a config holds it: the map's text itself, so that a job's config (and id)
+/// says what it was trained on whatever happens to the file.
+#[derive(serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MapKey {
+    /// A map's name or file, or its text.
+    map: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    name: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    step_limit: Option<u32>,
 }
 
 impl serde::Serialize for Level {
     fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        // Numbered levels as numbers (`level: 1` in a YAML file), named ones as their names.
-        let name = self.to_string();
-        match name.parse::<u64>() {
-            Ok(number) => s.serialize_u64(number),
-            Err(_) => s.serialize_str(&name),
+        match self.source() {
+            // Numbered levels as numbers (`level: 1` in a YAML file), named ones as their names.
+            Source::Builtin(spec) => match spec.name.parse::<u64>() {
+                Ok(number) => s.serialize_u64(number),
+                Err(_) => s.serialize_str(spec.name),
+            },
+            Source::Map(map) => MapKey {
+                map: map.text.clone(),
+                name: Some(map.name.clone()),
+                step_limit: Some(map.step_limit),
+            }
+            .serialize(s),
         }
     }
 }
@@ -143,10 +229,10 @@ impl serde::Serialize for Level {
 impl<'de> serde::Deserialize<'de> for Level {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
         struct V;
-        impl serde::de::Visitor<'_> for V {
+        impl<'de> serde::de::Visitor<'de> for V {
             type Value = Level;
             fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
-                write!(f, "a level: {}", Level::names())
+                write!(f, "a level: {}", Level::expected())
             }
             fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<Level, E> {
                 self.visit_str(&v.to_string())
@@ -156,6 +242,12 @@ impl<'de> serde::Deserialize<'de> for Level {
             }
             fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<Level, E> {
                 v.parse().map_err(E::custom)
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(self, access: A) -> Result<Level, A::Error> {
+                use serde::de::Error;
+                let key: MapKey =
+                    serde::Deserialize::deserialize(serde::de::value::MapAccessDeserializer::new(access))?;
+                Level::from_reference(&key.map, key.name.as_deref(), key.step_limit).map_err(A::Error::custom)
             }
         }
         d.deserialize_any(V)
@@ -169,11 +261,20 @@ pub struct Layout {
     pub height: usize,
     pub width: usize,
     pub wall: Vec<bool>,
-    /// Free cells of room (0,0), where learner and teacher spawn.
+    /// Cells the learner spawns on: room (0,0)'s on a built-in level.
     pub spawn_cells: Vec<usize>,
-    /// Goal sites, four per open room in the order top-left, top-right, bottom-left, bottom-right.
+    /// Cells a teacher starting in the spawn room starts on: the spawn cells, unless a map
+    /// marks its own (`t`).
+    pub teacher_cells: Vec<usize>,
+    /// Goal sites, room by room (rooms in the order of their first cell, row by row), each
+    /// room's row by row: on a built-in level its four corners, top-left, top-right,
+    /// bottom-left, bottom-right.
     pub goal_sites: Vec<usize>,
     pub doors: Vec<usize>,
+    /// `opposite_site[site]`: the site the negatively correlated teacher walks to, the one
+    /// diagonally across the room (on a map: the farthest site of the same room; the site
+    /// itself where its room has no other).
+    pub opposite_site: Vec<usize>,
     /// `next[cell * ACTIONS + action]`: the cell an agent ends on (walls leave it in place).
     pub next: Vec<usize>,
     /// `distance_to_site[site][cell]`: BFS steps from `cell` to goal site `site`.
@@ -182,48 +283,122 @@ pub struct Layout {
 
 pub const UNREACHABLE: u16 = u16::MAX;
 
-impl Layout {
-    pub fn new(level: Level) -> Self {
-        let LevelSpec {
-            grid: (grid_rows, grid_cols),
-            rooms,
-            ..
-        } = level.spec();
-        let (height, width) = (PITCH * grid_rows + 1, PITCH * grid_cols + 1);
-        let mut wall = vec![true; height * width];
-        let cell = |r: usize, c: usize| r * width + c;
-        let mut goal_sites = Vec::new();
-        for &(rr, rc) in rooms.iter() {
-            let (top, left) = (PITCH * rr + 1, PITCH * rc + 1);
-            for r in top..top + ROOM {
-                for c in left..left + ROOM {
-                    wall[cell(r, c)] = false;
+/// The cells of a built-in level, drawn from its room grid.
+fn builtin_cells(spec: &LevelSpec) -> MapCells {
+    let LevelSpec {
+        grid: (grid_rows, grid_cols),
+        rooms,
+        ..
+    } = spec;
+    let (height, width) = (PITCH * grid_rows + 1, PITCH * grid_cols + 1);
+    let mut wall = vec![true; height * width];
+    let cell = |r: usize, c: usize| r * width + c;
+    let mut goal_sites = Vec::new();
+    for &(rr, rc) in rooms.iter() {
+        let (top, left) = (PITCH * rr + 1, PITCH * rc + 1);
+        for r in top..top + ROOM {
+            for c in left..left + ROOM {
+                wall[cell(r, c)] = false;
+            }
+        }
+        let (bottom, right) = (top + ROOM - 1, left + ROOM - 1);
+        goal_sites.extend([
+            cell(top, left),
+            cell(top, right),
+            cell(bottom, left),
+            cell(bottom, right),
+        ]);
+    }
+    let mut doors = Vec::new();
+    for &(rr, rc) in rooms.iter() {
+        if rooms.contains(&(rr, rc + 1)) {
+            doors.push(cell(PITCH * rr + 1 + ROOM / 2, PITCH * (rc + 1)));
+        }
+        if rooms.contains(&(rr + 1, rc)) {
+            doors.push(cell(PITCH * (rr + 1), PITCH * rc + 1 + ROOM / 2));
+        }
+    }
+    for &d in &doors {
+        wall[d] = false;
+    }
+    let spawn = (1..=ROOM)
+        .flat_map(|r| (1..=ROOM).map(move |c| cell(r, c)))
+        .collect();
+    MapCells {
+        height,
+        width,
+        wall,
+        spawn,
+        goal_sites,
+        teacher: Vec::new(),
+        doors,
+    }
+}
+
+/// Each cell's room: a region of floor that walls and doors bound, numbered in the order of
+/// its first cell (`usize::MAX` for a wall or a door).
+fn rooms(cells: &MapCells) -> Vec<usize> {
+    let open = |c: usize| !cells.wall[c] && !cells.doors.contains(&c);
+    let mut room = vec![usize::MAX; cells.wall.len()];
+    let mut rooms = 0;
+    for start in (0..cells.wall.len()).filter(|&c| open(c)) {
+        if room[start] != usize::MAX {
+            continue;
+        }
+        room[start] = rooms;
+        let mut stack = vec![start];
+        while let Some(c) = stack.pop() {
+            let (r, col) = (c / cells.width, c % cells.width);
+            for (dr, dc) in MOVES {
+                let (nr, nc) = (r as isize + dr, col as isize + dc);
+                if nr < 0 || nc < 0 || nr as usize >= cells.height || nc as usize >= cells.width {
+                    continue;
+                }
+                let n = nr as usize * cells.width + nc as usize;
+                if open(n) && room[n] == usize::MAX {
+                    room[n] = rooms;
+                    stack.push(n);
                 }
             }
-            let (bottom, right) = (top + ROOM - 1, left + ROOM - 1);
-            goal_sites.extend([
-                cell(top, left),
-                cell(top, right),
-                cell(bottom, left),
-                cell(bottom, right),
-            ]);
         }
-        let mut doors = Vec::new();
-        for &(rr, rc) in rooms.iter() {
-            if rooms.contains(&(rr, rc + 1)) {
-                doors.push(cell(PITCH * rr + 1 + ROOM / 2, PITCH * (rc + 1)));
-            }
-            if rooms.contains(&(rr + 1, rc)) {
-                doors.push(cell(PITCH * (rr + 1), PITCH * rc + 1 + ROOM / 2));
-            }
-        }
-        for &d in &doors {
-            wall[d] = false;
-        }
-        let spawn_cells = (1..=ROOM)
-            .flat_map(|r| (1..=ROOM).map(move |c| cell(r, c)))
-            .collect();
+        rooms += 1;
+    }
+    room
+}
 
+impl Layout {
+    pub fn new(level: Level) -> Self {
+        match level.source() {
+            // The site diagonally across the same room: the four corners come in the order
+            // top-left, top-right, bottom-left, bottom-right.
+            Source::Builtin(spec) => Layout::from_cells(level, builtin_cells(spec), |layout| {
+                (0..layout.goal_sites.len())
+                    .map(|s| s - s % 4 + (3 - s % 4))
+                    .collect()
+            }),
+            // Sites room by room, as on a built-in level.
+            Source::Map(map) => {
+                let mut cells = map.cells.clone();
+                let room = rooms(&cells);
+                cells.goal_sites.sort_by_key(|&s| (room[s], s));
+                Layout::from_cells(level, cells, |layout| layout.farthest_in_room(&room))
+            }
+        }
+    }
+
+    /// The layout of `cells`, its goal sites in their final order; `opposite` gives each site's
+    /// opposite once moves and distances are known.
+    fn from_cells(level: Level, cells: MapCells, opposite: impl FnOnce(&Layout) -> Vec<usize>) -> Self {
+        let MapCells {
+            height,
+            width,
+            wall,
+            spawn,
+            goal_sites,
+            teacher,
+            doors,
+        } = cells;
+        let cell = |r: usize, c: usize| r * width + c;
         let mut next = vec![0; height * width * ACTIONS];
         for r in 0..height {
             for c in 0..width {
@@ -239,14 +414,21 @@ impl Layout {
                 }
             }
         }
+        let teacher_cells = if teacher.is_empty() {
+            spawn.clone()
+        } else {
+            teacher
+        };
         let mut layout = Layout {
             level,
             height,
             width,
             wall,
-            spawn_cells,
+            spawn_cells: spawn,
+            teacher_cells,
             goal_sites,
             doors,
+            opposite_site: Vec::new(),
             next,
             distance_to_site: Vec::new(),
         };
@@ -255,7 +437,22 @@ impl Layout {
             .iter()
             .map(|&s| layout.distances_from(s))
             .collect();
+        layout.opposite_site = opposite(&layout);
         layout
+    }
+
+    /// On a map: each site's farthest site of the same room (`room`, by cell), the first of
+    /// the farthest; the site itself where its room has no other.
+    fn farthest_in_room(&self, room: &[usize]) -> Vec<usize> {
+        let sites = &self.goal_sites;
+        (0..sites.len())
+            .map(|s| {
+                (0..sites.len())
+                    .filter(|&o| o != s && room[sites[o]] == room[sites[s]])
+                    .max_by_key(|&o| (self.distance_to_site[s][sites[o]], std::cmp::Reverse(o)))
+                    .unwrap_or(s)
+            })
+            .collect()
     }
 
     pub fn cells(&self) -> usize {
@@ -279,32 +476,32 @@ impl Layout {
         dist
     }
 
-    /// The goal site diagonally across the same room (the paper's negatively correlated teacher).
-    pub fn opposite_site(site_index: usize) -> usize {
-        site_index - site_index % 4 + (3 - site_index % 4)
-    }
-
     pub fn row_col(&self, cell: usize) -> (usize, usize) {
         (cell / self.width, cell % self.width)
     }
 
-    /// The layout as text: `#` wall, `.` free, `o` goal site, `s` spawn room, `+` door.
+    /// The layout as a map (`map.rs`'s characters), which reads back as the same layout.
     pub fn to_text(&self) -> String {
+        let own_teacher_cells = self.teacher_cells != self.spawn_cells;
         let mut out = String::new();
         for r in 0..self.height {
             for c in 0..self.width {
                 let i = r * self.width + c;
-                out.push(if self.wall[i] {
-                    '#'
-                } else if self.goal_sites.contains(&i) {
-                    'o'
-                } else if self.doors.contains(&i) {
-                    '+'
-                } else if self.spawn_cells.contains(&i) {
-                    's'
-                } else {
-                    '.'
-                });
+                let site = self.goal_sites.contains(&i);
+                let spawn = self.spawn_cells.contains(&i);
+                let teacher = own_teacher_cells && self.teacher_cells.contains(&i);
+                out.push(
+                    match (self.wall[i], self.doors.contains(&i), spawn, teacher, site) {
+                        (true, ..) => '#',
+                        (_, true, ..) => '+',
+                        (_, _, true, _, true) => 'S',
+                        (_, _, true, _, false) => 's',
+                        (_, _, _, true, true) => 'T',
+                        (_, _, _, true, false) => 't',
+                        (.., true) => 'g',
+                        _ => '.',
+                    },
+                );
             }
             out.push('\n');
         }
@@ -338,7 +535,7 @@ mod tests {
     #[test]
     fn every_level_of_the_table_is_well_formed() {
         for level in Level::ALL {
-            let spec = level.spec();
+            let spec = &LEVELS[usize::from(level.0)];
             assert_eq!(level.to_string().parse::<Level>(), Ok(level));
             assert_eq!(spec.rooms[0], (0, 0), "{level}: the spawn room comes first");
             assert!(
@@ -348,9 +545,10 @@ mod tests {
                 "{level}: a room outside its grid"
             );
         }
-        assert_eq!(
-            "4".parse::<Level>(),
-            Err("unknown level `4` (expected 0, 1, 2, 3 or rooms9)".to_owned())
+        let unknown = "4".parse::<Level>().unwrap_err();
+        assert!(
+            unknown.starts_with("unknown level `4` (expected 0, 1, 2, 3, rooms9 or a map"),
+            "{unknown}"
         );
     }
 
@@ -377,15 +575,40 @@ mod tests {
         let text = Layout::new(Level::L1).to_text();
         let rows: Vec<&str> = text.lines().collect();
         assert_eq!(rows[0], "#############");
-        assert_eq!(rows[1], "#ossso#o...o#");
+        assert_eq!(rows[1], "#SsssS#g...g#");
         assert_eq!(rows[3], "#sssss+.....#");
         assert_eq!(rows[7], "#############");
     }
 
     #[test]
     fn opposite_sites() {
-        assert_eq!(Layout::opposite_site(0), 3);
-        assert_eq!(Layout::opposite_site(5), 6);
-        assert_eq!(Layout::opposite_site(11), 8);
+        let l = Layout::new(Level::L3);
+        assert_eq!(
+            [l.opposite_site[0], l.opposite_site[5], l.opposite_site[11]],
+            [3, 6, 8]
+        );
+    }
+
+    /// Each built-in level, written as a map and read back, is the same layout: the same
+    /// cells, sites in the same order, the same opposite sites.
+    #[test]
+    fn a_built_in_level_written_as_a_map_reads_back_the_same() {
+        for level in Level::ALL {
+            let builtin = Layout::new(level);
+            let map = MapLevel::parse(&format!("drawn-{level}"), &builtin.to_text(), 100).unwrap();
+            let drawn = Layout::new(Level::from_map(map).unwrap());
+            assert_eq!(drawn.wall, builtin.wall, "{level}");
+            assert_eq!(drawn.spawn_cells, builtin.spawn_cells, "{level}");
+            assert_eq!(drawn.teacher_cells, builtin.teacher_cells, "{level}");
+            assert_eq!(drawn.goal_sites, builtin.goal_sites, "{level}");
+            let sorted = |cells: &[usize]| {
+                let mut cells = cells.to_vec();
+                cells.sort();
+                cells
+            };
+            assert_eq!(sorted(&drawn.doors), sorted(&builtin.doors), "{level}");
+            assert_eq!(drawn.opposite_site, builtin.opposite_site, "{level}");
+            assert_eq!(drawn.next, builtin.next, "{level}");
+        }
     }
 }

@@ -5,6 +5,7 @@ pub mod batch;
 pub mod config;
 pub mod env;
 pub mod layout;
+pub mod map;
 pub mod observation;
 pub mod planes;
 pub mod reference;
