@@ -843,7 +843,7 @@ fn synced_row(bench: &TrainBench, row: &str) -> anyhow::Result<()> {
     handshake.map_err(|e| anyhow::anyhow!("no go line on stdin: {e}"))?;
     let (before, start) = timed_from.expect("the stage outlasts the warm-up");
     let measured = TrainRow {
-        world: name.into(),
+        world: name,
         memory,
         steps_per_second: (agent.global_step - before) as f64 / start.elapsed().as_secs_f64(),
     };

@@ -303,11 +303,12 @@ pub fn print_job_table(sweep: &crate::sweep::Sweep, runs_dir: &Path) -> usize {
             .curriculum
             .iter()
             .map(|s| {
-                if s.learn {
-                    format!("L{}", s.level)
-                } else {
-                    format!("eval:{}", s.level)
-                }
+                // L1 for built-in level 1; a map by its name.
+                let level = match s.level.map() {
+                    None => format!("L{}", s.level),
+                    Some(map) => map.name.clone(),
+                };
+                if s.learn { level } else { format!("eval:{level}") }
             })
             .collect();
         let dir = job_dir(runs_dir, sweep, job);
