@@ -526,8 +526,11 @@ pub fn load_experiment_job(path: &Path, overrides: &[String], seed: Option<u64>)
             }
         }
     }
-    let mut experiment = with_overrides(load_experiment(path)?, &parsed, &texts)
-        .map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    // A map an override names is found from the experiment file's folder, as the file's own.
+    let mut experiment = map::reading_from(folder_of(path), || {
+        with_overrides(load_experiment(path)?, &parsed, &texts)
+    })
+    .map_err(|e| anyhow!("{}: {e}", path.display()))?;
     if let Some(seed) = seed {
         experiment.seed = seed;
     }

@@ -12,7 +12,7 @@ const PITCH: usize = ROOM + 1;
 
 /// The four moves, in the order of the policy's outputs.
 pub const ACTIONS: usize = 4;
-pub(super) const MOVES: [(isize, isize); ACTIONS] = [(-1, 0), (1, 0), (0, -1), (0, 1)];
+const MOVES: [(isize, isize); ACTIONS] = [(-1, 0), (1, 0), (0, -1), (0, 1)];
 pub const ACTION_NAMES: [&str; ACTIONS] = ["up", "down", "left", "right"];
 
 /// A level as data: its room grid and the rooms open in it. A new level is one entry of
@@ -116,6 +116,12 @@ impl Level {
 
     /// The level of a checked map (the same level for the same map, however often read).
     pub fn from_map(map: MapLevel) -> Result<Level, String> {
+        if Level::builtin(&map.name).is_some() {
+            return Err(format!(
+                "`{}` is a built-in level's name; give the map another (`name:`)",
+                map.name
+            ));
+        }
         let index = map::register(map)? + LEVELS.len();
         u16::try_from(index)
             .map(Level)
@@ -578,6 +584,12 @@ mod tests {
         assert_eq!(rows[1], "#SsssS#g...g#");
         assert_eq!(rows[3], "#sssss+.....#");
         assert_eq!(rows[7], "#############");
+    }
+
+    #[test]
+    fn a_map_may_not_take_a_built_in_level_name() {
+        let map = MapLevel::parse("3", "Sg\n", 100).unwrap();
+        assert!(Level::from_map(map).unwrap_err().contains("built-in"));
     }
 
     #[test]

@@ -20,7 +20,8 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, OnceLock};
 
-use super::layout::{ACTIONS, MOVES};
+/// A cell's four neighbours, as row and column offsets.
+const NEIGHBOURS: [(isize, isize); 4] = [(-1, 0), (1, 0), (0, -1), (0, 1)];
 
 /// The longest side of a map, in cells.
 pub const MAX_SIDE: usize = 128;
@@ -103,13 +104,6 @@ impl MapLevel {
                 0,
                 0,
                 format!("the map's name {name:?} cannot name a level"),
-            ));
-        }
-        if super::layout::Level::builtin(name).is_some() {
-            return Err(fault(
-                0,
-                0,
-                format!("`{name}` is a built-in level's name; give the map another (`name:`)"),
             ));
         }
         let text = normalise(text);
@@ -256,7 +250,7 @@ impl MapCells {
         seen[start] = true;
         while let Some(cell) = stack.pop() {
             let (r, c) = (cell / self.width, cell % self.width);
-            for (dr, dc) in MOVES.iter().take(ACTIONS) {
+            for (dr, dc) in NEIGHBOURS {
                 let (nr, nc) = (r as isize + dr, c as isize + dc);
                 if nr < 0 || nc < 0 || nr as usize >= self.height || nc as usize >= self.width {
                     continue;
