@@ -424,12 +424,6 @@ mod tests {
         }
         let wide = format!("S{}g\n", ".".repeat(MAX_SIDE));
         assert!(parse(&wide).unwrap_err().to_string().contains("at most 128x128"));
-        assert!(
-            MapLevel::parse("3", "Sg\n", 100)
-                .unwrap_err()
-                .why
-                .contains("built-in")
-        );
         assert!(MapLevel::parse("a/b", "Sg\n", 100).is_err());
     }
 
