@@ -150,10 +150,7 @@ pub fn bench_world(batch: usize, runs: usize, levels: &[Level]) {
             (Level::ROOMS9, View::Local),
         ]
     } else {
-        levels
-            .iter()
-            .flat_map(|&level| [(level, View::Global), (level, View::Local)])
-            .collect()
+        in_both_views(levels)
     };
     for (level, view) in rows {
         let config = WorldConfig::new(level, view, Channels::LAGT);
@@ -398,14 +395,20 @@ fn bench_worlds(levels: &[Level]) -> Vec<(String, WorldConfig)> {
             ),
         ];
     }
+    in_both_views(levels)
+        .into_iter()
+        .map(|(level, view)| {
+            let name = format!("{}-{level}", format!("{view:?}").to_lowercase());
+            (name, WorldConfig::new(level, view, Channels::LAGT))
+        })
+        .collect()
+}
+
+/// Each of `levels` on the global view, then on the local view.
+fn in_both_views(levels: &[Level]) -> Vec<(Level, View)> {
     levels
         .iter()
-        .flat_map(|&level| {
-            [View::Global, View::Local].map(|view| {
-                let name = format!("{}-{level}", format!("{view:?}").to_lowercase());
-                (name, WorldConfig::new(level, view, Channels::LAGT))
-            })
-        })
+        .flat_map(|&level| [(level, View::Global), (level, View::Local)])
         .collect()
 }
 

@@ -252,14 +252,7 @@ impl Analysis {
             _ => None,
         };
         let refs = match (self.metric, one_level) {
-            (Metric::StepsToGoal, Some(level)) => {
-                let mut refs = references(level);
-                // A level too large for the exact blind tour (a big map, rooms9) shows its bound.
-                if let Some(bound) = crate::world::reference::reference(level).blind_tour_at_most {
-                    refs.push(("blind tour, at most".to_owned(), bound));
-                }
-                refs
-            }
+            (Metric::StepsToGoal, Some(level)) => references(level),
             _ => Vec::new(),
         };
         Panel {

@@ -14,6 +14,9 @@ const WALL: RGBColor = RGBColor(60, 60, 70);
 const FLOOR: RGBColor = RGBColor(250, 250, 250);
 const SPAWN: RGBColor = RGBColor(200, 222, 255);
 const DOOR: RGBColor = RGBColor(235, 235, 200);
+/// A map's own teacher start cells (`t`); on a built-in level the teacher starts on the spawn
+/// cells.
+const TEACHER_START: RGBColor = RGBColor(255, 214, 214);
 const SITE: RGBColor = RGBColor(230, 170, 20);
 
 /// Draws `layout` into `area`, one square per cell.
@@ -23,6 +26,7 @@ where
 {
     let (w, h) = area.dim_in_pixel();
     let px = (w / layout.width as u32).min(h / layout.height as u32).max(1) as i32;
+    let own_teacher_cells = layout.teacher_cells != layout.spawn_cells;
     for cell in 0..layout.cells() {
         let (r, c) = layout.row_col(cell);
         let (x, y) = (c as i32 * px, r as i32 * px);
@@ -32,6 +36,8 @@ where
             DOOR
         } else if layout.spawn_cells.contains(&cell) {
             SPAWN
+        } else if own_teacher_cells && layout.teacher_cells.contains(&cell) {
+            TEACHER_START
         } else {
             FLOOR
         };

@@ -378,11 +378,15 @@ fn csv_text(mut frame: DataFrame) -> Result<String> {
     Ok(String::from_utf8(out)?)
 }
 
+/// A panel's reference lines: the oracle and the best blind tour, or its bound where the exact
+/// tour is out of reach (a large map; rooms9, which no panel of the paper's figures shows).
 fn references(level: Level) -> Vec<(String, f64)> {
     let r = reference(level);
     let mut out = vec![("oracle".to_owned(), r.oracle)];
-    if let Some(t) = r.blind_tour {
-        out.push(("blind tour".to_owned(), t));
+    match (r.blind_tour, r.blind_tour_at_most) {
+        (Some(tour), _) => out.push(("blind tour".to_owned(), tour)),
+        (None, Some(bound)) => out.push(("blind tour, at most".to_owned(), bound)),
+        (None, None) => {}
     }
     out
 }

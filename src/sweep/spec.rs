@@ -313,9 +313,7 @@ fn label_of(value: &Yaml) -> String {
         // A map level (`{map: levels/corridor.txt}`) by the name it will have.
         Yaml::Mapping(m) if m.contains_key("map") => match (m.get("name"), m.get("map")) {
             (Some(name), _) => label_of(name),
-            (None, Some(Yaml::String(map))) if !map.contains('\n') => Path::new(map)
-                .file_stem()
-                .map_or_else(|| map.clone(), |s| s.to_string_lossy().into_owned()),
+            (None, Some(Yaml::String(map))) if !map.contains('\n') => map::default_name(map),
             _ => "map".to_owned(),
         },
         Yaml::String(s) => s.clone(),
@@ -571,7 +569,10 @@ pub fn load_sweep_with(path: &Path, profile: Option<&str>, overrides: &[String])
 
 /// The folder of `file`, from which the map files it names are looked for.
 fn folder_of(file: &Path) -> &Path {
-    file.parent().unwrap_or(Path::new("."))
+    match file.parent() {
+        Some(folder) if !folder.as_os_str().is_empty() => folder,
+        _ => Path::new("."),
+    }
 }
 
 fn expand_sweep(path: &Path, profile: Option<&str>, overrides: &[String]) -> Result<Sweep> {

@@ -123,6 +123,7 @@ impl Level {
             ));
         }
         let index = map::register(map)? + LEVELS.len();
+        // Past u16: a process that read some 65,000 different maps.
         u16::try_from(index)
             .map(Level)
             .map_err(|_| "too many maps in one run".to_owned())
@@ -194,10 +195,16 @@ impl FromStr for Level {
             return Ok(level);
         }
         if let Some(index) = map::find(s) {
-            return Ok(Level((index + LEVELS.len()) as u16));
+            return Ok(Level(
+                u16::try_from(index + LEVELS.len()).expect("registered as a u16"),
+            ));
+        }
+        // A map file that exists speaks for itself; only a name that names nothing is unknown.
+        if !s.contains('\n') {
+            map::resolve(s)
+                .map_err(|e| format!("unknown level `{s}` (expected {}): {e}", Level::expected()))?;
         }
         Level::from_reference(s, None, None)
-            .map_err(|e| format!("unknown level `{s}` (expected {}): {e}", Level::expected()))
     }
 }
 
@@ -347,27 +354,14 @@ fn rooms(cells: &MapCells) -> Vec<usize> {
     let open = |c: usize| !cells.wall[c] && !cells.doors.contains(&c);
     let mut room = vec![usize::MAX; cells.wall.len()];
     let mut rooms = 0;
-    for start in (0..cells.wall.len()).filter(|&c| open(c)) {
-        if room[start] != usize::MAX {
-            continue;
-        }
-        room[start] = rooms;
-        let mut stack = vec![start];
-        while let Some(c) = stack.pop() {
-            let (r, col) = (c / cells.width, c % cells.width);
-            for (dr, dc) in MOVES {
-                let (nr, nc) = (r as isize + dr, col as isize + dc);
-                if nr < 0 || nc < 0 || nr as usize >= cells.height || nc as usize >= cells.width {
-                    continue;
-                }
-                let n = nr as usize * cells.width + nc as usize;
-                if open(n) && room[n] == usize::MAX {
-                    room[n] = rooms;
-                    stack.push(n);
-                }
+    for start in 0..cells.wall.len() {
+        if open(start) && room[start] == usize::MAX {
+            let region = cells.region(start, open);
+            for (r, _) in room.iter_mut().zip(region).filter(|(_, inside)| *inside) {
+                *r = rooms;
             }
+            rooms += 1;
         }
-        rooms += 1;
     }
     room
 }
@@ -584,6 +578,22 @@ mod tests {
         assert_eq!(rows[1], "#SsssS#g...g#");
         assert_eq!(rows[3], "#sssss+.....#");
         assert_eq!(rows[7], "#############");
+    }
+
+    /// A map level's config holds its cells, so it reads back without its file, as the level
+    /// it was, and a built-in level's config is as before.
+    #[test]
+    fn a_level_reads_back_from_its_config() {
+        let map = MapLevel::parse("round-trip", "#####\n#S.g#\n#####\n", 40).unwrap();
+        let level = Level::from_map(map).unwrap();
+        let json = serde_json::to_value(level).unwrap();
+        assert_eq!(json["map"], "#####\n#S.g#\n#####\n");
+        assert_eq!(serde_json::from_value::<Level>(json).unwrap(), level);
+        assert_eq!(level.default_step_limit(), 40);
+        for (builtin, written) in [(Level::L3, "3"), (Level::ROOMS9, "\"rooms9\"")] {
+            assert_eq!(serde_json::to_string(&builtin).unwrap(), written);
+            assert_eq!(serde_json::from_str::<Level>(written).unwrap(), builtin);
+        }
     }
 
     #[test]

@@ -92,20 +92,12 @@ pub fn normalise(text: &str) -> String {
 }
 
 impl MapLevel {
-    /// Reads and checks a map. `text` is normalised first; line numbers count from its first
-    /// non-blank line.
+    /// Reads and checks a map. `text` is normalised first; messages give lines and columns of
+    /// `text` as written.
     pub fn parse(name: &str, text: &str, step_limit: u32) -> Result<MapLevel, MapError> {
-        if name.is_empty()
-            || name
-                .chars()
-                .any(|c| c == '/' || c == '\\' || c.is_control() || c == ' ')
-        {
-            return Err(fault(
-                0,
-                0,
-                format!("the map's name {name:?} cannot name a level"),
-            ));
-        }
+        check_name(name).map_err(|why| fault(0, 0, why))?;
+        // Lines are counted in the text as written: blank lines above the map count too.
+        let skipped = text.lines().take_while(|l| l.trim_end().is_empty()).count();
         let text = normalise(text);
         let rows: Vec<Vec<char>> = text.lines().map(|l| l.chars().collect()).collect();
         let height = rows.len();
@@ -115,11 +107,12 @@ impl MapLevel {
         }
         if let Some((r, row)) = rows.iter().enumerate().find(|(_, row)| row.len() != width) {
             return Err(fault(
-                r + 1,
-                0,
+                skipped + r + 1,
+                row.len().min(width) + 1,
                 format!(
-                    "{} cells, where line 1 has {width}: a map is a rectangle",
-                    row.len()
+                    "{} cells, where line {} has {width}: a map is a rectangle",
+                    row.len(),
+                    skipped + 1
                 ),
             ));
         }
@@ -159,7 +152,7 @@ impl MapLevel {
                     'T' => (false, true, true),
                     other => {
                         return Err(fault(
-                            r + 1,
+                            skipped + r + 1,
                             c + 1,
                             format!("unknown character {other:?} (a map uses {ALPHABET})"),
                         ));
@@ -177,7 +170,12 @@ impl MapLevel {
                 }
             }
         }
-        cells.check()?;
+        cells.check().map_err(|mut e| {
+            if e.line > 0 {
+                e.line += skipped;
+            }
+            e
+        })?;
         Ok(MapLevel {
             name: name.to_owned(),
             text,
@@ -185,6 +183,26 @@ impl MapLevel {
             cells,
         })
     }
+}
+
+/// A map's name names a level in tables, figures, file names and `bench`'s `--shape`: letters,
+/// digits, `_`, `-` and `.`, not first.
+fn check_name(name: &str) -> Result<(), String> {
+    let allowed = |c: char| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.');
+    if name.is_empty() || name.starts_with('.') || !name.chars().all(allowed) {
+        return Err(format!(
+            "the map's name {name:?} cannot name a level (letters, digits, `_`, `-` and `.`, not first; `name:` gives another)"
+        ));
+    }
+    Ok(())
+}
+
+/// The name of the map a reference (a map's name or file) names when it gives none: the file's
+/// stem.
+pub fn default_name(reference: &str) -> String {
+    Path::new(reference)
+        .file_stem()
+        .map_or_else(|| reference.to_owned(), |s| s.to_string_lossy().into_owned())
 }
 
 impl MapCells {
@@ -231,7 +249,7 @@ impl MapCells {
                 "the one teacher start cell is a goal site, so the teacher has nowhere to start when it is the goal; add a `t` cell",
             ));
         }
-        let reached = self.reachable_from(self.spawn[0]);
+        let reached = self.region(self.spawn[0], |c| !self.wall[c]);
         if let Some(cell) = (0..self.wall.len()).find(|&c| !self.wall[c] && !reached[c]) {
             let (line, column) = self.at(cell);
             return Err(fault(
@@ -243,8 +261,9 @@ impl MapCells {
         Ok(())
     }
 
-    /// The cells reachable from `start` by the four moves (the canvas's edge is a wall).
-    fn reachable_from(&self, start: usize) -> Vec<bool> {
+    /// The cells reachable from `start` by the four moves through cells for which `open`
+    /// holds (the canvas's edge is a wall), as a mask.
+    pub fn region(&self, start: usize, open: impl Fn(usize) -> bool) -> Vec<bool> {
         let mut seen = vec![false; self.wall.len()];
         let mut stack = vec![start];
         seen[start] = true;
@@ -256,7 +275,7 @@ impl MapCells {
                     continue;
                 }
                 let next = nr as usize * self.width + nc as usize;
-                if !self.wall[next] && !seen[next] {
+                if open(next) && !seen[next] {
                     seen[next] = true;
                     stack.push(next);
                 }
@@ -272,24 +291,17 @@ fn registry() -> &'static Mutex<Vec<&'static MapLevel>> {
     MAPS.get_or_init(|| Mutex::new(Vec::new()))
 }
 
-/// The place of `map` in the registry, added if new. Two different maps may not share a
-/// name: tables and figures tell levels apart by it.
+/// The place of `map` in the registry, added if new. Two maps with different cells may not
+/// share a name: tables and figures tell levels apart by it (the same cells with another step
+/// limit may).
 pub fn register(map: MapLevel) -> Result<usize, String> {
     let mut maps = registry().lock().expect("the map registry");
     if let Some(i) = maps.iter().position(|m| **m == map) {
         return Ok(i);
     }
-    if let Some(other) = maps.iter().find(|m| m.name == map.name) {
-        let what = if other.text == map.text {
-            format!(
-                "with step limits {} and {} (set a stage's `step_limit` to vary it)",
-                other.step_limit, map.step_limit
-            )
-        } else {
-            "with different cells".to_owned()
-        };
+    if maps.iter().any(|m| m.name == map.name && m.text != map.text) {
         return Err(format!(
-            "two maps are named `{}`, {what}; give one another `name:`",
+            "two maps with different cells are named `{}` (a map file changed since a job was trained on it, or two files share a stem); give one another `name:`",
             map.name
         ));
     }
@@ -348,7 +360,12 @@ pub fn resolve(reference: &str) -> Result<PathBuf, String> {
             .then(|| reference.into())
             .ok_or_else(|| format!("no map file {reference}"));
     }
-    let mut starts: Vec<PathBuf> = FOLDER.with_borrow(Clone::clone).into_iter().collect();
+    // Absolute, so that the folders above a relative one are searched too.
+    let mut starts: Vec<PathBuf> = FOLDER
+        .with_borrow(Clone::clone)
+        .map(|folder| folder.canonicalize().unwrap_or(folder))
+        .into_iter()
+        .collect();
     starts.extend(std::env::current_dir().ok());
     for start in &starts {
         for folder in start.ancestors() {
@@ -371,9 +388,8 @@ pub fn load(reference: &str, name: Option<&str>, step_limit: Option<u32>) -> Res
     let path = resolve(reference)?;
     let text =
         std::fs::read_to_string(&path).map_err(|e| format!("cannot read map {}: {e}", path.display()))?;
-    let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or("map");
     MapLevel::parse(
-        name.unwrap_or(stem),
+        &name.map_or_else(|| default_name(reference), str::to_owned),
         &text,
         step_limit.unwrap_or(DEFAULT_STEP_LIMIT),
     )
@@ -404,7 +420,14 @@ mod tests {
     #[test]
     fn a_bad_map_is_refused_with_its_line_and_column() {
         let cases = [
-            ("#####\n#S.g\n#####\n", "line 2: 4 cells, where line 1 has 5"),
+            (
+                "#####\n#S.g\n#####\n",
+                "line 2, column 5: 4 cells, where line 1 has 5",
+            ),
+            (
+                "\n\n#####\n#S.x#\n#####\n",
+                "line 4, column 4: unknown character 'x'",
+            ),
             ("#####\n#S.x#\n#####\n", "line 2, column 4: unknown character 'x'"),
             ("#####\n#..g#\n#g..#\n#####\n", "no spawn cell"),
             ("#####\n#S..#\n#####\n", "1 goal site(s)"),
@@ -424,15 +447,23 @@ mod tests {
         }
         let wide = format!("S{}g\n", ".".repeat(MAX_SIDE));
         assert!(parse(&wide).unwrap_err().to_string().contains("at most 128x128"));
-        assert!(MapLevel::parse("a/b", "Sg\n", 100).is_err());
+        for bad in ["a/b", "a:b", "..", ".hidden", ""] {
+            assert!(MapLevel::parse(bad, "Sg\n", 100).is_err(), "{bad:?}");
+        }
     }
 
     #[test]
     fn two_maps_may_not_share_a_name() {
         let a = MapLevel::parse("shared-name", "Sg.\n", 100).unwrap();
         let b = MapLevel::parse("shared-name", "S.g\n", 100).unwrap();
+        let longer = MapLevel::parse("shared-name", "Sg.\n", 300).unwrap();
         let first = register(a.clone()).unwrap();
         assert_eq!(register(a).unwrap(), first, "the same map is registered once");
         assert!(register(b).unwrap_err().contains("different cells"));
+        assert_ne!(
+            register(longer).unwrap(),
+            first,
+            "the same cells with another step limit"
+        );
     }
 }

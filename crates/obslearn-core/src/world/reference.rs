@@ -17,7 +17,8 @@ pub struct Reference {
     /// exact computation is out of reach (rooms9: 36 sites).
     pub blind_tour: Option<f64>,
     /// Where `blind_tour` is out of reach: the expected steps of a good visiting order found
-    /// by local search, an upper bound on the best blind tour (the best is at most this).
+    /// by local search, an upper bound on the best blind tour (the best is at most this);
+    /// `None` where that too is (a map with thousands of spawn cells and hundreds of sites).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub blind_tour_at_most: Option<f64>,
 }
@@ -28,13 +29,20 @@ const MAX_EXACT_SITES: usize = 20;
 /// about 4e8), the exact tour is left out.
 const MAX_EXACT_WORK: f64 = 2e9;
 
+/// Beyond this many steps of the bound's local search over all spawn cells (spawns * n^2 *
+/// the sites a site may move past), the bound is left out too (rooms9 needs about 1e6).
+const MAX_BOUND_WORK: f64 = 1e9;
+
 pub fn reference(level: Level) -> Reference {
     let layout = Layout::new(level);
     let blind_tour = blind_tour(&layout);
+    let n = layout.goal_sites.len();
+    let bound_work = (layout.spawn_cells.len() * n * n * n.min(MAX_SITES_MOVED)) as f64;
     Reference {
         level,
         oracle: oracle(&layout),
-        blind_tour_at_most: blind_tour.is_none().then(|| blind_tour_bound(&layout)),
+        blind_tour_at_most: (blind_tour.is_none() && bound_work <= MAX_BOUND_WORK)
+            .then(|| blind_tour_bound(&layout)),
         blind_tour,
     }
 }
