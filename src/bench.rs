@@ -5,6 +5,8 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
+use crate::learner::{FastPath, LearnerConfig};
+use crate::values::{at_least_one, positive_seconds, seconds_duration};
 use crate::world::{BatchEnv, Channels, Level, Rng, View, WorldConfig};
 
 pub fn median(mut xs: Vec<f64>) -> f64 {
@@ -342,34 +344,75 @@ pub fn bench_conv(runs: usize) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// What `obslearn bench train` measures.
-#[derive(Clone, Debug)]
+/// What `obslearn bench train` measures: its command line.
+#[derive(Clone, Debug, clap::Args)]
 pub struct TrainBench {
+    /// CPU threads of each job's backend.
+    #[arg(long, default_value_t = 2, value_parser = at_least_one)]
     pub threads: usize,
+    #[arg(long, default_value_t = 3, value_parser = at_least_one)]
     pub runs: usize,
+    /// Environment steps per run.
+    #[arg(long, default_value_t = 25_600, value_parser = clap::value_parser!(u64).range(1..))]
     pub steps: u64,
+    /// Environments stepped together (A2C's batch; one update per `t_max` steps of all of them).
+    #[arg(long, default_value_t = LearnerConfig::default().num_envs, value_parser = at_least_one)]
     pub num_envs: usize,
-    /// Identical benchmark processes at once; their figures add up (the sweep-level figure).
+    /// Run this many benchmark processes at once and add up their figures: the throughput of
+    /// a sweep running that many jobs (e.g. `--jobs 2 --threads 1` on a 2-core machine).
+    #[arg(long, default_value_t = 1, value_parser = at_least_one)]
     pub jobs: usize,
-    /// Also run `benches/pytorch_baseline.py` with this Python, the same shapes and threads.
-    pub pytorch: Option<String>,
-    /// Print one JSON object per row instead of the table (what `jobs` reads back).
+    /// Also run the PyTorch baseline (benches/pytorch_baseline.py, needs `pip install torch`)
+    /// with the same shapes, jobs and threads, and print the ratio.
+    #[arg(long)]
+    pub vs_pytorch: bool,
+    /// The Python that has torch, for --vs-pytorch.
+    #[arg(long, default_value = "python3")]
+    pub python: String,
+    /// Print JSON rows instead of the table.
+    #[arg(long, hide = true)]
     pub json: bool,
-    /// `network.fast_path` of every row: `off` measures the dense trunk everywhere (framework
-    /// against framework on the global view too).
-    pub fast_path: crate::learner::FastPath,
-    /// Instead of timing the frameworks one after the other, run one obslearn job and one
-    /// PyTorch job at the same time, one thread each, `runs` rounds of `seconds` per row.
+    /// `auto`: the network's fast path where it pays (the sparse trunk on the global view);
+    /// `off`: the dense trunk everywhere, framework against framework.
+    #[arg(long, value_enum, default_value_t = FastPath::Auto)]
+    pub fast_path: FastPath,
+    /// With --vs-pytorch: run one obslearn job and one PyTorch job at the same time, one
+    /// thread each (one per core on 2 cores), for --seconds, --runs rounds per row, and
+    /// quote the median of the rounds' ratios. Both then see the machine of the same
+    /// moment, which on a shared or virtual machine speeds up and slows down by up to half
+    /// from minute to minute; timed one after the other they do not. This is the sweep
+    /// layout (two one-thread jobs at once) with the other framework as the neighbour.
+    #[arg(
+        long,
+        group = "rounds",
+        requires = "vs_pytorch",
+        conflicts_with_all = ["jobs", "threads", "steps", "json"]
+    )]
     pub side_by_side: bool,
-    /// The length of a side-by-side round.
+    /// The length of a --side-by-side round (each side first sets up and takes two
+    /// updates untimed).
+    #[arg(long, default_value_t = 5.0, value_parser = positive_seconds, requires = "rounds")]
     pub seconds: f64,
-    /// How long each side of a side-by-side round may take to be ready, and to report past
-    /// `seconds`.
+    /// With --side-by-side: how long, in seconds, a side may take to set up and say it is
+    /// ready, and, once the round has begun, to report past --seconds. A side that takes
+    /// longer is stopped, and the benchmark fails naming it.
+    #[arg(long, default_value = "300", value_parser = seconds_duration, requires = "side_by_side")]
     pub side_timeout: std::time::Duration,
-    /// Be obslearn's side of a side-by-side round for this row (`WORLD:MEMORY`).
+    /// One side of a --side-by-side round: `WORLD:MEMORY`.
+    #[arg(long, hide = true, group = "rounds")]
     pub synced_row: Option<String>,
-    /// Measure these levels, each in both views, instead of global level 1 and local level 3.
-    pub levels: Vec<Level>,
+    /// Measure this level in both views instead of global level 1 and local level 3: a
+    /// built-in level or a map (`corridor` for levels/corridor.txt, or a path). Repeat it to
+    /// compare levels in one run, e.g. `--level 3 --level level3` (a map drawing level 3).
+    #[arg(long, conflicts_with_all = ["side_by_side", "synced_row"])]
+    pub level: Vec<Level>,
+}
+
+impl TrainBench {
+    /// The Python that runs the PyTorch baseline, where it is asked for.
+    fn pytorch(&self) -> Option<&str> {
+        self.vs_pytorch.then_some(self.python.as_str())
+    }
 }
 
 /// One measured configuration of `bench train`.
@@ -432,7 +475,7 @@ fn bench_learner(bench: &TrainBench, memory: usize) -> crate::learner::LearnerCo
 fn obslearn_rows(bench: &TrainBench) -> anyhow::Result<Vec<TrainRow>> {
     crate::learner::backend::set_threads(bench.threads)?;
     let mut rows = Vec::new();
-    for (name, world) in bench_worlds(&bench.levels) {
+    for (name, world) in bench_worlds(&bench.level) {
         for memory in BENCH_MEMORIES {
             rows.push(TrainRow {
                 world: name.clone(),
@@ -479,7 +522,7 @@ fn pytorch_rows_command(bench: &TrainBench, python: &str) -> std::process::Comma
         format!("--batch={}", bench.num_envs),
     ];
     args.extend(
-        bench_worlds(&bench.levels)
+        bench_worlds(&bench.level)
             .iter()
             .map(|(name, world)| shape_arg(name, world)),
     );
@@ -563,12 +606,12 @@ pub fn bench_train(bench: &TrainBench) -> anyhow::Result<()> {
         return synced_row(bench, row);
     }
     if bench.side_by_side {
-        let Some(python) = &bench.pytorch else {
+        let Some(python) = bench.pytorch() else {
             anyhow::bail!("side by side needs the PyTorch baseline (--vs-pytorch)");
         };
         return side_by_side(bench, python);
     }
-    if !bench.levels.is_empty() && bench.jobs > 1 {
+    if !bench.level.is_empty() && bench.jobs > 1 {
         anyhow::bail!("--level measures one job at a time; leave out --jobs");
     }
     let ours = if bench.jobs == 1 {
@@ -582,7 +625,7 @@ pub fn bench_train(bench: &TrainBench) -> anyhow::Result<()> {
         }
         return Ok(());
     }
-    let theirs = match &bench.pytorch {
+    let theirs = match bench.pytorch() {
         Some(python) => Some(concurrent_rows(
             || pytorch_rows_command(bench, python),
             bench.jobs,

@@ -6,8 +6,9 @@ use std::io::Write as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use crate::learner::{Algorithm, Backend, FastPath, LearnerConfig};
+use crate::learner::{Algorithm, Backend, LearnerConfig};
 use crate::report::Source;
+use crate::values::at_least_one;
 use crate::world::{Channels, Level, View, WorldConfig};
 use clap::{Parser, Subcommand};
 
@@ -496,67 +497,7 @@ enum WorldCommand {
 #[derive(Subcommand)]
 enum BenchCommand {
     /// Training steps per second, acting and learning included (FF and LSTM, global and local).
-    Train {
-        /// CPU threads of each job's backend.
-        #[arg(long, default_value_t = 2, value_parser = at_least_one)]
-        threads: usize,
-        #[arg(long, default_value_t = 3, value_parser = at_least_one)]
-        runs: usize,
-        /// Environment steps per run.
-        #[arg(long, default_value_t = 25_600, value_parser = clap::value_parser!(u64).range(1..))]
-        steps: u64,
-        /// Environments stepped together (A2C's batch; one update per `t_max` steps of all of them).
-        #[arg(long, default_value_t = LearnerConfig::default().num_envs, value_parser = at_least_one)]
-        num_envs: usize,
-        /// Run this many benchmark processes at once and add up their figures: the throughput of
-        /// a sweep running that many jobs (e.g. `--jobs 2 --threads 1` on a 2-core machine).
-        #[arg(long, default_value_t = 1, value_parser = at_least_one)]
-        jobs: usize,
-        /// Also run the PyTorch baseline (benches/pytorch_baseline.py, needs `pip install torch`)
-        /// with the same shapes, jobs and threads, and print the ratio.
-        #[arg(long)]
-        vs_pytorch: bool,
-        /// The Python that has torch, for --vs-pytorch.
-        #[arg(long, default_value = "python3")]
-        python: String,
-        /// Print JSON rows instead of the table.
-        #[arg(long, hide = true)]
-        json: bool,
-        /// `auto`: the network's fast path where it pays (the sparse trunk on the global view);
-        /// `off`: the dense trunk everywhere, framework against framework.
-        #[arg(long, value_enum, default_value_t = FastPath::Auto)]
-        fast_path: FastPath,
-        /// With --vs-pytorch: run one obslearn job and one PyTorch job at the same time, one
-        /// thread each (one per core on 2 cores), for --seconds, --runs rounds per row, and
-        /// quote the median of the rounds' ratios. Both then see the machine of the same
-        /// moment, which on a shared or virtual machine speeds up and slows down by up to half
-        /// from minute to minute; timed one after the other they do not. This is the sweep
-        /// layout (two one-thread jobs at once) with the other framework as the neighbour.
-        #[arg(
-            long,
-            group = "rounds",
-            requires = "vs_pytorch",
-            conflicts_with_all = ["jobs", "threads", "steps", "json"]
-        )]
-        side_by_side: bool,
-        /// The length of a --side-by-side round (each side first sets up and takes two
-        /// updates untimed).
-        #[arg(long, default_value_t = 5.0, value_parser = positive_seconds, requires = "rounds")]
-        seconds: f64,
-        /// With --side-by-side: how long, in seconds, a side may take to set up and say it is
-        /// ready, and, once the round has begun, to report past --seconds. A side that takes
-        /// longer is stopped, and the benchmark fails naming it.
-        #[arg(long, default_value = "300", value_parser = seconds_duration, requires = "side_by_side")]
-        side_timeout: std::time::Duration,
-        /// One side of a --side-by-side round: `WORLD:MEMORY`.
-        #[arg(long, hide = true, group = "rounds")]
-        synced_row: Option<String>,
-        /// Measure this level in both views instead of global level 1 and local level 3: a
-        /// built-in level or a map (`corridor` for levels/corridor.txt, or a path). Repeat it to
-        /// compare levels in one run, e.g. `--level 3 --level level3` (a map drawing level 3).
-        #[arg(long, conflicts_with_all = ["side_by_side", "synced_row"])]
-        level: Vec<Level>,
-    },
+    Train(crate::bench::TrainBench),
     /// The network's two convolutions (global level 1 shapes) as burn's `Conv2d` and as the
     /// model's gather-and-matmul `Conv3x3`, forward and forward+backward, one thread.
     Conv {
@@ -595,29 +536,6 @@ fn step_count(text: &str) -> Result<u64, String> {
     };
     // Zero is refused with the run's other bounds (`--steps: 0 is outside ...`).
     Ok(steps)
-}
-
-/// A length of time for a flag, in seconds, above zero, as a `Duration`.
-fn seconds_duration(text: &str) -> Result<std::time::Duration, String> {
-    std::time::Duration::try_from_secs_f64(positive_seconds(text)?).map_err(|e| e.to_string())
-}
-
-/// A length of time for a flag, in seconds, above zero.
-fn positive_seconds(text: &str) -> Result<f64, String> {
-    match text.parse::<f64>() {
-        Ok(seconds) if seconds > 0.0 && seconds.is_finite() => Ok(seconds),
-        Ok(_) => Err("must be a positive number of seconds".into()),
-        Err(e) => Err(e.to_string()),
-    }
-}
-
-/// A count for a flag that must be at least 1 (clap names the flag when this refuses).
-fn at_least_one(text: &str) -> Result<usize, String> {
-    match text.parse::<usize>() {
-        Ok(0) => Err("must be at least 1".into()),
-        Ok(n) => Ok(n),
-        Err(e) => Err(e.to_string()),
-    }
 }
 
 /// Runs the parsed command; the exit status is what the command's outcome calls for
@@ -824,38 +742,8 @@ pub fn run(cli: Cli) -> ExitCode {
         Command::Table { analysis, csv } => crate::commands::table(&analysis, csv.as_deref()),
         Command::Reference { json, level } => crate::commands::print_reference(json, &level),
         Command::Bench {
-            command:
-                BenchCommand::Train {
-                    threads,
-                    runs,
-                    steps,
-                    num_envs,
-                    jobs,
-                    vs_pytorch,
-                    python,
-                    json,
-                    fast_path,
-                    side_by_side,
-                    seconds,
-                    side_timeout,
-                    synced_row,
-                    level,
-                },
-        } => crate::bench::bench_train(&crate::bench::TrainBench {
-            threads,
-            runs,
-            steps,
-            num_envs,
-            jobs,
-            pytorch: vs_pytorch.then_some(python),
-            json,
-            fast_path,
-            side_by_side,
-            seconds,
-            side_timeout,
-            synced_row,
-            levels: level,
-        }),
+            command: BenchCommand::Train(bench),
+        } => crate::bench::bench_train(&bench),
         Command::Bench {
             command: BenchCommand::Conv { runs },
         } => crate::bench::bench_conv(runs),

@@ -14,4 +14,5 @@ pub mod report;
 pub mod results;
 pub mod shipped;
 pub mod sweep;
+pub mod values;
 pub mod viewer;
