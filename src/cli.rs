@@ -757,15 +757,9 @@ pub fn run(cli: Cli) -> ExitCode {
                     channels,
                 },
         } => match policy {
+            Some(_) if level.len() > 1 => Err(anyhow::anyhow!("--policy takes one --level")),
             Some(dir) => {
-                let level = match level[..] {
-                    [] => Level::L3,
-                    [one] => one,
-                    _ => {
-                        let _ = writeln!(std::io::stderr(), "error: --policy takes one --level");
-                        return ExitCode::FAILURE;
-                    }
-                };
+                let level = level.first().copied().unwrap_or(Level::L3);
                 crate::bench::bench_windows(&dir, &WorldConfig::new(level, View::Local, channels))
             }
             None => {

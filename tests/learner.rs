@@ -12,7 +12,7 @@ use obslearn::learner::{Agent, Backend, LearnerConfig, checkpoint};
 use obslearn::world::{BatchEnv, Channels, Level, Rng, View, WorldConfig};
 
 mod common;
-use common::{scratch, tiny_network};
+use common::{printed_results, scratch, tiny_network};
 
 fn tiny(memory: usize) -> LearnerConfig {
     LearnerConfig {
@@ -45,18 +45,6 @@ fn train_short(seed: u64, memory: usize, extra: &[&str]) -> std::process::Output
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     out
-}
-
-/// What a training run prints (the training summary and the evaluation after it), less the
-/// throughput, which is timing, not a result.
-fn printed_results(stdout: &[u8]) -> Vec<String> {
-    String::from_utf8_lossy(stdout)
-        .lines()
-        .map(|line| match line.rsplit_once(';') {
-            Some((head, rate)) if rate.contains("env-steps/s") => head.to_string(),
-            _ => line.to_string(),
-        })
-        .collect()
 }
 
 /// A short run's printed results.

@@ -5,15 +5,7 @@ mod common;
 
 use std::fs;
 
-use common::{obslearn, scratch};
-
-fn stdout(out: &std::process::Output) -> String {
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn stderr(out: &std::process::Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
+use common::{obslearn, paths_under, printed_results, scratch, stderr, stdout};
 
 /// A short quick-look training run (tiny network) on `level`, its printed results less the
 /// throughput, which is timing.
@@ -36,13 +28,7 @@ fn quick_look(level: &str) -> Vec<String> {
         "1",
     ]);
     assert!(out.status.success(), "{}", stderr(&out));
-    stdout(&out)
-        .lines()
-        .map(|line| match line.rsplit_once(';') {
-            Some((head, rate)) if rate.contains("env-steps/s") => head.to_owned(),
-            _ => line.to_owned(),
-        })
-        .collect()
+    printed_results(&out.stdout)
 }
 
 /// levels/level3.txt draws level 3; a learner trained on it learns exactly what one trained on
@@ -199,16 +185,14 @@ fn the_map_example_runs_and_is_plotted_with_each_levels_references() {
     let sweep = "sweeps/examples/corridor.yaml";
     let trained = obslearn(&["sweep", sweep, "--profile", "tiny", "--runs-dir", runs_dir]);
     assert!(trained.status.success(), "{}", stderr(&trained));
-    let recordings: Vec<_> = walk(&runs.join("runs"))
+    let recordings: Vec<_> = paths_under(&runs.join("runs"))
         .into_iter()
         .filter(|p| p.ends_with("stage-0/recording.rrd"))
         .collect();
     assert_eq!(recordings.len(), 4, "a recording per job's stage: {recordings:?}");
 
     let out_dir = runs.join("plots");
-    let plot = obslearn(&[
-        "plot",
-        sweep,
+    let grouping = [
         "--by",
         "teacher",
         "--facet",
@@ -217,9 +201,9 @@ fn the_map_example_runs_and_is_plotted_with_each_levels_references() {
         "tiny",
         "--runs-dir",
         runs_dir,
-        "--output-dir",
-        out_dir.to_str().unwrap(),
-    ]);
+    ];
+    let output = ["--output-dir", out_dir.to_str().unwrap()];
+    let plot = obslearn(&[&["plot", sweep][..], &grouping, &output].concat());
     assert!(plot.status.success(), "{}", stderr(&plot));
     let caption = stdout(&plot);
     assert!(caption.contains("corridor"), "{caption}");
@@ -228,31 +212,7 @@ fn the_map_example_runs_and_is_plotted_with_each_levels_references() {
         csv.contains("rooms = far_apart") && csv.contains("anywhere"),
         "{csv}"
     );
-    let table = obslearn(&[
-        "table",
-        sweep,
-        "--by",
-        "teacher",
-        "--facet",
-        "rooms",
-        "--profile",
-        "tiny",
-        "--runs-dir",
-        runs_dir,
-    ]);
+    let table = obslearn(&[&["table", sweep][..], &grouping].concat());
     assert!(table.status.success(), "{}", stderr(&table));
     assert!(stdout(&table).contains("rooms = far_apart"), "{}", stdout(&table));
-}
-
-fn walk(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
-    let mut files = Vec::new();
-    for entry in fs::read_dir(dir).unwrap().flatten() {
-        let path = entry.path();
-        if path.is_dir() {
-            files.extend(walk(&path));
-        } else {
-            files.push(path);
-        }
-    }
-    files
 }

@@ -3,20 +3,11 @@
 //! docs/your-experiment.md, trained here at its tiny profile, from its runs).
 
 use std::path::Path;
-use std::process::Output;
 
 use polars::prelude::*;
 
 mod common;
-use common::{obslearn, repo};
-
-fn stdout(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
+use common::{obslearn, repo, stderr, stdout};
 
 fn read_csv(path: &Path) -> DataFrame {
     CsvReadOptions::default()

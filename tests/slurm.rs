@@ -10,7 +10,7 @@ use obslearn::sweep::load_sweep;
 use polars::prelude::*;
 
 mod common;
-use common::{obslearn, repo, scratch};
+use common::{obslearn, paths_under, repo, scratch};
 
 /// The test's folder, and in it the local and the cluster runs folders of a Slurm test, which
 /// runs only under `.ci/slurm-test.sh`.
@@ -279,7 +279,7 @@ fn the_slurm_script_passes_every_argument_literally_and_runs_nothing_else() {
     .to_vec();
     assert_eq!(args, expected, "{script}");
     // Nothing in any value ran: no file was touched, here or in the folders named.
-    let touched: Vec<_> = walk(dir.path())
+    let touched: Vec<_> = paths_under(dir.path())
         .into_iter()
         .filter(|p| p.ends_with("PWNED"))
         .collect();
@@ -293,19 +293,6 @@ fn the_slurm_script_passes_every_argument_literally_and_runs_nothing_else() {
             .all(|l| !l.starts_with("#SBATCH"))
     );
     assert!(script.contains("#SBATCH --signal=B:USR1@120"));
-}
-
-/// Every path under `dir`.
-fn walk(dir: &std::path::Path) -> Vec<PathBuf> {
-    let mut out = Vec::new();
-    for entry in std::fs::read_dir(dir).unwrap() {
-        let path = entry.unwrap().path();
-        if path.is_dir() {
-            out.extend(walk(&path));
-        }
-        out.push(path);
-    }
-    out
 }
 
 #[test]

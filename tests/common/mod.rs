@@ -53,6 +53,41 @@ pub fn obslearn(args: &[&str]) -> std::process::Output {
         .unwrap()
 }
 
+/// A command's standard output, as text.
+pub fn stdout(out: &std::process::Output) -> String {
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// A command's standard error, as text.
+pub fn stderr(out: &std::process::Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// What a training run prints (the training summary and the evaluation after it), less the
+/// throughput, which is timing, not a result.
+pub fn printed_results(stdout: &[u8]) -> Vec<String> {
+    String::from_utf8_lossy(stdout)
+        .lines()
+        .map(|line| match line.rsplit_once(';') {
+            Some((head, rate)) if rate.contains("env-steps/s") => head.to_string(),
+            _ => line.to_string(),
+        })
+        .collect()
+}
+
+/// Every path under `dir`, folders included.
+pub fn paths_under(dir: &std::path::Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for entry in fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.is_dir() {
+            out.extend(paths_under(&path));
+        }
+        out.push(path);
+    }
+    out
+}
+
 // The core's test helpers (one copy for both crates' tests).
 #[path = "../../crates/obslearn-core/tests/common/mod.rs"]
 mod core_common;

@@ -199,12 +199,13 @@ impl FromStr for Level {
                 u16::try_from(index + LEVELS.len()).expect("registered as a u16"),
             ));
         }
-        // A map file that exists speaks for itself; only a name that names nothing is unknown.
-        if !s.contains('\n') {
-            map::resolve(s)
-                .map_err(|e| format!("unknown level `{s}` (expected {}): {e}", Level::expected()))?;
+        if s.contains('\n') {
+            return Level::from_reference(s, None, None);
         }
-        Level::from_reference(s, None, None)
+        // A map file that exists speaks for itself; only a name that names nothing is unknown.
+        let path = map::resolve(s)
+            .map_err(|e| format!("unknown level `{s}` (expected {}): {e}", Level::expected()))?;
+        Level::from_map(map::read(&path, None, None)?)
     }
 }
 
@@ -351,7 +352,9 @@ fn builtin_cells(spec: &LevelSpec) -> MapCells {
 /// Each cell's room: a region of floor that walls and doors bound, numbered in the order of
 /// its first cell (`usize::MAX` for a wall or a door).
 fn rooms(cells: &MapCells) -> Vec<usize> {
-    let open = |c: usize| !cells.wall[c] && !cells.doors.contains(&c);
+    let mut door = vec![false; cells.wall.len()];
+    cells.doors.iter().for_each(|&d| door[d] = true);
+    let open = |c: usize| !cells.wall[c] && !door[c];
     let mut room = vec![usize::MAX; cells.wall.len()];
     let mut rooms = 0;
     for start in 0..cells.wall.len() {

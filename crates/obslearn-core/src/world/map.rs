@@ -385,11 +385,16 @@ pub fn resolve(reference: &str) -> Result<PathBuf, String> {
 
 /// The map a reference names, read and checked; `name` defaults to the file's stem.
 pub fn load(reference: &str, name: Option<&str>, step_limit: Option<u32>) -> Result<MapLevel, String> {
-    let path = resolve(reference)?;
+    read(&resolve(reference)?, name, step_limit)
+}
+
+/// The map in the file at `path`, read and checked; `name` defaults to the file's stem.
+pub fn read(path: &Path, name: Option<&str>, step_limit: Option<u32>) -> Result<MapLevel, String> {
     let text =
-        std::fs::read_to_string(&path).map_err(|e| format!("cannot read map {}: {e}", path.display()))?;
+        std::fs::read_to_string(path).map_err(|e| format!("cannot read map {}: {e}", path.display()))?;
+    let stem = || default_name(&path.to_string_lossy());
     MapLevel::parse(
-        &name.map_or_else(|| default_name(reference), str::to_owned),
+        &name.map_or_else(stem, str::to_owned),
         &text,
         step_limit.unwrap_or(DEFAULT_STEP_LIMIT),
     )
