@@ -6,7 +6,7 @@ use std::io::Write as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use crate::learner::{Algorithm, Backend, LearnerConfig};
+use crate::learner::{Algorithm, Backend, LearnerConfig, Numerics};
 use crate::report::Source;
 use crate::values::at_least_one;
 use crate::world::{Channels, Level, View, WorldConfig};
@@ -346,6 +346,10 @@ struct TrainFlags {
     /// [flex]
     #[arg(long, value_enum)]
     backend: Option<Backend>,
+    /// The training arithmetic [native]: `portable` gives the same results on every x86-64
+    /// machine (docs/numerics.md).
+    #[arg(long, value_enum)]
+    numerics: Option<Numerics>,
     /// Learning rate (RMSProp).
     #[arg(long)]
     learning_rate: Option<f64>,
@@ -399,6 +403,7 @@ impl TrainFlags {
             ("learner.algorithm", self.algorithm.as_ref().map(yaml)),
             ("threads", self.threads.as_ref().map(yaml)),
             ("backend", self.backend.as_ref().map(yaml)),
+            ("learner.numerics", self.numerics.as_ref().map(yaml)),
             ("learner.learning_rate", self.learning_rate.as_ref().map(yaml)),
             ("learner.num_envs", self.num_envs.as_ref().map(yaml)),
             ("evaluation.episodes", self.eval_episodes.as_ref().map(yaml)),
@@ -440,6 +445,7 @@ impl TrainFlags {
             memory: self.memory.unwrap_or(0),
             learning_rate: self.learning_rate.unwrap_or(defaults.learning_rate),
             num_envs: self.num_envs.unwrap_or(defaults.num_envs),
+            numerics: self.numerics.unwrap_or(defaults.numerics),
             network,
             ..defaults
         };

@@ -116,6 +116,11 @@ fn validate_train(args: &TrainArgs) -> Result<()> {
     if !(1..=max_steps).contains(&args.steps) {
         bail!("--steps: {} is outside 1..={max_steps}", args.steps);
     }
+    if args.learner.numerics == crate::learner::Numerics::Portable
+        && args.backend != crate::learner::Backend::Flex
+    {
+        bail!("--numerics portable runs on the flex backend only");
+    }
     args.learner.validate().map_err(|invalid| {
         let flag = invalid
             .key

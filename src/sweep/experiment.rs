@@ -149,6 +149,15 @@ impl Experiment {
         if let Some((key, value, low, high)) = sizes.iter().find(|s| !(s.2..=s.3).contains(&s.1)) {
             return Err(invalid!("{key}", "{value} is outside {low}..={high}"));
         }
+        if self.learner.numerics == crate::learner::Numerics::Portable
+            && self.backend != crate::learner::Backend::Flex
+        {
+            return Err(invalid!(
+                "learner.numerics",
+                "portable runs on the flex backend only (backend is {:?})",
+                self.backend
+            ));
+        }
         if !(1..=1000).contains(&self.teacher.every) {
             return Err(invalid!(
                 "teacher.every",

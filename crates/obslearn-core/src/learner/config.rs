@@ -2,6 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::numerics::Numerics;
 use crate::invalid;
 use crate::keys::InvalidKey;
 
@@ -40,6 +41,11 @@ pub struct LearnerConfig {
     /// LSTM hidden size; 0 = feed-forward.
     pub memory: usize,
     pub network: NetworkConfig,
+    /// The training arithmetic (`numerics.rs`): `native` (the machine's own kernels) or
+    /// `portable` (the same results on every x86-64 machine). Left out of a config (and so of
+    /// its job id) when `native`.
+    #[serde(skip_serializing_if = "left_out_at_default")]
+    pub numerics: Numerics,
 }
 
 impl Default for LearnerConfig {
@@ -62,6 +68,7 @@ impl Default for LearnerConfig {
             max_grad_norm: 0.5,
             memory: 0,
             network: NetworkConfig::default(),
+            numerics: Numerics::Native,
         }
     }
 }

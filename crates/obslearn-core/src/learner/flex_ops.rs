@@ -35,6 +35,8 @@ use std::sync::Arc;
 
 use super::host_kernels::{ImageLayout, Mat, PatchShape, affine, column_sums, gather, product, scatter_add};
 use super::lstm_cell;
+use super::numerics::Numerics;
+use super::portable_loss::{self, Targets};
 use super::sparse_trunk::{self, TrunkParams, TrunkPass, TrunkReference, TrunkShape};
 
 /// The operations, on flex and on autodiff over flex.
@@ -43,8 +45,13 @@ pub trait FlexOps: burn::backend::Backend {
     /// `x`: channels-last images `[n, h, w, channels]` -> patches `[n * h' * w', 9 * channels]`.
     fn conv3x3_patches(x: FloatTensor<Self>, stride: usize) -> FloatTensor<Self>;
 
-    /// `x [n, in] . weight [in, out] + bias [out]`.
-    fn linear(x: FloatTensor<Self>, weight: FloatTensor<Self>, bias: FloatTensor<Self>) -> FloatTensor<Self>;
+    /// `x [n, in] . weight [in, out] + bias [out]`, its products in `numerics`.
+    fn linear(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        numerics: Numerics,
+    ) -> FloatTensor<Self>;
 
     /// `output`, taken to be `linear(x, weight, bias)` (the caller computed it with these
     /// values): the forward costs nothing, the backward is the linear layer's.
@@ -53,6 +60,7 @@ pub trait FlexOps: burn::backend::Backend {
         weight: FloatTensor<Self>,
         bias: FloatTensor<Self>,
         output: FloatTensor<Self>,
+        numerics: Numerics,
     ) -> FloatTensor<Self>;
 
     /// The trunk of `observations` `[n, planes, h, w]` before the fully connected layer's
@@ -68,12 +76,21 @@ pub trait FlexOps: burn::backend::Backend {
         fc_weight: FloatTensor<Self>,
         fc_bias: FloatTensor<Self>,
         stride: usize,
+        numerics: Numerics,
     ) -> FloatTensor<Self>;
 
     /// One LSTM step's element-wise part (`lstm_cell::forward`): `gates [batch, 4 * memory]` (input,
     /// forget, cell and output pre-activations) and the previous `cell [batch, memory]` ->
     /// `[2, batch, memory]`, the new hidden state and then the new cell.
-    fn lstm_cell(gates: FloatTensor<Self>, cell: FloatTensor<Self>) -> FloatTensor<Self>;
+    fn lstm_cell(gates: FloatTensor<Self>, cell: FloatTensor<Self>, numerics: Numerics) -> FloatTensor<Self>;
+
+    /// The portable numerics' actor-critic loss (`portable_loss::forward`): `logits [n, actions]`
+    /// and `values [n]` against `targets` -> `[3]`, the policy, value and entropy terms.
+    fn actor_critic_loss(
+        logits: FloatTensor<Self>,
+        values: FloatTensor<Self>,
+        targets: Targets,
+    ) -> FloatTensor<Self>;
 }
 
 /// `[batch, memory]` of an LSTM cell state.
@@ -120,6 +137,7 @@ fn flex_tensor(values: Vec<f32>, shape: impl Into<Shape>) -> FlexTensor {
 /// row, if given, by gemm into a fresh buffer. flex's own matmul zeroes its output and then
 /// copies it once more to realign it (`FlexTensor::empty`), a tenth of an update's time here.
 fn matmul(
+    numerics: Numerics,
     lhs: &FlexTensor,
     transpose_lhs: bool,
     rhs: &FlexTensor,
@@ -129,8 +147,8 @@ fn matmul(
     let (lhs, rhs) = (operand(lhs, transpose_lhs), operand(rhs, transpose_rhs));
     let [m, n] = [lhs.shape[0], rhs.shape[1]];
     let out = match bias {
-        None => product(lhs, rhs),
-        Some(bias) => affine(lhs, rhs, &values(bias)),
+        None => product(numerics, lhs, rhs),
+        Some(bias) => affine(numerics, lhs, rhs, &values(bias)),
     };
     flex_tensor(out, [m, n])
 }
@@ -158,11 +176,17 @@ impl FlexOps for Flex {
         flex_tensor(patches, [shape.rows(), shape.row_len()])
     }
 
-    fn linear(x: FlexTensor, weight: FlexTensor, bias: FlexTensor) -> FlexTensor {
-        matmul(&x, false, &weight, false, Some(&bias))
+    fn linear(x: FlexTensor, weight: FlexTensor, bias: FlexTensor, numerics: Numerics) -> FlexTensor {
+        matmul(numerics, &x, false, &weight, false, Some(&bias))
     }
 
-    fn linear_known(_: FlexTensor, _: FlexTensor, _: FlexTensor, output: FlexTensor) -> FlexTensor {
+    fn linear_known(
+        _: FlexTensor,
+        _: FlexTensor,
+        _: FlexTensor,
+        output: FlexTensor,
+        _: Numerics,
+    ) -> FlexTensor {
         output
     }
 
@@ -175,6 +199,7 @@ impl FlexOps for Flex {
         fc_weight: FlexTensor,
         fc_bias: FlexTensor,
         stride: usize,
+        numerics: Numerics,
     ) -> FlexTensor {
         let params = [
             conv1_weight,
@@ -185,15 +210,20 @@ impl FlexOps for Flex {
             fc_bias,
         ];
         let shape = trunk_shape(&observations, &params, stride);
-        let pass = trunk_pass(&values(&observations), &shape, &params, &mut None);
+        let pass = trunk_pass(numerics, &values(&observations), &shape, &params, &mut None);
         let [n, hidden] = [shape.images, shape.hidden];
         flex_tensor(pass.output, [n, hidden])
     }
 
-    fn lstm_cell(gates: FlexTensor, cell: FlexTensor) -> FlexTensor {
+    fn lstm_cell(gates: FlexTensor, cell: FlexTensor, numerics: Numerics) -> FlexTensor {
         let [batch, memory] = lstm_dims(&cell);
-        let (out, _) = lstm_cell::forward(&values(&gates), &values(&cell), memory, false);
+        let (out, _) = lstm_cell::forward(numerics, &values(&gates), &values(&cell), memory, false);
         flex_tensor(out, [2, batch, memory])
+    }
+
+    fn actor_critic_loss(logits: FlexTensor, values: FlexTensor, targets: Targets) -> FlexTensor {
+        let terms = portable_loss::forward(&self::values(&logits), &self::values(&values), &targets);
+        flex_tensor(terms.to_vec(), [3])
     }
 }
 
@@ -217,17 +247,19 @@ fn trunk_shape(observations: &FlexTensor, params: &[FlexTensor; 6], stride: usiz
 
 /// The sparse trunk's forward pass on flex tensors.
 fn trunk_pass(
+    numerics: Numerics,
     observations: &[f32],
     shape: &TrunkShape,
     params: &[FlexTensor; 6],
     cache: &mut Option<Arc<TrunkReference>>,
 ) -> TrunkPass {
     let values = params.each_ref().map(values);
-    sparse_trunk::forward(observations, shape, &trunk_params(&values), cache)
+    sparse_trunk::forward(observations, shape, &trunk_params(numerics, &values), cache)
 }
 
-fn trunk_params<'a>(values: &'a [Cow<'a, [f32]>; 6]) -> TrunkParams<'a> {
+fn trunk_params<'a>(numerics: Numerics, values: &'a [Cow<'a, [f32]>; 6]) -> TrunkParams<'a> {
     TrunkParams {
+        numerics,
         conv1: [&values[0], &values[1]],
         conv2: [&values[2], &values[3]],
         fc: [&values[4], &values[5]],
@@ -253,7 +285,7 @@ impl Backward<Flex, 1> for ScatterBack {
 
 /// The backward of a linear layer, from its input and weight.
 #[derive(Debug)]
-struct LinearBack;
+struct LinearBack(Numerics);
 
 impl Backward<Flex, 3> for LinearBack {
     type State = (FlexTensor, FlexTensor);
@@ -268,17 +300,17 @@ impl Backward<Flex, 3> for LinearBack {
             grads.register::<Flex>(node.id, flex_tensor(sums, [outputs]));
         }
         if let Some(node) = weight_node {
-            grads.register::<Flex>(node.id, matmul(&x, true, &grad, false, None));
+            grads.register::<Flex>(node.id, matmul(self.0, &x, true, &grad, false, None));
         }
         if let Some(node) = x_node {
-            grads.register::<Flex>(node.id, matmul(&grad, false, &weight, true, None));
+            grads.register::<Flex>(node.id, matmul(self.0, &grad, false, &weight, true, None));
         }
     }
 }
 
 /// The backward of the sparse trunk, from its forward pass and parameters.
 #[derive(Debug)]
-struct TrunkBack;
+struct TrunkBack(Numerics);
 
 impl Backward<Flex, 6> for TrunkBack {
     type State = (TrunkPass, [FlexTensor; 6]);
@@ -287,7 +319,7 @@ impl Backward<Flex, 6> for TrunkBack {
         let grad = grads.consume::<Flex>(&ops.node);
         let (pass, params) = ops.state;
         let values = params.each_ref().map(values);
-        let trunk_grads = sparse_trunk::backward(&pass, &trunk_params(&values), &self::values(&grad));
+        let trunk_grads = sparse_trunk::backward(&pass, &trunk_params(self.0, &values), &self::values(&grad));
         let [conv1, conv2, fc] = [trunk_grads.conv1, trunk_grads.conv2, trunk_grads.fc];
         let [w1, b1] = conv1;
         let [w2, b2] = conv2;
@@ -332,13 +364,19 @@ impl<C: CheckpointStrategy> FlexOps for Autodiff<Flex, C> {
         }
     }
 
-    fn linear(x: FloatTensor<Self>, weight: FloatTensor<Self>, bias: FloatTensor<Self>) -> FloatTensor<Self> {
+    fn linear(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        numerics: Numerics,
+    ) -> FloatTensor<Self> {
         let output = Flex::linear(
             x.primitive().clone(),
             weight.primitive().clone(),
             bias.primitive().clone(),
+            numerics,
         );
-        record_linear::<C>(x, weight, bias, output)
+        record_linear::<C>(x, weight, bias, output, numerics)
     }
 
     fn linear_known(
@@ -346,8 +384,9 @@ impl<C: CheckpointStrategy> FlexOps for Autodiff<Flex, C> {
         weight: FloatTensor<Self>,
         bias: FloatTensor<Self>,
         output: FloatTensor<Self>,
+        numerics: Numerics,
     ) -> FloatTensor<Self> {
-        record_linear::<C>(x, weight, bias, output.into_primitive())
+        record_linear::<C>(x, weight, bias, output.into_primitive(), numerics)
     }
 
     fn sparse_trunk(
@@ -359,6 +398,7 @@ impl<C: CheckpointStrategy> FlexOps for Autodiff<Flex, C> {
         fc_weight: FloatTensor<Self>,
         fc_bias: FloatTensor<Self>,
         stride: usize,
+        numerics: Numerics,
     ) -> FloatTensor<Self> {
         let tracked = [
             conv1_weight,
@@ -372,25 +412,62 @@ impl<C: CheckpointStrategy> FlexOps for Autodiff<Flex, C> {
         let params = tracked.map(|p| p.into_primitive());
         let observations = observations.into_primitive();
         let shape = trunk_shape(&observations, &params, stride);
-        let mut pass = trunk_pass(&values(&observations), &shape, &params, &mut None);
+        let mut pass = trunk_pass(numerics, &values(&observations), &shape, &params, &mut None);
         let [n, hidden] = [pass.shape.images, pass.shape.hidden];
         let output = flex_tensor(std::mem::take(&mut pass.output), [n, hidden]);
-        match TrunkBack.prepare::<C>(nodes).compute_bound().stateful() {
+        match TrunkBack(numerics).prepare::<C>(nodes).compute_bound().stateful() {
             OpsKind::Tracked(prep) => prep.finish((pass, params), output),
             OpsKind::UnTracked(prep) => prep.finish(output),
         }
     }
 
-    fn lstm_cell(gates: FloatTensor<Self>, cell: FloatTensor<Self>) -> FloatTensor<Self> {
+    fn lstm_cell(gates: FloatTensor<Self>, cell: FloatTensor<Self>, numerics: Numerics) -> FloatTensor<Self> {
         let nodes = [gates.node(), cell.node()];
         let (gates, cell) = (gates.into_primitive(), cell.into_primitive());
         match LstmBack.prepare::<C>(nodes).compute_bound().stateful() {
             OpsKind::Tracked(prep) => {
                 let [batch, memory] = lstm_dims(&cell);
-                let (out, kept) = lstm_cell::forward(&values(&gates), &values(&cell), memory, true);
+                let (out, kept) = lstm_cell::forward(numerics, &values(&gates), &values(&cell), memory, true);
                 prep.finish((kept, cell), flex_tensor(out, [2, batch, memory]))
             }
-            OpsKind::UnTracked(prep) => prep.finish(Flex::lstm_cell(gates, cell)),
+            OpsKind::UnTracked(prep) => prep.finish(Flex::lstm_cell(gates, cell, numerics)),
+        }
+    }
+
+    fn actor_critic_loss(
+        logits: FloatTensor<Self>,
+        values: FloatTensor<Self>,
+        targets: Targets,
+    ) -> FloatTensor<Self> {
+        let nodes = [logits.node(), values.node()];
+        let (logits, values) = (logits.into_primitive(), values.into_primitive());
+        let terms = Flex::actor_critic_loss(logits.clone(), values.clone(), targets.clone());
+        match LossBack.prepare::<C>(nodes).compute_bound().stateful() {
+            OpsKind::Tracked(prep) => prep.finish((logits, values, targets), terms),
+            OpsKind::UnTracked(prep) => prep.finish(terms),
+        }
+    }
+}
+
+/// The backward of the portable loss, from its logits, values and targets.
+#[derive(Debug)]
+struct LossBack;
+
+impl Backward<Flex, 2> for LossBack {
+    type State = (FlexTensor, FlexTensor, Targets);
+
+    fn backward(self, ops: Ops<Self::State, 2>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let [logits_node, values_node] = ops.parents;
+        let grad = grads.consume::<Flex>(&ops.node);
+        let (logits, values, targets) = ops.state;
+        let weights: [f32; 3] = self::values(&grad)[..].try_into().expect("three loss terms");
+        let (logit_grads, value_grads) =
+            portable_loss::backward(&self::values(&logits), &self::values(&values), &targets, weights);
+        if let Some(node) = logits_node {
+            grads.register::<Flex>(node.id, flex_tensor(logit_grads, logits.shape()));
+        }
+        if let Some(node) = values_node {
+            grads.register::<Flex>(node.id, flex_tensor(value_grads, values.shape()));
         }
     }
 }
@@ -401,9 +478,14 @@ fn record_linear<C: CheckpointStrategy>(
     weight: FloatTensor<Autodiff<Flex, C>>,
     bias: FloatTensor<Autodiff<Flex, C>>,
     output: FlexTensor,
+    numerics: Numerics,
 ) -> FloatTensor<Autodiff<Flex, C>> {
     let nodes = [x.node(), weight.node(), bias.node()];
-    match LinearBack.prepare::<C>(nodes).compute_bound().stateful() {
+    match LinearBack(numerics)
+        .prepare::<C>(nodes)
+        .compute_bound()
+        .stateful()
+    {
         OpsKind::Tracked(prep) => prep.finish((x.into_primitive(), weight.into_primitive()), output),
         OpsKind::UnTracked(prep) => prep.finish(output),
     }
@@ -419,16 +501,32 @@ pub fn flex_patches(x: Tensor<4>, stride: usize) -> Tensor<2> {
     Tensor::from_dispatch(<Dispatch as FlexOps>::conv3x3_patches(x.into_dispatch(), stride))
 }
 
-/// `layer.forward(x)`, by `FlexOps::linear` on flex.
-pub fn linear(layer: &Linear, x: Tensor<2>) -> Tensor<2> {
-    match &layer.bias {
-        Some(bias) if runs_flex_ops(&x.device()) => Tensor::from_dispatch(<Dispatch as FlexOps>::linear(
-            x.into_dispatch(),
-            layer.weight.val().into_dispatch(),
-            bias.val().into_dispatch(),
-        )),
-        _ => layer.forward(x),
+/// `layer.forward(x)`, by `FlexOps::linear` on flex, its products in `numerics`.
+pub fn linear(layer: &Linear, x: Tensor<2>, numerics: Numerics) -> Tensor<2> {
+    if !runs_flex_ops(&x.device()) {
+        return layer.forward(x);
     }
+    let bias = match &layer.bias {
+        Some(bias) => bias.val(),
+        // The LSTM's recurrent product (portable numerics only): a zero start adds nothing.
+        None => Tensor::zeros([layer.weight.dims()[1]], &x.device()),
+    };
+    Tensor::from_dispatch(<Dispatch as FlexOps>::linear(
+        x.into_dispatch(),
+        layer.weight.val().into_dispatch(),
+        bias.into_dispatch(),
+        numerics,
+    ))
+}
+
+/// The portable numerics' loss terms `[3]` (policy, value, entropy) of `logits [n, actions]`
+/// and `values [n]` against `targets`; on flex only.
+pub fn actor_critic_loss(logits: Tensor<2>, values: Tensor<1>, targets: Targets) -> Tensor<1> {
+    Tensor::from_dispatch(<Dispatch as FlexOps>::actor_critic_loss(
+        logits.into_dispatch(),
+        values.into_dispatch(),
+        targets,
+    ))
 }
 
 /// The trunk before the fully connected layer's activation, by `FlexOps::sparse_trunk`:
@@ -439,6 +537,7 @@ pub fn sparse_trunk(
     conv2: &Linear,
     fc: &Linear,
     stride: usize,
+    numerics: Numerics,
 ) -> Tensor<2> {
     let [[w1, b1], [w2, b2], [wf, bf]] = [conv1, conv2, fc].map(|layer| {
         let bias = layer.bias.as_ref().expect("a bias");
@@ -454,6 +553,7 @@ pub fn sparse_trunk(
         wf,
         bf,
         stride,
+        numerics,
     ))
 }
 
@@ -474,6 +574,7 @@ pub fn sparse_trunk_cached(
     shape: &TrunkShape,
     [conv1, conv2, fc]: [&Linear; 3],
     cache: &mut TrunkCache,
+    numerics: Numerics,
 ) -> Option<Tensor<2>> {
     fn plain_flex<const D: usize>(tensor: Tensor<D>) -> Option<FlexTensor> {
         match tensor.into_dispatch().kind {
@@ -495,7 +596,7 @@ pub fn sparse_trunk_cached(
     if !cache.weights.as_ref().is_some_and(same) {
         cache.reference = None;
     }
-    let pass = trunk_pass(observations, shape, &params, &mut cache.reference);
+    let pass = trunk_pass(numerics, observations, shape, &params, &mut cache.reference);
     cache.weights = Some(params);
     let output = TensorData::new(pass.output, [shape.images, shape.hidden]);
     Some(Tensor::from_data(output, &conv1.weight.device()))
@@ -503,11 +604,12 @@ pub fn sparse_trunk_cached(
 
 /// One LSTM step's element-wise part by `FlexOps::lstm_cell` (on flex): `gates [batch, 4 *
 /// memory]` and the previous `cell [batch, memory]` -> the new hidden state and cell.
-pub fn lstm_cell(gates: Tensor<2>, cell: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+pub fn lstm_cell(gates: Tensor<2>, cell: Tensor<2>, numerics: Numerics) -> (Tensor<2>, Tensor<2>) {
     let [batch, memory] = cell.dims();
     let both: Tensor<3> = Tensor::from_dispatch(<Dispatch as FlexOps>::lstm_cell(
         gates.into_dispatch(),
         cell.into_dispatch(),
+        numerics,
     ));
     let [hidden, cell] = [0, 1].map(|i| both.clone().narrow(0, i, 1).reshape([batch, memory]));
     (hidden, cell)
@@ -515,7 +617,7 @@ pub fn lstm_cell(gates: Tensor<2>, cell: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
 
 /// `layer.forward(x)` when `output` already holds it (computed with the same weights, on the
 /// plain device): on flex only the backward is recorded, elsewhere the layer runs again.
-pub fn linear_known(layer: &Linear, x: Tensor<2>, output: Tensor<2>) -> Tensor<2> {
+pub fn linear_known(layer: &Linear, x: Tensor<2>, output: Tensor<2>, numerics: Numerics) -> Tensor<2> {
     match &layer.bias {
         Some(bias) if runs_flex_ops(&x.device()) => {
             Tensor::from_dispatch(<Dispatch as FlexOps>::linear_known(
@@ -523,6 +625,7 @@ pub fn linear_known(layer: &Linear, x: Tensor<2>, output: Tensor<2>) -> Tensor<2
                 layer.weight.val().into_dispatch(),
                 bias.val().into_dispatch(),
                 Tensor::from_inner(output).into_dispatch(),
+                numerics,
             ))
         }
         _ => layer.forward(x),

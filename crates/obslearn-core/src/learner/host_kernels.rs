@@ -3,6 +3,9 @@
 //! products into fresh buffers. `flex_ops` wraps them as burn operations; `sparse_trunk`
 //! builds the trunk from them.
 
+use super::numerics::Numerics;
+use super::portable_gemm::{self, KernelPath};
+
 /// How a batch of images lies in memory.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ImageLayout {
@@ -237,12 +240,12 @@ pub(super) fn scatter_add(patches: &[f32], shape: &PatchShape) -> Vec<f32> {
 
 /// `lhs . rhs` plus `bias` on every row, into a fresh row-major buffer (the bias rows are gemm's
 /// initial values, so nothing is zeroed first).
-pub(super) fn affine(lhs: Mat, rhs: Mat, bias: &[f32]) -> Vec<f32> {
+pub(super) fn affine(numerics: Numerics, lhs: Mat, rhs: Mat, bias: &[f32]) -> Vec<f32> {
     let [m, n] = [lhs.shape[0], rhs.shape[1]];
     assert_eq!(bias.len(), n, "a bias of {n} values");
     let mut out = Vec::with_capacity(m * n);
     (0..m).for_each(|_| out.extend_from_slice(bias));
-    add_product(&mut out, lhs, rhs);
+    add_product(numerics, &mut out, lhs, rhs);
     out
 }
 
@@ -305,22 +308,22 @@ impl<'a> Mat<'a> {
 }
 
 /// `lhs . rhs` into a fresh row-major buffer.
-pub(super) fn product(lhs: Mat, rhs: Mat) -> Vec<f32> {
+pub(super) fn product(numerics: Numerics, lhs: Mat, rhs: Mat) -> Vec<f32> {
     let [m, n] = [lhs.shape[0], rhs.shape[1]];
     let mut out = Vec::with_capacity(m * n);
     // SAFETY: `out` has room for m * n values; gemm writes all of them and reads none.
     unsafe {
-        gemm_raw(out.as_mut_ptr(), false, lhs, rhs);
+        gemm_raw(numerics, out.as_mut_ptr(), false, lhs, rhs);
         out.set_len(m * n);
     }
     out
 }
 
 /// `out += lhs . rhs`, `out` row-major.
-pub(super) fn add_product(out: &mut [f32], lhs: Mat, rhs: Mat) {
+pub(super) fn add_product(numerics: Numerics, out: &mut [f32], lhs: Mat, rhs: Mat) {
     assert_eq!(out.len(), lhs.shape[0] * rhs.shape[1], "the product's size");
     // SAFETY: `out` holds exactly the m * n values gemm reads and writes.
-    unsafe { gemm_raw(out.as_mut_ptr(), true, lhs, rhs) }
+    unsafe { gemm_raw(numerics, out.as_mut_ptr(), true, lhs, rhs) }
 }
 
 /// Products of at least this many multiply-adds are split in two when a second thread is there
@@ -330,7 +333,7 @@ const SPLIT_PRODUCT_WORK: usize = 1 << 18;
 /// # Safety
 /// `out` must have room for the row-major `[m, n]` product; with `read_dst` its values must be
 /// initialised (they are added to).
-pub(super) unsafe fn gemm_raw(out: *mut f32, read_dst: bool, lhs: Mat, rhs: Mat) {
+pub(super) unsafe fn gemm_raw(numerics: Numerics, out: *mut f32, read_dst: bool, lhs: Mat, rhs: Mat) {
     let ([m, k], [rhs_k, n]) = (lhs.shape, rhs.shape);
     assert_eq!(k, rhs_k, "matmul of [{m}, {k}] and [{rhs_k}, {n}]");
     match split_rows(m, n, k) {
@@ -339,12 +342,12 @@ pub(super) unsafe fn gemm_raw(out: *mut f32, read_dst: bool, lhs: Mat, rhs: Mat)
             let (top_lhs, bottom_lhs) = lhs.split_rows(top);
             let (top_out, bottom_out) = (SendPtr(out), SendPtr(out.add(top * n)));
             rayon::join(
-                || serial_gemm(top_out.get(), read_dst, top_lhs, rhs),
-                || serial_gemm(bottom_out.get(), read_dst, bottom_lhs, rhs),
+                || serial_gemm(numerics, top_out.get(), read_dst, top_lhs, rhs),
+                || serial_gemm(numerics, bottom_out.get(), read_dst, bottom_lhs, rhs),
             );
         },
         // SAFETY: as this function's.
-        None => unsafe { serial_gemm(out, read_dst, lhs, rhs) },
+        None => unsafe { serial_gemm(numerics, out, read_dst, lhs, rhs) },
     }
 }
 
@@ -380,7 +383,7 @@ impl SendPtr {
 
 /// # Safety
 /// As `gemm_raw`'s.
-unsafe fn serial_gemm(out: *mut f32, read_dst: bool, lhs: Mat, rhs: Mat) {
+unsafe fn serial_gemm(numerics: Numerics, out: *mut f32, read_dst: bool, lhs: Mat, rhs: Mat) {
     let ([m, k], [_, n]) = (lhs.shape, rhs.shape);
     if m * n == 0 {
         return;
@@ -399,6 +402,10 @@ unsafe fn serial_gemm(out: *mut f32, read_dst: bool, lhs: Mat, rhs: Mat) {
         last(lhs) < lhs.values.len() && last(rhs) < rhs.values.len(),
         "a view past its values"
     );
+    if numerics == Numerics::Portable {
+        // SAFETY: as below.
+        return unsafe { portable_gemm::gemm(KernelPath::chosen(), out, read_dst, lhs, rhs) };
+    }
     // SAFETY: the operands' last elements are in bounds (checked above, strides not negative),
     // and the caller gives `out` room for m * n values, initialised if they are read.
     unsafe {
@@ -445,7 +452,7 @@ mod tests {
 
     /// `[m, k] . [k, n]` plus a bias on every row, by gemm_raw as the caller's thread runs it;
     /// either operand given transposed, as the layers' backward passes take them.
-    fn multiply(m: usize, n: usize, k: usize, [lhs_t, rhs_t]: [bool; 2]) -> Vec<f32> {
+    fn multiply(numerics: Numerics, m: usize, n: usize, k: usize, [lhs_t, rhs_t]: [bool; 2]) -> Vec<f32> {
         let (lhs, rhs, bias) = (values(m * k, 1), values(k * n, 2), values(n, 3));
         let lhs = if lhs_t {
             Mat::new(&lhs, k, m).t()
@@ -457,7 +464,7 @@ mod tests {
         } else {
             Mat::new(&rhs, k, n)
         };
-        affine(lhs, rhs, &bias)
+        affine(numerics, lhs, rhs, &bias)
     }
 
     /// The products of both networks' training (full size, 64 environments) that two threads
@@ -484,18 +491,21 @@ mod tests {
             (97, 300, 1000),
         ];
         let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
-        for (m, n, k) in shapes {
+        for ((m, n, k), numerics) in shapes
+            .into_iter()
+            .flat_map(|s| [(s, Numerics::Native), (s, Numerics::Portable)])
+        {
             for transposed in [[false, false], [true, false], [false, true]] {
-                let serial = multiply(m, n, k, transposed);
+                let serial = multiply(numerics, m, n, k, transposed);
                 let split = pool.install(|| {
                     assert!(split_rows(m, n, k).is_none(), "no split without busy workers");
                     let _busy = keep_workers_busy().expect("a worker of a two-thread pool");
                     assert!(split_rows(m, n, k).is_some(), "[{m}, {n}, {k}] is split");
-                    multiply(m, n, k, transposed)
+                    multiply(numerics, m, n, k, transposed)
                 });
                 assert!(
                     same_bits(&serial, &split),
-                    "[{m}, {n}, {k}], transposed {transposed:?}: the split product differs"
+                    "[{m}, {n}, {k}], {numerics:?}, transposed {transposed:?}: the split product differs"
                 );
             }
         }
@@ -569,9 +579,9 @@ mod tests {
         let (m, n, k, top) = (136, 32, 784, 72);
         let (lhs, rhs) = (values(m * k, 1), values(k * n, 2));
         let rhs = Mat::new(&rhs, k, n);
-        let whole = product(Mat::new(&lhs, m, k), rhs);
+        let whole = product(Numerics::Native, Mat::new(&lhs, m, k), rhs);
         let (_, bottom) = Mat::new(&lhs, m, k).split_rows(top);
-        let bottom = product(bottom, rhs);
+        let bottom = product(Numerics::Native, bottom, rhs);
         assert!(
             !same_bits(&whole[top * n..], &bottom),
             "the 64-row half added as the whole product does"

@@ -3,6 +3,9 @@
 use burn::prelude::*;
 use burn::tensor::activation::log_softmax;
 
+use super::flex_ops::actor_critic_loss;
+use super::portable_loss::Targets;
+
 /// n-step returns over an unroll stored time-major (`index = t * batch + env`): each return
 /// bootstraps from the value of the state after the unroll, and restarts at episode ends.
 pub fn n_step_returns(rewards: &[f32], dones: &[bool], bootstrap: &[f32], gamma: f32, out: &mut Vec<f32>) {
@@ -42,6 +45,18 @@ pub fn actor_critic_terms(
     let advantage = returns.clone() - values.clone().detach();
     let policy = -(chosen * advantage).mean();
     let value = (returns - values).square().mean();
+    LossTerms {
+        policy,
+        value,
+        entropy,
+    }
+}
+
+/// `actor_critic_terms` in the portable numerics: one operation with its gradient written out
+/// (`portable_loss`), on flex.
+pub fn portable_terms(logits: Tensor<2>, values: Tensor<1>, targets: Targets) -> LossTerms {
+    let terms = actor_critic_loss(logits, values, targets);
+    let [policy, value, entropy] = [0, 1, 2].map(|i| terms.clone().narrow(0, i, 1));
     LossTerms {
         policy,
         value,
@@ -103,5 +118,62 @@ mod tests {
         assert!((terms.policy.into_scalar::<f32>() - (-p0.ln() * 2.0)).abs() < 1e-5);
         let entropy = -(p0 * p0.ln() + 3.0 * (1.0 / z) * (1.0 / z).ln());
         assert!((terms.entropy.into_scalar::<f32>() - entropy).abs() < 1e-5);
+    }
+
+    /// The portable loss (`portable_loss`, gradient written out) against burn's operations on
+    /// the autodiff device: the same terms and the same gradients of logits and values, within
+    /// float rounding, for each term alone and for a weighted total.
+    #[test]
+    fn the_portable_terms_and_gradients_match_burns() {
+        let device = Device::flex().autodiff();
+        let n = 12;
+        let logits: Vec<f32> = (0..n * 4).map(|i| ((i * 37 % 23) as f32 - 11.0) / 4.0).collect();
+        let values: Vec<f32> = (0..n).map(|i| (i as f32 - 5.0) / 3.0).collect();
+        let actions: Vec<i64> = (0..n).map(|i| (i * 7 % 4) as i64).collect();
+        let returns: Vec<f32> = (0..n).map(|i| ((i * 5 % 9) as f32) / 2.0).collect();
+        let inputs = || {
+            let logits = Tensor::<2>::from_data(TensorData::new(logits.clone(), [n, 4]), &device);
+            let values = Tensor::<1>::from_data(TensorData::new(values.clone(), [n]), &device);
+            (logits.require_grad(), values.require_grad())
+        };
+        let flat = |data: TensorData| data.try_to_vec::<f32>().expect("f32 values");
+        let close = |a: &[f32], b: &[f32]| a.iter().zip(b).all(|(a, b)| (a - b).abs() < 1e-5);
+        for [wp, wv, we] in [
+            [1.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [0.0, 0.0, 1.0],
+            [1.0, 0.5, -0.01],
+        ] {
+            let (ours_logits, ours_values) = inputs();
+            let targets = Targets {
+                actions: actions.iter().map(|&a| a as usize).collect(),
+                returns: returns.clone(),
+            };
+            let ours = portable_terms(ours_logits.clone(), ours_values.clone(), targets);
+            let (theirs_logits, theirs_values) = inputs();
+            let theirs = actor_critic_terms(
+                theirs_logits.clone(),
+                theirs_values.clone(),
+                Tensor::<1, Int>::from_data(TensorData::new(actions.clone(), [n]), &device),
+                Tensor::<1>::from_data(TensorData::new(returns.clone(), [n]), &device),
+            );
+            let terms =
+                |t: &LossTerms| [&t.policy, &t.value, &t.entropy].map(|x| x.clone().into_scalar::<f32>());
+            assert!(
+                close(&terms(&ours), &terms(&theirs)),
+                "{:?} against {:?}",
+                terms(&ours),
+                terms(&theirs)
+            );
+            let total =
+                |t: LossTerms| t.policy.mul_scalar(wp) + t.value.mul_scalar(wv) + t.entropy.mul_scalar(we);
+            let (ours_grads, theirs_grads) = (total(ours).backward(), total(theirs).backward());
+            let [ours, theirs] = [(&ours_logits, &ours_grads), (&theirs_logits, &theirs_grads)]
+                .map(|(x, grads)| flat(x.grad(grads).expect("a logits gradient").into_data()));
+            assert!(close(&ours, &theirs), "logits, weights {wp} {wv} {we}");
+            let [ours, theirs] = [(&ours_values, &ours_grads), (&theirs_values, &theirs_grads)]
+                .map(|(x, grads)| flat(x.grad(grads).expect("a values gradient").into_data()));
+            assert!(close(&ours, &theirs), "values, weights {wp} {wv} {we}");
+        }
     }
 }

@@ -11,17 +11,20 @@
 //! of a zero (burn adds a zero where this adds none, or the other way round), which changes no
 //! later value.
 
+use super::numerics::Numerics;
+
 /// Gates `[batch, 4 * memory]` in the order input, forget, cell, output (`Tensor::chunk`'s).
 const GATES: usize = 4;
 /// Kept per cell for the backward: the four activated gates and the tanh of the new cell.
 const KEPT: usize = 5;
 
-/// flex's sigmoid, with its two branches (burn-flex `ops/activation.rs`).
-fn sigmoid(x: f32) -> f32 {
+/// flex's sigmoid, with its two branches (burn-flex `ops/activation.rs`), its `exp` that of
+/// `numerics`.
+fn sigmoid(numerics: Numerics, x: f32) -> f32 {
     if x >= 0.0 {
-        1.0 / (1.0 + (-x).exp())
+        1.0 / (1.0 + numerics.exp(-x))
     } else {
-        let e = x.exp();
+        let e = numerics.exp(x);
         e / (1.0 + e)
     }
 }
@@ -39,7 +42,13 @@ fn tanh_backward(t: f32, grad: f32) -> f32 {
 /// One step: `gates` `[batch, 4m]` (input, forget, cell and output pre-activations) and the
 /// previous `cell` `[batch, m]` -> `[2, batch, m]`: the new hidden state, then the new cell.
 /// With `keep`, also the activations the backward needs, `[batch, m, 5]` (else empty).
-pub fn forward(gates: &[f32], cell: &[f32], memory: usize, keep: bool) -> (Vec<f32>, Vec<f32>) {
+pub fn forward(
+    numerics: Numerics,
+    gates: &[f32],
+    cell: &[f32],
+    memory: usize,
+    keep: bool,
+) -> (Vec<f32>, Vec<f32>) {
     let batch = cell.len() / memory;
     assert_eq!(gates.len(), GATES * cell.len(), "gates [{batch}, 4 x {memory}]");
     let mut out = vec![0.0; 2 * cell.len()];
@@ -48,12 +57,12 @@ pub fn forward(gates: &[f32], cell: &[f32], memory: usize, keep: bool) -> (Vec<f
     for (row, gates) in gates.chunks_exact(GATES * memory).enumerate() {
         for j in 0..memory {
             let at = row * memory + j;
-            let input = sigmoid(gates[j]);
-            let forget = sigmoid(gates[memory + j]);
-            let candidate = gates[2 * memory + j].tanh();
-            let output = sigmoid(gates[3 * memory + j]);
+            let input = sigmoid(numerics, gates[j]);
+            let forget = sigmoid(numerics, gates[memory + j]);
+            let candidate = numerics.tanh(gates[2 * memory + j]);
+            let output = sigmoid(numerics, gates[3 * memory + j]);
             let new_cell = forget * cell[at] + input * candidate;
-            let squashed = new_cell.tanh();
+            let squashed = numerics.tanh(new_cell);
             hidden_out[at] = output * squashed;
             cell_out[at] = new_cell;
             if keep {

@@ -21,7 +21,10 @@ pub mod host_kernels;
 pub mod losses;
 pub mod lstm_cell;
 pub mod model;
+pub mod numerics;
 pub mod optimize;
+pub mod portable_gemm;
+pub mod portable_loss;
 pub mod resume;
 pub mod rmsprop;
 pub mod rollout;
@@ -33,6 +36,7 @@ pub mod trainer;
 pub use agent::Agent;
 pub use backend::Backend;
 pub use config::{Algorithm, FastPath, LearnerConfig, NetworkConfig};
+pub use numerics::Numerics;
 pub use stage::{Progress, StageSpec};
 pub use trainer::train_stage;
 

@@ -3,7 +3,7 @@
 
 use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
-use burn::tensor::activation::{relu, sigmoid, tanh};
+use burn::tensor::activation::{relu, sigmoid, softmax, tanh};
 use burn::tensor::module::conv2d;
 use burn::tensor::ops::ConvOptions;
 
@@ -13,6 +13,8 @@ use super::flex_ops::{
     sparse_trunk_cached,
 };
 use super::host_kernels::{ImageLayout, PatchShape, gather};
+use super::numerics::Numerics;
+use super::portable_loss;
 use super::sparse_trunk::{self, TrunkShape};
 use crate::world::ACTIONS;
 
@@ -38,10 +40,15 @@ impl LstmCell {
         }
     }
 
-    fn forward(&self, x: Tensor<2>, state: LstmState) -> LstmState {
-        let gates = self.input.forward(x) + self.recurrent.forward(state.hidden);
+    fn forward(&self, x: Tensor<2>, state: LstmState, numerics: Numerics) -> LstmState {
+        let gates = match numerics {
+            Numerics::Native => self.input.forward(x) + self.recurrent.forward(state.hidden),
+            Numerics::Portable => {
+                linear(&self.input, x, numerics) + linear(&self.recurrent, state.hidden, numerics)
+            }
+        };
         if runs_flex_ops(&gates.device()) {
-            let (hidden, cell) = lstm_cell(gates, state.cell);
+            let (hidden, cell) = lstm_cell(gates, state.cell, numerics);
             LstmState { hidden, cell }
         } else {
             gated_step(gates, state.cell)
@@ -100,11 +107,11 @@ impl Conv3x3 {
     }
 
     /// `x` is `[n, h, w, channels]`, channels last; so is the result.
-    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+    pub fn forward(&self, x: Tensor<4>, numerics: Numerics) -> Tensor<4> {
         let [n, h, w, _] = x.dims();
         assert_eq!([h, w], self.image, "Conv3x3 built for another image size");
         if runs_flex_ops(&x.device()) {
-            self.multiply(flex_patches(x, self.stride), n)
+            self.multiply(flex_patches(x, self.stride), n, numerics)
         } else {
             self.burn_conv2d(x)
         }
@@ -112,18 +119,18 @@ impl Conv3x3 {
 
     /// `forward` for an input that needs no gradient (observations), with the gather done on
     /// the host: `x` is `[n, channels, h, w]`, channels first as the world writes them.
-    pub fn forward_constant(&self, x: &[f32], n: usize, device: &Device) -> Tensor<4> {
+    pub fn forward_constant(&self, x: &[f32], n: usize, device: &Device, numerics: Numerics) -> Tensor<4> {
         let shape = self.patch_shape(n);
         let patches = gather(x, ImageLayout::ChannelsFirst, &shape);
         let patches = TensorData::new(patches, [shape.rows(), shape.row_len()]);
-        self.multiply(Tensor::from_data(patches, device), n)
+        self.multiply(Tensor::from_data(patches, device), n, numerics)
     }
 
     /// The output of `n` images from their patches `[n * out_h * out_w, 9 * channels]`.
-    fn multiply(&self, patches: Tensor<2>, n: usize) -> Tensor<4> {
+    fn multiply(&self, patches: Tensor<2>, n: usize, numerics: Numerics) -> Tensor<4> {
         let [out_h, out_w] = self.patch_shape(n).out();
         let outputs = self.taps.weight.dims()[1];
-        linear(&self.taps, patches).reshape([n, out_h, out_w, outputs])
+        linear(&self.taps, patches, numerics).reshape([n, out_h, out_w, outputs])
     }
 
     /// The same convolution by burn's `conv2d` (channels first inside).
@@ -157,6 +164,8 @@ pub struct ActorCritic {
     /// `network.fast_path` is `auto`.
     #[module(skip)]
     sparse_allowed: bool,
+    #[module(skip)]
+    numerics: Numerics,
 }
 
 impl ActorCritic {
@@ -183,6 +192,7 @@ impl ActorCritic {
             policy: LinearConfig::new(head_inputs, ACTIONS).init(device),
             value: LinearConfig::new(head_inputs, 1).init(device),
             sparse_allowed: fast_path == FastPath::Auto,
+            numerics: config.numerics,
         }
     }
 
@@ -206,7 +216,7 @@ impl ActorCritic {
         } else {
             let shape = self.trunk_shape(observations);
             let layers = [&self.conv1.taps, &self.conv2.taps, &self.fc];
-            sparse_trunk_cached(observations, &shape, layers, cache)
+            sparse_trunk_cached(observations, &shape, layers, cache, self.numerics)
                 .unwrap_or_else(|| self.sparse_trunk(observations))
         })
     }
@@ -238,6 +248,7 @@ impl ActorCritic {
             &self.conv2.taps,
             &self.fc,
             self.conv2.stride,
+            self.numerics,
         )
     }
 
@@ -259,14 +270,19 @@ impl ActorCritic {
 
     /// The fully connected layer before its activation: `[n, flat]` -> `[n, hidden]`.
     pub fn fully_connected(&self, convolutions: Tensor<2>) -> Tensor<2> {
-        linear(&self.fc, convolutions)
+        linear(&self.fc, convolutions, self.numerics)
     }
 
     /// `features`, from what acting already computed with these same weights: `convolutions`
     /// (tracked, on this model's device) and `fully_connected` of them (on the plain device).
     /// On flex the fully connected layer is then not run again, only its backward recorded.
     pub fn features_known(&self, convolutions: Tensor<2>, fully_connected: Tensor<2>) -> Tensor<2> {
-        relu(linear_known(&self.fc, convolutions, fully_connected))
+        relu(linear_known(
+            &self.fc,
+            convolutions,
+            fully_connected,
+            self.numerics,
+        ))
     }
 
     /// Both convolutions, flattened: `[n, planes, h, w]` -> `[n, h' * w' * channels]`.
@@ -278,8 +294,8 @@ impl ActorCritic {
             .chunks(CONV_CHUNK * image_len)
             .map(|chunk| {
                 let n = chunk.len() / image_len;
-                let x = relu(self.conv1.forward_constant(chunk, n, &device));
-                relu(self.conv2.forward(x)).flatten(1, 3)
+                let x = relu(self.conv1.forward_constant(chunk, n, &device, self.numerics));
+                relu(self.conv2.forward(x, self.numerics)).flatten(1, 3)
             })
             .collect();
         if chunks.len() == 1 {
@@ -293,7 +309,7 @@ impl ActorCritic {
     pub fn recur(&self, features: Tensor<2>, state: Option<LstmState>) -> (Tensor<2>, Option<LstmState>) {
         match (&self.lstm, state) {
             (Some(lstm), Some(state)) => {
-                let next = lstm.forward(features, state);
+                let next = lstm.forward(features, state, self.numerics);
                 (next.hidden.clone(), Some(next))
             }
             (None, _) => (features, None),
@@ -303,8 +319,34 @@ impl ActorCritic {
 
     /// Policy logits `[n, 4]` and value `[n]`.
     pub fn heads(&self, x: Tensor<2>) -> (Tensor<2>, Tensor<1>) {
-        let value = self.value.forward(x.clone()).flatten(0, 1);
-        (self.policy.forward(x), value)
+        match self.numerics {
+            Numerics::Native => {
+                let value = self.value.forward(x.clone()).flatten(0, 1);
+                (self.policy.forward(x), value)
+            }
+            Numerics::Portable => {
+                let value = linear(&self.value, x.clone(), self.numerics).flatten(0, 1);
+                (linear(&self.policy, x, self.numerics), value)
+            }
+        }
+    }
+
+    /// The policy's probabilities `[n * 4]` from its logits `[n, 4]`.
+    pub fn probabilities(&self, logits: Tensor<2>) -> Vec<f32> {
+        match self.numerics {
+            Numerics::Native => softmax(logits, 1)
+                .into_data()
+                .try_to_vec::<f32>()
+                .expect("f32 probabilities"),
+            Numerics::Portable => {
+                let logits = logits.into_data().try_to_vec::<f32>().expect("f32 logits");
+                portable_loss::softmax(&logits, ACTIONS)
+            }
+        }
+    }
+
+    pub fn numerics(&self) -> Numerics {
+        self.numerics
     }
 
     pub fn zero_state(&self, batch: usize, device: &Device) -> Option<LstmState> {
@@ -339,7 +381,7 @@ mod tests {
             let conv = Conv3x3::new(3, 5, stride, [7, 6], &device);
             let x = Tensor::<4>::random([2, 7, 6, 3], Distribution::Default, &device).require_grad();
             assert!(runs_flex_ops(&device), "flex runs its own gather");
-            let ours = conv.forward(x.clone());
+            let ours = conv.forward(x.clone(), Numerics::Native);
             let theirs = conv.burn_conv2d(x.clone());
             let diff = largest_difference(ours.clone(), theirs.clone());
             assert!(diff < 1e-5, "stride {stride}: outputs differ by {diff}");
@@ -406,7 +448,7 @@ mod tests {
         };
         assert!(runs_flex_ops(&device));
         let fused = |gates, cell| {
-            let (hidden, cell) = lstm_cell(gates, cell);
+            let (hidden, cell) = lstm_cell(gates, cell, Numerics::Native);
             LstmState { hidden, cell }
         };
         let names = [
@@ -445,8 +487,8 @@ mod tests {
         let conv = Conv3x3::new(4, 8, 1, [5, 9], &device);
         let x = Tensor::<4>::random([3, 4, 5, 9], Distribution::Default, &device);
         let values = x.clone().into_data().try_to_vec::<f32>().expect("f32 values");
-        let host = conv.forward_constant(&values, 3, &device);
-        let tensor = conv.forward(x.permute([0, 2, 3, 1]));
+        let host = conv.forward_constant(&values, 3, &device, Numerics::Native);
+        let tensor = conv.forward(x.permute([0, 2, 3, 1]), Numerics::Native);
         let diff = largest_difference(host, tensor);
         assert!(diff < 1e-5, "outputs differ by {diff}");
     }

@@ -5,9 +5,11 @@ use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 
 use super::config::LearnerConfig;
-use super::losses::{actor_critic_terms, n_step_returns};
+use super::losses::{actor_critic_terms, n_step_returns, portable_terms};
 use super::model::{ActorCritic, LstmState};
-use super::rmsprop::FusedRmsProp;
+use super::numerics::Numerics;
+use super::portable_loss::Targets;
+use super::rmsprop::{FusedRmsProp, contiguous, flex_tensor};
 use super::rollout::{Rollout, reset_finished};
 
 /// RMSProp as in A3C: smoothing `alpha`, no momentum (`rmsprop.rs`).
@@ -80,9 +82,20 @@ pub fn rollout_loss(
         }
     };
     let (logits, values) = model.heads(x);
-    let actions = Tensor::<1, Int>::from_data(TensorData::new(rollout.actions.clone(), [n]), device);
-    let returns = Tensor::<1>::from_data(TensorData::new(returns.clone(), [n]), device);
-    let terms = actor_critic_terms(logits, values, actions, returns);
+    let terms = match model.numerics() {
+        Numerics::Native => {
+            let actions = Tensor::<1, Int>::from_data(TensorData::new(rollout.actions.clone(), [n]), device);
+            let returns = Tensor::<1>::from_data(TensorData::new(returns.clone(), [n]), device);
+            actor_critic_terms(logits, values, actions, returns)
+        }
+        Numerics::Portable => {
+            let targets = Targets {
+                actions: rollout.actions.iter().map(|&a| a as usize).collect(),
+                returns: returns.clone(),
+            };
+            portable_terms(logits, values, targets)
+        }
+    };
     let stats = UpdateStats {
         policy_loss: terms.policy.clone().into_scalar::<f32>(),
         value_loss: terms.value.clone().into_scalar::<f32>(),
@@ -98,6 +111,7 @@ pub fn clipped_gradients(loss: Tensor<1>, model: &ActorCritic, max_norm: f32) ->
     let mut grads = GradientsParams::from_grads(loss.backward(), model);
     let mut squares = SumOfSquares {
         grads: &grads,
+        numerics: model.numerics(),
         total: 0.0,
     };
     model.visit(&mut squares);
@@ -113,14 +127,27 @@ pub fn clipped_gradients(loss: Tensor<1>, model: &ActorCritic, max_norm: f32) ->
 
 struct SumOfSquares<'a> {
     grads: &'a GradientsParams,
+    numerics: Numerics,
     total: f64,
 }
 
 impl ModuleVisitor for SumOfSquares<'_> {
     fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
         if let Some(g) = self.grads.get::<D>(param.id) {
-            self.total += f64::from(g.square().sum().into_scalar::<f32>());
+            self.total += match self.numerics {
+                Numerics::Native => f64::from(g.square().sum().into_scalar::<f32>()),
+                Numerics::Portable => sum_of_squares_in_order(&g),
+            };
         }
+    }
+}
+
+/// The sum of the squares of `g`'s values, added in index order (the portable numerics).
+fn sum_of_squares_in_order<const D: usize>(g: &Tensor<D>) -> f64 {
+    let in_order = |values: &[f32]| values.iter().map(|&v| f64::from(v) * f64::from(v)).sum();
+    match flex_tensor(g) {
+        Some(g) => in_order(contiguous(g).as_slice::<f32>().expect("f32 gradients")),
+        None => in_order(&g.to_data().try_to_vec::<f32>().expect("f32 gradients")),
     }
 }
 

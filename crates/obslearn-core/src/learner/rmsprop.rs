@@ -35,7 +35,8 @@ impl FusedRmsProp {
     }
 }
 
-fn flex<const D: usize>(tensor: &Tensor<D>) -> Option<FlexTensor> {
+/// `tensor`'s flex primitive, if it is on flex.
+pub(super) fn flex_tensor<const D: usize>(tensor: &Tensor<D>) -> Option<FlexTensor> {
     match tensor.clone().into_dispatch().kind {
         DispatchTensorKind::Flex(tensor) => Some(tensor.float()),
         _ => None,
@@ -43,7 +44,7 @@ fn flex<const D: usize>(tensor: &Tensor<D>) -> Option<FlexTensor> {
 }
 
 /// The tensor's f32 values, made contiguous if it was a view.
-fn contiguous(tensor: FlexTensor) -> FlexTensor {
+pub(super) fn contiguous(tensor: FlexTensor) -> FlexTensor {
     if tensor.as_slice::<f32>().is_some() {
         tensor
     } else {
@@ -62,11 +63,11 @@ impl Optimizer for FusedRmsProp {
         state: Option<Self::State<D>>,
     ) -> (Tensor<D>, Option<Self::State<D>>) {
         let square_avg = state.as_ref().map(|state| state.square_avg.square_avg.clone());
-        let (Some(param), Some(gradient)) = (flex(&tensor), flex(&grad)) else {
+        let (Some(param), Some(gradient)) = (flex_tensor(&tensor), flex_tensor(&grad)) else {
             return self.burn.step(lr, tensor, grad, state);
         };
         let held = match &square_avg {
-            Some(square_avg) => match flex(square_avg) {
+            Some(square_avg) => match flex_tensor(square_avg) {
                 Some(held) => Some(contiguous(held)),
                 None => return self.burn.step(lr, tensor, grad, state),
             },

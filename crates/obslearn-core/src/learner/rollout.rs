@@ -2,7 +2,7 @@
 //! what the update needs. Buffers are reused across unrolls.
 
 use burn::prelude::*;
-use burn::tensor::activation::{relu, softmax};
+use burn::tensor::activation::relu;
 
 use super::flex_ops::TrunkCache;
 use super::model::{ActorCritic, LstmState};
@@ -113,10 +113,7 @@ impl Actor {
         let (x, state) = model.recur(features, self.state.take());
         self.state = state;
         let (logits, value) = model.heads(x);
-        let probs = softmax(logits, 1)
-            .into_data()
-            .try_to_vec::<f32>()
-            .expect("f32 probabilities");
+        let probs = model.probabilities(logits);
         (probs, value.into_data().try_to_vec::<f32>().expect("f32 values"))
     }
 

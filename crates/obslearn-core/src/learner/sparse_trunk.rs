@@ -16,6 +16,7 @@
 //! hidden]`, its rows ordered pixel-major, channel-minor (channels last), as `convolutions`
 //! flattens.
 
+use super::numerics::Numerics;
 use std::sync::Arc;
 
 use super::host_kernels::{
@@ -69,6 +70,8 @@ impl TrunkShape {
 /// Weights and bias of each layer, in the layouts above.
 #[derive(Clone, Copy)]
 pub struct TrunkParams<'a> {
+    /// The arithmetic of the products.
+    pub numerics: Numerics,
     pub conv1: [&'a [f32]; 2],
     pub conv2: [&'a [f32]; 2],
     pub fc: [&'a [f32]; 2],
@@ -167,11 +170,16 @@ pub fn pays(observations: &[f32], shape: &TrunkShape) -> bool {
 /// `x . weight + bias` for rows `x [m, in]`, then ReLU as flex computes it: zero where the
 /// value is at most zero, else the value, so a NaN (a diverged weight) stays NaN as it does on
 /// the dense path instead of `f32::max` turning it into 0.
-fn linear_relu(x: &[f32], [weight, bias]: [&[f32]; 2]) -> Vec<f32> {
+fn linear_relu(numerics: Numerics, x: &[f32], [weight, bias]: [&[f32]; 2]) -> Vec<f32> {
     let out = bias.len();
     let inputs = weight.len() / out;
     let rows = x.len() / inputs;
-    let mut y = affine(Mat::new(x, rows, inputs), Mat::new(weight, inputs, out), bias);
+    let mut y = affine(
+        numerics,
+        Mat::new(x, rows, inputs),
+        Mat::new(weight, inputs, out),
+        bias,
+    );
     y.iter_mut().for_each(|v| {
         if *v <= 0.0 {
             *v = 0.0;
@@ -183,9 +191,9 @@ fn linear_relu(x: &[f32], [weight, bias]: [&[f32]; 2]) -> Vec<f32> {
 #[cfg(test)]
 #[test]
 fn the_sparse_relu_keeps_nan_as_the_dense_one_does() {
-    let y = linear_relu(&[1.0, 1.0, -2.0], [&[f32::NAN], &[0.0]]);
+    let y = linear_relu(Numerics::Native, &[1.0, 1.0, -2.0], [&[f32::NAN], &[0.0]]);
     assert!(y.iter().all(|v| v.is_nan()), "{y:?}");
-    let y = linear_relu(&[1.0, -2.0, 0.0], [&[1.0], &[0.0]]);
+    let y = linear_relu(Numerics::Native, &[1.0, -2.0, 0.0], [&[1.0], &[0.0]]);
     assert_eq!(y, vec![1.0, 0.0, 0.0]);
 }
 
@@ -217,11 +225,12 @@ impl TrunkReference {
     fn new(image: Vec<f32>, shape: &TrunkShape, params: &TrunkParams) -> Self {
         let features = shape.positions() * shape.conv2;
         let patches1 = gather(&image, ImageLayout::ChannelsLast, &shape.patches(1, 1));
-        let conv1 = linear_relu(&patches1, params.conv1);
+        let conv1 = linear_relu(params.numerics, &patches1, params.conv1);
         let patches2 = gather(&conv1, ImageLayout::ChannelsLast, &shape.patches(2, 1));
-        let conv2 = linear_relu(&patches2, params.conv2);
+        let conv2 = linear_relu(params.numerics, &patches2, params.conv2);
         let mut output = params.fc[1].to_vec();
         add_product(
+            params.numerics,
             &mut output,
             Mat::new(&conv2, 1, features),
             Mat::new(params.fc[0], features, shape.hidden),
@@ -298,7 +307,7 @@ pub fn forward(
         let [y, x] = [cell / shape.image[1], cell % shape.image[1]];
         push_window(&mut conv1_patches, &images, &conv1_shape, b, [y, x]);
     }
-    let conv1 = linear_relu(&conv1_patches, params.conv1);
+    let conv1 = linear_relu(params.numerics, &conv1_patches, params.conv1);
     let mut conv1_images: Vec<f32> = reference.conv1.repeat(shape.images);
     for (&(b, cell), row) in conv1_at.iter().zip(conv1.chunks_exact(c1)) {
         conv1_images[(b * cells + cell) * c1..][..c1].copy_from_slice(row);
@@ -319,7 +328,7 @@ pub fn forward(
         }
     }
     blocks.push(conv2_image.len());
-    let conv2 = linear_relu(&conv2_patches, params.conv2);
+    let conv2 = linear_relu(params.numerics, &conv2_patches, params.conv2);
 
     // The output: the reference's, plus each differing conv2 output's change through its rows of
     // the fully connected weight.
@@ -336,7 +345,7 @@ pub fn forward(
             &reference.conv2[p * c2..][..c2],
         );
         let weight = Mat::new(&params.fc[0][p * c2 * hidden..], c2, hidden);
-        let added = product(Mat::new(&change, rows.len(), c2), weight);
+        let added = product(params.numerics, Mat::new(&change, rows.len(), c2), weight);
         for (&b, added) in conv2_image[rows].iter().zip(added.chunks_exact(hidden)) {
             let out = &mut output[b * hidden..][..hidden];
             out.iter_mut().zip(added).for_each(|(o, a)| *o += a);
@@ -399,13 +408,24 @@ pub fn backward(pass: &TrunkPass, params: &TrunkParams, grad: &[f32]) -> TrunkGr
             &reference_conv2[p * c2..][..c2],
         );
         let block = p * c2 * hidden..(p + 1) * c2 * hidden;
-        add_product(&mut fc_grad[block.clone()], Mat::new(&change, n_p, c2).t(), grads);
+        add_product(
+            params.numerics,
+            &mut fc_grad[block.clone()],
+            Mat::new(&change, n_p, c2).t(),
+            grads,
+        );
         let weight = Mat::new(&fc_weight[block], c2, hidden);
-        add_product(&mut conv2_grad[rows.start * c2..rows.end * c2], grads, weight.t());
+        add_product(
+            params.numerics,
+            &mut conv2_grad[rows.start * c2..rows.end * c2],
+            grads,
+            weight.t(),
+        );
     }
     // The clean conv2 outputs at p: the summed gradient of the images clean there, which is all
     // images' sum minus the differing ones', through the reference's ReLU.
     let mut clean2 = product(
+        params.numerics,
         Mat::new(&total, 1, hidden),
         Mat::new(fc_weight, positions * c2, hidden).t(),
     );
@@ -414,8 +434,14 @@ pub fn backward(pass: &TrunkPass, params: &TrunkParams, grad: &[f32]) -> TrunkGr
     relu_backward(&mut conv2_grad, &pass.conv2);
 
     // conv2's weights: the reference's patches with the clean gradients, plus the differing.
-    let conv2_weight_grad =
-        conv_weight_grad(reference_patches2, &clean2, &pass.conv2_patches, &conv2_grad, c2);
+    let conv2_weight_grad = conv_weight_grad(
+        params.numerics,
+        reference_patches2,
+        &clean2,
+        &pass.conv2_patches,
+        &conv2_grad,
+        c2,
+    );
     let conv2_bias_grad = add(column_sums(&clean2, c2), &column_sums(&conv2_grad, c2));
 
     // conv1's output gradient: summed over the batch (from the summed conv2 gradient; a single
@@ -423,9 +449,17 @@ pub fn backward(pass: &TrunkPass, params: &TrunkParams, grad: &[f32]) -> TrunkGr
     let conv2_weight = Mat::new(params.conv2[0], 9 * c1, c2);
     let mut summed2 = clean2;
     add_by_position(&mut summed2, 1.0, &conv2_grad, &pass.blocks);
-    let summed_patches = product(Mat::new(&summed2, positions, c2), conv2_weight.t());
+    let summed_patches = product(
+        params.numerics,
+        Mat::new(&summed2, positions, c2),
+        conv2_weight.t(),
+    );
     let mut clean1 = scatter_add(&summed_patches, &shape.patches(2, 1));
-    let row_patches = product(Mat::new(&conv2_grad, rows2, c2), conv2_weight.t());
+    let row_patches = product(
+        params.numerics,
+        Mat::new(&conv2_grad, rows2, c2),
+        conv2_weight.t(),
+    );
     let mut conv1_images = vec![0.0; shape.images * cells * c1];
     let [_, out_w] = shape.out();
     for p in 0..positions {
@@ -449,8 +483,14 @@ pub fn backward(pass: &TrunkPass, params: &TrunkParams, grad: &[f32]) -> TrunkGr
     }
     relu_backward(&mut conv1_grad, &pass.conv1);
     relu_backward(&mut clean1, reference_conv1);
-    let conv1_weight_grad =
-        conv_weight_grad(reference_patches1, &clean1, &pass.conv1_patches, &conv1_grad, c1);
+    let conv1_weight_grad = conv_weight_grad(
+        params.numerics,
+        reference_patches1,
+        &clean1,
+        &pass.conv1_patches,
+        &conv1_grad,
+        c1,
+    );
     let conv1_bias_grad = add(column_sums(&clean1, c1), &column_sums(&conv1_grad, c1));
 
     TrunkGrads {
@@ -493,6 +533,7 @@ fn add(mut a: Vec<f32>, b: &[f32]) -> Vec<f32> {
 
 /// `reference_patches^T . clean + patches^T . grad`: a conv's taps gradient `[9 * in, out]`.
 fn conv_weight_grad(
+    numerics: Numerics,
     reference_patches: &[f32],
     clean: &[f32],
     patches: &[f32],
@@ -502,11 +543,13 @@ fn conv_weight_grad(
     let rows = clean.len() / out;
     let row_len = reference_patches.len() / rows;
     let mut weight_grad = product(
+        numerics,
         Mat::new(reference_patches, rows, row_len).t(),
         Mat::new(clean, rows, out),
     );
     let rows = grad.len() / out;
     add_product(
+        numerics,
         &mut weight_grad,
         Mat::new(patches, rows, row_len).t(),
         Mat::new(grad, rows, out),
