@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use crate::learner::{FastPath, LearnerConfig};
+use crate::learner::{FastPath, LearnerConfig, Numerics};
 use crate::values::{at_least_one, positive_seconds, seconds_duration};
 use crate::world::{BatchEnv, Channels, Level, Rng, View, WorldConfig};
 
@@ -406,6 +406,10 @@ pub struct TrainBench {
     /// compare levels in one run, e.g. `--level 3 --level level3` (a map drawing level 3).
     #[arg(long, conflicts_with_all = ["side_by_side", "synced_row"])]
     pub level: Vec<Level>,
+    /// The training arithmetic [native]. Repeat it to measure each in turn at every row, e.g.
+    /// `--numerics native --numerics portable` (docs/numerics.md).
+    #[arg(long, value_enum, conflicts_with_all = ["side_by_side", "synced_row", "vs_pytorch"])]
+    pub numerics: Vec<Numerics>,
 }
 
 impl TrainBench {
@@ -457,11 +461,13 @@ fn in_both_views(levels: &[Level]) -> Vec<(Level, View)> {
 
 const BENCH_MEMORIES: [usize; 2] = [0, 32];
 
-/// The learner of a row: the defaults, with this memory and the bench's batch and fast path.
-fn bench_learner(bench: &TrainBench, memory: usize) -> crate::learner::LearnerConfig {
+/// The learner of a row: the defaults, with this memory and numerics and the bench's batch and
+/// fast path.
+fn bench_learner(bench: &TrainBench, memory: usize, numerics: Numerics) -> crate::learner::LearnerConfig {
     let defaults = crate::learner::LearnerConfig::default();
     crate::learner::LearnerConfig {
         memory,
+        numerics,
         num_envs: bench.num_envs,
         network: crate::learner::NetworkConfig {
             fast_path: bench.fast_path,
@@ -474,19 +480,29 @@ fn bench_learner(bench: &TrainBench, memory: usize) -> crate::learner::LearnerCo
 /// obslearn's rows, measured in this process.
 fn obslearn_rows(bench: &TrainBench) -> anyhow::Result<Vec<TrainRow>> {
     crate::learner::backend::set_threads(bench.threads)?;
+    let numerics = match &bench.numerics[..] {
+        [] => vec![Numerics::Native],
+        given => given.to_vec(),
+    };
     let mut rows = Vec::new();
     for (name, world) in bench_worlds(&bench.level) {
         for memory in BENCH_MEMORIES {
-            rows.push(TrainRow {
-                world: name.clone(),
-                memory,
-                steps_per_second: train_steps_per_second(
-                    &world,
-                    &bench_learner(bench, memory),
-                    bench.steps,
-                    bench.runs,
-                )?,
-            });
+            for &numerics in &numerics {
+                let world_name = match bench.numerics.len() {
+                    0 => name.clone(),
+                    _ => format!("{name} {}", format!("{numerics:?}").to_lowercase()),
+                };
+                rows.push(TrainRow {
+                    world: world_name,
+                    memory,
+                    steps_per_second: train_steps_per_second(
+                        &world,
+                        &bench_learner(bench, memory, numerics),
+                        bench.steps,
+                        bench.runs,
+                    )?,
+                });
+            }
         }
     }
     Ok(rows)
@@ -613,6 +629,9 @@ pub fn bench_train(bench: &TrainBench) -> anyhow::Result<()> {
     }
     if !bench.level.is_empty() && bench.jobs > 1 {
         anyhow::bail!("--level measures one job at a time; leave out --jobs");
+    }
+    if !bench.numerics.is_empty() && bench.jobs > 1 {
+        anyhow::bail!("--numerics measures one job at a time; leave out --jobs");
     }
     let ours = if bench.jobs == 1 {
         obslearn_rows(bench)?
@@ -862,7 +881,12 @@ fn synced_row(bench: &TrainBench, row: &str) -> anyhow::Result<()> {
     backend::set_threads(1)?;
     let device = backend::device(crate::learner::Backend::Flex)?;
     let obs_shape = BatchEnv::new(world.clone(), 1, 0).obs_shape();
-    let mut agent = Agent::new(bench_learner(bench, memory), obs_shape, device, 0);
+    let mut agent = Agent::new(
+        bench_learner(bench, memory, Numerics::Native),
+        obs_shape,
+        device,
+        0,
+    );
     // More steps than any round holds: the deadline ends the stage.
     let stage = StageSpec {
         world,

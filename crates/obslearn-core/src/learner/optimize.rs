@@ -142,9 +142,26 @@ impl ModuleVisitor for SumOfSquares<'_> {
     }
 }
 
-/// The sum of the squares of `g`'s values, added in index order (the portable numerics).
+/// The sum of the squares of `g`'s values in a fixed order (the portable numerics): in f64,
+/// value `i` into partial sum `i % 8`, then the eight partial sums in order. (One chain of adds
+/// would wait on each add's latency; eight independent ones do not.)
 fn sum_of_squares_in_order<const D: usize>(g: &Tensor<D>) -> f64 {
-    let in_order = |values: &[f32]| values.iter().map(|&v| f64::from(v) * f64::from(v)).sum();
+    let in_order = |values: &[f32]| {
+        let mut partial = [0.0f64; 8];
+        let chunks = values.chunks_exact(8);
+        let rest = chunks.remainder();
+        for chunk in chunks {
+            partial
+                .iter_mut()
+                .zip(chunk)
+                .for_each(|(sum, &v)| *sum += f64::from(v) * f64::from(v));
+        }
+        partial
+            .iter_mut()
+            .zip(rest)
+            .for_each(|(sum, &v)| *sum += f64::from(v) * f64::from(v));
+        partial.iter().sum::<f64>()
+    };
     match flex_tensor(g) {
         Some(g) => in_order(contiguous(g).as_slice::<f32>().expect("f32 gradients")),
         None => in_order(&g.to_data().try_to_vec::<f32>().expect("f32 gradients")),

@@ -87,15 +87,65 @@ impl KernelPath {
 /// `out` must have room for `m * n` values, initialised if `read_dst`; the operands' views must
 /// lie within their values (the caller checks).
 pub(super) unsafe fn gemm(path: KernelPath, out: *mut f32, read_dst: bool, lhs: Mat, rhs: Mat) {
+    let [m, n] = [lhs.shape[0], rhs.shape[1]];
+    let out = Out {
+        values: out,
+        row_stride: n,
+        column_stride: 1,
+    };
+    let rhs_transposed = rhs.strides[0] == 1 && rhs.strides[1] != 1;
+    // SAFETY: as this function's; the transposed output covers the same values.
+    unsafe {
+        if rhs_transposed && lhs.strides[1] == 1 && n > m {
+            // `lhs . w^T` (a layer's input gradient, a wide weight) as `(w . lhs^T)^T`: then the
+            // weight is read as it lies, and only the smaller `lhs` is copied into panels. Each
+            // output's chain is the same: a product's factors commute.
+            gemm_into(path, out.t(), read_dst, rhs.t(), lhs.t())
+        } else {
+            gemm_into(path, out, read_dst, lhs, rhs)
+        }
+    }
+}
+
+/// Where the product goes: value `(i, j)` at `values + i * row_stride + j * column_stride`.
+#[derive(Clone, Copy)]
+struct Out {
+    values: *mut f32,
+    row_stride: usize,
+    column_stride: usize,
+}
+
+impl Out {
+    fn t(self) -> Self {
+        Self {
+            row_stride: self.column_stride,
+            column_stride: self.row_stride,
+            ..self
+        }
+    }
+
+    /// # Safety
+    /// `(i, j)` must be within the caller's output.
+    unsafe fn at(self, i: usize, j: usize) -> *mut f32 {
+        unsafe { self.values.add(i * self.row_stride + j * self.column_stride) }
+    }
+}
+
+/// `gemm` into `out`.
+///
+/// # Safety
+/// As `gemm`'s, for `out`'s `[m, n]` values.
+unsafe fn gemm_into(path: KernelPath, out: Out, read_dst: bool, lhs: Mat, rhs: Mat) {
     let ([m, k], [_, n]) = (lhs.shape, rhs.shape);
     let rows_per_tile = path.tile_rows();
     let [rhs_row_stride, rhs_column_stride] = rhs.strides.map(|s| s as usize);
     let mut packed = Vec::new();
-    let mut partial = [0.0f32; 12 * PANEL];
+    let mut buffered = [0.0f32; 12 * PANEL];
     for first_column in (0..n).step_by(PANEL) {
         let columns = PANEL.min(n - first_column);
+        let whole = columns == PANEL;
         // A whole panel of a row-major operand is read in place; others are copied first.
-        let panel = if rhs_column_stride == 1 && columns == PANEL {
+        let panel = if rhs_column_stride == 1 && whole {
             Panel {
                 values: &rhs.values[first_column..],
                 step: rhs_row_stride,
@@ -109,60 +159,70 @@ pub(super) unsafe fn gemm(path: KernelPath, out: *mut f32, read_dst: bool, lhs: 
         };
         for first_row in (0..m).step_by(rows_per_tile) {
             let rows = rows_per_tile.min(m - first_row);
-            let lhs_rows = &lhs.values[first_row * lhs.strides[0] as usize..];
             let a = Rows {
-                values: lhs_rows,
+                values: &lhs.values[first_row * lhs.strides[0] as usize..],
                 row_stride: lhs.strides[0] as usize,
                 step: lhs.strides[1] as usize,
             };
             // SAFETY: rows first_row.. and columns first_column.. of the caller's `out`.
-            let corner = unsafe { out.add(first_row * n + first_column) };
-            if columns == PANEL {
+            let corner = unsafe { out.at(first_row, first_column) };
+            if whole && out.column_stride == 1 {
                 let tile = Tile {
                     values: corner,
-                    row_stride: n,
+                    row_stride: out.row_stride,
                     read: read_dst,
                 };
                 run_tile(path, k, rows, &a, &panel, tile);
-            } else {
-                // A narrow panel goes through a full-width tile, whose extra columns are dropped.
-                for r in 0..rows {
-                    let row = &mut partial[r * PANEL..][..PANEL];
-                    row.fill(0.0);
-                    if read_dst {
-                        // SAFETY: as above.
-                        row[..columns].copy_from_slice(unsafe {
-                            std::slice::from_raw_parts(corner.add(r * n), columns)
-                        });
-                    }
-                }
-                let tile = Tile {
-                    values: partial.as_mut_ptr(),
-                    row_stride: PANEL,
-                    read: true,
-                };
-                run_tile(path, k, rows, &a, &panel, tile);
-                for r in 0..rows {
+                continue;
+            }
+            // Otherwise through a full-width tile of its own: extra columns are dropped, and
+            // the outputs are written with their strides.
+            let at = |r: usize, c: usize| unsafe { out.at(first_row + r, first_column + c) };
+            for r in 0..rows {
+                let row = &mut buffered[r * PANEL..][..PANEL];
+                row.fill(0.0);
+                if read_dst {
                     // SAFETY: as above.
-                    unsafe {
-                        std::ptr::copy_nonoverlapping(
-                            partial[r * PANEL..].as_ptr(),
-                            corner.add(r * n),
-                            columns,
-                        )
-                    };
+                    row[..columns]
+                        .iter_mut()
+                        .enumerate()
+                        .for_each(|(c, v)| *v = unsafe { *at(r, c) });
                 }
+            }
+            let tile = Tile {
+                values: buffered.as_mut_ptr(),
+                row_stride: PANEL,
+                read: true,
+            };
+            run_tile(path, k, rows, &a, &panel, tile);
+            for r in 0..rows {
+                // SAFETY: as above.
+                buffered[r * PANEL..][..columns]
+                    .iter()
+                    .enumerate()
+                    .for_each(|(c, &v)| unsafe { *at(r, c) = v });
             }
         }
     }
 }
 
 /// Columns `first..first + columns` of `rhs [k, n]` into `packed` as `[k, PANEL]`, zero past
-/// `columns`.
+/// `columns`. A transposed operand (a layer's weight in a backward pass) is read along its
+/// columns, which are then contiguous.
 fn pack(packed: &mut Vec<f32>, rhs: Mat, first: usize, columns: usize) {
+    let k = rhs.shape[0];
     let [row_stride, column_stride] = rhs.strides.map(|s| s as usize);
     packed.clear();
-    packed.resize(rhs.shape[0] * PANEL, 0.0);
+    packed.resize(k * PANEL, 0.0);
+    if row_stride == 1 {
+        for c in 0..columns {
+            let column = &rhs.values[(first + c) * column_stride..][..k];
+            for (row, &value) in packed.chunks_exact_mut(PANEL).zip(column) {
+                row[c] = value;
+            }
+        }
+        return;
+    }
     for (p, panel_row) in packed.chunks_exact_mut(PANEL).enumerate() {
         let start = p * row_stride + first * column_stride;
         for (c, value) in panel_row[..columns].iter_mut().enumerate() {
