@@ -1221,6 +1221,18 @@ fn print_comparison(report: &crate::report::compare::Report) -> bool {
             why.lines().next().unwrap_or("")
         );
     }
+    for check in &report.exact {
+        match &check.first_difference {
+            None => println!(
+                "{}: the {} portable jobs on both sides are equal in every value of their tables",
+                check.sweep, check.jobs
+            ),
+            Some(difference) => println!(
+                "{}: DIFFERS: portable jobs must match value for value on any machine, and {difference}",
+                check.sweep
+            ),
+        }
+    }
     let compared = report.comparisons.len() - count(Verdict::Missing);
     let tested = report.comparisons.iter().filter(|c| c.p_value.is_some()).count();
     println!(
@@ -1230,7 +1242,12 @@ fn print_comparison(report: &crate::report::compare::Report) -> bool {
         count(Verdict::Differs),
         count(Verdict::CannotJudge),
     );
-    compared > 0 && count(Verdict::Differs) == 0
+    let exact_differences = report
+        .exact
+        .iter()
+        .filter(|c| c.first_difference.is_some())
+        .count();
+    compared > 0 && count(Verdict::Differs) == 0 && exact_differences == 0
 }
 
 /// The first line of `plot` and `table`: what they read.

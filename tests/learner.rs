@@ -71,11 +71,19 @@ impl ModuleVisitor for Weights {
 
 /// SHA-256 of every weight (bit for bit) of the network a short training run saves. (The
 /// saved file itself differs between identical runs: burn's record holds fresh parameter ids.)
-fn trained_weights_hash(memory: usize) -> String {
+fn trained_weights_hash(memory: usize, numerics: &str) -> String {
     use sha2::{Digest, Sha256};
-    let dir = scratch(&format!("pinned-{memory}"));
-    train_short(5, memory, &["--save", dir.to_str().unwrap()]);
+    let dir = scratch(&format!("pinned-{memory}-{numerics}"));
+    train_short(
+        5,
+        memory,
+        &["--save", dir.to_str().unwrap(), "--numerics", numerics],
+    );
     let mut config = LearnerConfig {
+        numerics: match numerics {
+            "portable" => obslearn::learner::Numerics::Portable,
+            _ => obslearn::learner::Numerics::Native,
+        },
         num_envs: 8,
         memory,
         ..Default::default()
@@ -110,7 +118,10 @@ fn the_numerics_version_pins_the_arithmetic() {
         eprintln!("no pinned hashes for gemm kernels {kernels}: the numerics version is not checked here");
         return;
     };
-    let (got_ff, got_lstm) = (trained_weights_hash(0), trained_weights_hash(8));
+    let (got_ff, got_lstm) = (
+        trained_weights_hash(0, "native"),
+        trained_weights_hash(8, "native"),
+    );
     assert_eq!(
         version,
         obslearn::learner::NUMERICS_VERSION,
@@ -120,6 +131,27 @@ fn the_numerics_version_pins_the_arithmetic() {
         (got_ff.as_str(), got_lstm.as_str()),
         (ff, lstm),
         "the training arithmetic changed: bump learner::NUMERICS_VERSION and pin the new hashes"
+    );
+}
+
+/// The portable numerics pin the same hashes on every machine (`tests/numerics.rs` shows why):
+/// a change that moves any weight of their short run fails here on every CPU kind.
+#[test]
+fn the_portable_numerics_pin_the_arithmetic_on_every_machine() {
+    const PINNED: (u32, &str, &str) = (1, "d5fc095a7672545c", "1e3284fecf5354c6");
+    let (got_ff, got_lstm) = (
+        trained_weights_hash(0, "portable"),
+        trained_weights_hash(8, "portable"),
+    );
+    assert_eq!(
+        PINNED.0,
+        obslearn::learner::NUMERICS_VERSION,
+        "NUMERICS_VERSION was bumped: pin the new portable hashes here (feed-forward {got_ff}, LSTM-8 {got_lstm})"
+    );
+    assert_eq!(
+        (got_ff.as_str(), got_lstm.as_str()),
+        (PINNED.1, PINNED.2),
+        "the portable training arithmetic changed: bump learner::NUMERICS_VERSION and pin the new hashes"
     );
 }
 

@@ -6,6 +6,7 @@
 
 use std::path::Path;
 
+use super::exact::{ExactCheck, exact_check};
 use super::{FinalValue, Source, default_sweep, figure_ids, figure_table, stats};
 
 /// How a curve of your runs stands against the shipped one.
@@ -136,6 +137,8 @@ fn judge_all(comparisons: &mut [Comparison]) {
 /// the notes on the data compared.
 pub struct Report {
     pub comparisons: Vec<Comparison>,
+    /// Each sweep's portable jobs on both sides, compared value by value.
+    pub exact: Vec<ExactCheck>,
     pub skipped: Vec<(String, String)>,
     pub notes: Vec<String>,
 }
@@ -151,6 +154,7 @@ pub fn compare(
 ) -> Report {
     let mut report = Report {
         comparisons: Vec::new(),
+        exact: Vec::new(),
         skipped: Vec::new(),
         notes: Vec::new(),
     };
@@ -207,7 +211,50 @@ pub fn compare(
         }
     }
     judge_all(&mut report.comparisons);
+    check_exactly(&mut report, shipped, yours, sweeps_dir, profile, seeds);
     report
+}
+
+/// The exact check of every sweep compared (`exact`); a sweep whose portable jobs differ in
+/// any value has every curve not identical judged as differing, whatever the seed noise.
+fn check_exactly(
+    report: &mut Report,
+    shipped: &Source,
+    yours: &Source,
+    sweeps_dir: &Path,
+    profile: Option<&str>,
+    seeds: &[u64],
+) {
+    let sweep_of = |figure: &str| {
+        default_sweep(figure)
+            .and_then(|s| Path::new(s).file_name())
+            .map(|f| sweeps_dir.join(f))
+    };
+    let mut files: Vec<_> = report
+        .comparisons
+        .iter()
+        .filter_map(|c| sweep_of(&c.figure))
+        .collect();
+    files.dedup();
+    for file in files {
+        match exact_check(&file, shipped, yours, profile, seeds) {
+            Ok(Some(check)) => {
+                if check.first_difference.is_some() {
+                    let differing = report.comparisons.iter_mut().filter(|c| {
+                        sweep_of(&c.figure).as_ref() == Some(&file) && c.verdict != Verdict::Identical
+                    });
+                    differing
+                        .filter(|c| c.yours.is_some())
+                        .for_each(|c| c.verdict = Verdict::Differs);
+                }
+                report.exact.push(check);
+            }
+            Ok(None) => {}
+            Err(e) => report
+                .notes
+                .push(format!("{}: no exact check: {e:#}", file.display())),
+        }
+    }
 }
 
 #[cfg(test)]

@@ -8,6 +8,7 @@
 pub mod by_axis;
 pub mod compare;
 pub mod diff;
+pub mod exact;
 pub mod figures;
 pub mod layout_figure;
 pub mod page;

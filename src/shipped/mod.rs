@@ -320,10 +320,12 @@ pub fn publish(
     for job in sweep.jobs.iter().filter(|j| brought.contains(&j.id)) {
         let path = job_dir(runs_dir, sweep, job).join("manifest.json");
         if let Ok(text) = fs::read_to_string(&path) {
-            job_manifests.push(
-                serde_json::from_str::<Value>(&text)
-                    .with_context(|| format!("{}: corrupted", path.display()))?,
-            );
+            let mut manifest = serde_json::from_str::<Value>(&text)
+                .with_context(|| format!("{}: corrupted", path.display()))?;
+            // From the job's config, which its id hashes (and which job manifests written
+            // before the numerics were recorded have too).
+            manifest["numerics"] = json!(job.config.learner.numerics);
+            job_manifests.push(manifest);
         }
     }
     let mut piece = piece_manifest(&job_manifests);
@@ -446,12 +448,13 @@ const SWEEP_KEYS: [&str; 8] = [
 ];
 
 /// The keys of a manifest that hold the distinct values of a job-manifest key.
-const DISTINCT_KEYS: [&str; 10] = [
+const DISTINCT_KEYS: [&str; 11] = [
     "commit",
     "dirty",
     "diff_hash",
     "cargo_lock",
     "numerics_version",
+    "numerics",
     "features",
     "cpu",
     "gemm_kernels",

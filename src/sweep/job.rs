@@ -452,6 +452,7 @@ fn run_stages(
     manifest.as_object_mut().expect("an object").extend(
         json!({
             "backend": config.backend,
+            "numerics": config.learner.numerics,
             "threads": config.threads,
             "started_at": started_at,
             "ended_at": unix_seconds(),
