@@ -8,6 +8,7 @@ pub use obslearn_core::{atomic, learner, world};
 pub mod bench;
 pub mod cli;
 pub mod commands;
+pub mod files;
 pub mod provenance;
 pub mod recording;
 pub mod report;

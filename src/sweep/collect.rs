@@ -57,7 +57,7 @@ impl TablePaths {
 /// `gather`, then the tables written under the runs folder (`Collected::paths`).
 pub fn collect(sweep: &Sweep, runs_dir: &Path) -> Result<Collected> {
     let mut c = gather(sweep, runs_dir)?;
-    std::fs::create_dir_all(runs_dir.join(&sweep.name))?;
+    crate::files::create_dir_all(&runs_dir.join(&sweep.name))?;
     write_parquet(&mut c.episodes, &c.paths.episodes)?;
     write_parquet(&mut c.curves, &c.paths.curves)?;
     write_parquet(&mut c.evaluations, &c.paths.evaluations)?;

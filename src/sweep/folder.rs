@@ -183,7 +183,7 @@ pub fn stored_labels(dir: &Path) -> Result<Vec<(String, String)>> {
 }
 
 pub(super) fn config_matches(dir: &Path, job: &Job) -> Result<bool> {
-    let text = fs::read_to_string(dir.join("config.json"))?;
+    let text = crate::files::read_to_string(&dir.join("config.json"))?;
     let stored: serde_json::Value =
         serde_json::from_str(&text).with_context(|| format!("{}/config.json is corrupted", dir.display()))?;
     Ok(stored["config"] == serde_json::to_value(&job.config)?)

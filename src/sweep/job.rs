@@ -128,7 +128,7 @@ pub fn run_job(
             // damaged ones as finished.
             let intact = verified_stages(&dir, &mut |_| {})?;
             write_atomic(&dir.join("progress.json"), &serde_json::to_vec_pretty(&intact)?)?;
-            fs::remove_file(dir.join("DONE"))?;
+            crate::files::remove_file(&dir.join("DONE"))?;
         }
     } else {
         write_atomic(
@@ -335,9 +335,9 @@ fn run_stages(
     for (k, stage) in config.curriculum.iter().enumerate().skip(resume_from) {
         let out = stage_dir(dir, k);
         if out.exists() {
-            fs::remove_dir_all(&out)?;
+            crate::files::remove_dir_all(&out)?;
         }
-        fs::create_dir_all(&out)?;
+        crate::files::create_dir_all(&out)?;
         let world = config.world(stage);
         // Only the first stage run here can resume part-way.
         let mid = mid_stage.take();
@@ -615,13 +615,13 @@ fn save_mid_stage(
 ) -> Result<()> {
     let tmp = dir.join(format!("{MID_STAGE}.tmp"));
     if tmp.exists() {
-        fs::remove_dir_all(&tmp)?;
+        crate::files::remove_dir_all(&tmp)?;
     }
     save_resume(&tmp.join("state"))?;
     write_parquet(&mut episodes, &tmp.join(EPISODES_FILE))?;
     write_parquet(&mut evaluations, &tmp.join(EVALUATIONS_FILE))?;
-    fs::write(
-        tmp.join("stage.json"),
+    crate::files::write(
+        &tmp.join("stage.json"),
         serde_json::to_vec(&MidStageFile {
             stage,
             stage_step,
@@ -647,7 +647,7 @@ fn mid_stage(
         return None;
     }
     let load = || -> Result<Option<(Agent, MidStage)>> {
-        let file: MidStageFile = serde_json::from_slice(&fs::read(path.join("stage.json"))?)?;
+        let file: MidStageFile = serde_json::from_slice(&crate::files::read(&path.join("stage.json"))?)?;
         if file.stage != stage {
             return Ok(None);
         }

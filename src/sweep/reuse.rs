@@ -109,7 +109,8 @@ pub fn adopt_twin(runs_dir: &Path, sweep: &Sweep, job: &Job) -> Result<Option<Pa
     };
     let progress = ProgressFile { stages };
     write_atomic(&dir.join("progress.json"), &serde_json::to_vec_pretty(&progress)?)?;
-    let mut manifest: Value = serde_json::from_str(&fs::read_to_string(twin.join("manifest.json"))?)?;
+    let mut manifest: Value =
+        serde_json::from_str(&crate::files::read_to_string(&twin.join("manifest.json"))?)?;
     manifest["copied_from"] = json!(twin.display().to_string());
     write_atomic(&dir.join("manifest.json"), &serde_json::to_vec_pretty(&manifest)?)?;
     write_atomic(&dir.join("DONE"), b"done\n")?;
@@ -198,9 +199,9 @@ fn copy_stages(from: &Path, to: &Path, job: &Job, recorded: &[StageFiles]) -> Re
     for (k, files) in recorded.iter().enumerate() {
         let (source, target_dir) = (stage_dir(from, k), stage_dir(to, k));
         if target_dir.exists() {
-            fs::remove_dir_all(&target_dir)?;
+            crate::files::remove_dir_all(&target_dir)?;
         }
-        fs::create_dir_all(&target_dir)?;
+        crate::files::create_dir_all(&target_dir)?;
         let names: Vec<String> = files_under(&source)?
             .iter()
             .map(|name| name.to_string_lossy().into_owned())
@@ -212,7 +213,7 @@ fn copy_stages(from: &Path, to: &Path, job: &Job, recorded: &[StageFiles]) -> Re
         for (name, hash) in files {
             let target = target_dir.join(name);
             if let Some(parent) = target.parent() {
-                fs::create_dir_all(parent)?;
+                crate::files::create_dir_all(parent)?;
             }
             // The copy is what is checked, so a donor rewriting the file meanwhile is caught.
             fs::copy(source.join(name), &target)

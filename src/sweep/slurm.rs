@@ -166,12 +166,12 @@ pub fn submit(sweep: &Sweep, runs_dir: &Path, options: &SlurmOptions, dry_run: b
         return Ok(Submission::Script(script));
     }
     let dir = runs_dir.join(&sweep.name).join("slurm");
-    fs::create_dir_all(&dir)?;
+    crate::files::create_dir_all(&dir)?;
     let stamp = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)?
         .as_secs();
     let path = dir.join(format!("submit-{stamp}.sbatch"));
-    fs::write(&path, &script)?;
+    crate::files::write(&path, &script)?;
     let out = Command::new("sbatch")
         .arg("--parsable")
         .arg(&path)
@@ -193,7 +193,7 @@ pub fn submit(sweep: &Sweep, runs_dir: &Path, options: &SlurmOptions, dry_run: b
     let record = dir.join("jobs.txt");
     let mut previous = fs::read_to_string(&record).unwrap_or_default();
     previous.push_str(&format!("{id} {}\n", path.display()));
-    fs::write(&record, previous)?;
+    crate::files::write(&record, previous)?;
     Ok(Submission::Submitted { id, script: path })
 }
 
