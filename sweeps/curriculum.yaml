@@ -13,5 +13,5 @@ seeds: [1, 2, 3]
 default_profile: quick
 profiles:
   # global_view's scale: the curriculum jobs then copy its finished level 1 (sweep::reuse).
-  quick: { steps_scale: 0.25 }
+  quick: { steps_scale: 0.25, set: { learner.numerics: portable } }
   paper: { steps_scale: 1.0, seeds: [1, 2, 3, 4, 5] }

@@ -5,5 +5,5 @@ axes:
 seeds: [1, 2, 3]
 default_profile: quick
 profiles:
-  quick: { steps_scale: 0.25 }
+  quick: { steps_scale: 0.25, set: { learner.numerics: portable } }
   paper: { steps_scale: 1.0, seeds: [1, 2, 3, 4, 5] }
