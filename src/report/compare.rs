@@ -230,11 +230,12 @@ fn check_exactly(
             .and_then(|s| Path::new(s).file_name())
             .map(|f| sweeps_dir.join(f))
     };
-    let mut files: Vec<_> = report
-        .comparisons
-        .iter()
+    // Only the sweeps your runs have.
+    let mut files: Vec<_> = (report.comparisons.iter())
+        .filter(|c| c.yours.is_some())
         .filter_map(|c| sweep_of(&c.figure))
         .collect();
+    files.sort();
     files.dedup();
     for file in files {
         match exact_check(&file, shipped, yours, profile, seeds) {
