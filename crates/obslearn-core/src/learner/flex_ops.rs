@@ -33,8 +33,9 @@ use burn::prelude::*;
 use std::borrow::Cow;
 use std::sync::Arc;
 
-use super::host_kernels::{ImageLayout, Mat, PatchShape, affine, column_sums, gather, product, scatter_add};
+use super::host_kernels::{ImageLayout, PatchShape, affine, column_sums, gather, product, scatter_add};
 use super::lstm_cell;
+use super::mat::Mat;
 use super::numerics::Numerics;
 use super::portable_loss::{self, Targets};
 use super::sparse_trunk::{self, TrunkParams, TrunkPass, TrunkReference, TrunkShape};

@@ -3,6 +3,7 @@
 //! products into fresh buffers. `flex_ops` wraps them as burn operations; `sparse_trunk`
 //! builds the trunk from them.
 
+use super::mat::Mat;
 use super::numerics::Numerics;
 use super::portable_gemm::{self, KernelPath};
 
@@ -256,55 +257,6 @@ pub(super) fn column_sums(x: &[f32], columns: usize) -> Vec<f32> {
         sums.iter_mut().zip(row).for_each(|(sum, value)| *sum += value);
     }
     sums
-}
-
-/// A matrix view of f32 values: its `[rows, columns]` and their strides, from `values[0]`.
-#[derive(Clone, Copy)]
-pub(super) struct Mat<'a> {
-    pub(super) values: &'a [f32],
-    pub(super) shape: [usize; 2],
-    pub(super) strides: [isize; 2],
-}
-
-impl<'a> Mat<'a> {
-    /// `values` as a row-major `[rows, columns]` matrix.
-    pub fn new(values: &'a [f32], rows: usize, columns: usize) -> Self {
-        assert!(
-            values.len() >= rows * columns,
-            "{} values for [{rows}, {columns}]",
-            values.len()
-        );
-        Self {
-            values,
-            shape: [rows, columns],
-            strides: [columns as isize, 1],
-        }
-    }
-
-    /// Rows `..top` and `top..`.
-    fn split_rows(self, top: usize) -> (Self, Self) {
-        let [rows, columns] = self.shape;
-        let bottom = Self {
-            values: &self.values[top * self.strides[0] as usize..],
-            shape: [rows - top, columns],
-            strides: self.strides,
-        };
-        (
-            Self {
-                shape: [top, columns],
-                ..self
-            },
-            bottom,
-        )
-    }
-
-    pub fn t(self) -> Self {
-        Self {
-            values: self.values,
-            shape: [self.shape[1], self.shape[0]],
-            strides: [self.strides[1], self.strides[0]],
-        }
-    }
 }
 
 /// `lhs . rhs` into a fresh row-major buffer.

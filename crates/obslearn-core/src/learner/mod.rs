@@ -20,6 +20,7 @@ pub mod flex_ops;
 pub mod host_kernels;
 pub mod losses;
 pub mod lstm_cell;
+pub mod mat;
 pub mod model;
 pub mod numerics;
 pub mod optimize;

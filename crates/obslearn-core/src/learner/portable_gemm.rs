@@ -12,7 +12,7 @@
 
 use std::sync::OnceLock;
 
-use super::host_kernels::Mat;
+use super::mat::Mat;
 
 /// Columns of a packed panel: one AVX-512 vector, two AVX2 ones.
 const PANEL: usize = 16;

@@ -16,12 +16,13 @@
 //! hidden]`, its rows ordered pixel-major, channel-minor (channels last), as `convolutions`
 //! flattens.
 
+use super::mat::Mat;
 use super::numerics::Numerics;
 use std::sync::Arc;
 
 use super::host_kernels::{
-    ImageLayout, Mat, PatchShape, add_product, add_stretch, affine, channels_last, column_sums, gather,
-    product, push_stretch, scatter_add, window_stretches,
+    ImageLayout, PatchShape, add_product, add_stretch, affine, channels_last, column_sums, gather, product,
+    push_stretch, scatter_add, window_stretches,
 };
 
 /// The sizes of a trunk and of its batch.
