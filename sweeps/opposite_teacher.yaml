@@ -11,4 +11,4 @@ seeds: [1, 2, 3]
 default_profile: quick
 profiles:
   quick: { steps_scale: 0.25, set: { learner.numerics: portable } }
-  paper: { steps_scale: 1.0, seeds: [1, 2, 3, 4, 5] }
+  paper: { steps_scale: 1.0, seeds: [1, 2, 3, 4, 5], set: { learner.numerics: portable } }
