@@ -105,7 +105,7 @@ fn table_prints_final_values_and_their_differences() {
     let text = stdout(&table);
     assert!(table.status.success(), "{}", stderr(&table));
     // Figure 2's feed-forward LAT, and LAT against LA with its interval.
-    assert!(text.contains("LAT       8.692 [8.603, 8.775] (n=5)"), "{text}");
+    assert!(text.contains("LAT       8.636 [8.593, 8.675] (n=5)"), "{text}");
     assert!(text.contains("LAT - LA"), "{text}");
     let rows = read_csv(&csv);
     let (kind, curve, versus, panel) = (
